@@ -1,0 +1,135 @@
+//! Checkpoints: the weights and the configuration that built them, in one safetensors file. The
+//! configuration travels as a JSON byte tensor named `__config__`, so a file is self-describing
+//! and loading it into a different configuration fails with an error naming the mismatch.
+//! Writes are atomic (temporary file, fsync, rename): a crash never leaves half a checkpoint.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use tch::{Device, Kind, Tensor};
+
+use crate::config::NetConfig;
+use crate::error::{Error, Result};
+use crate::model::Model;
+
+const CONFIG_KEY: &str = "__config__";
+
+fn err(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Checkpoint { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// Saves `model` to `path` atomically.
+pub fn save(model: &Model, path: &Path) -> Result<()> {
+    let json = serde_json::to_vec(model.config()).map_err(|e| err(path, e.to_string()))?;
+    let mut named: Vec<(String, Tensor)> = model
+        .vs
+        .variables()
+        .into_iter()
+        .map(|(name, t)| (name, t.detach().to_device(Device::Cpu)))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named.push((CONFIG_KEY.to_string(), Tensor::from_slice(&json)));
+    let tmp = tmp_path(path);
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
+    }
+    Tensor::write_safetensors(&named, &tmp).map_err(|e| err(&tmp, e.to_string()))?;
+    let io = |e| Error::Io { path: tmp.clone(), source: e };
+    File::open(&tmp).and_then(|f| f.sync_all()).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    Ok(())
+}
+
+fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Reads only the configuration stored in a checkpoint.
+pub fn read_config(path: &Path) -> Result<NetConfig> {
+    let tensors = read(path)?;
+    config_of(path, &tensors)
+}
+
+fn read(path: &Path) -> Result<HashMap<String, Tensor>> {
+    if !path.exists() {
+        return Err(err(path, "file does not exist"));
+    }
+    let tensors = Tensor::read_safetensors(path).map_err(|e| err(path, format!("not a readable safetensors file: {e}")))?;
+    Ok(tensors.into_iter().collect())
+}
+
+fn config_of(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<NetConfig> {
+    let t = tensors.get(CONFIG_KEY).ok_or_else(|| err(path, format!("no `{CONFIG_KEY}` entry")))?;
+    let bytes: Vec<u8> = Vec::<u8>::try_from(t.to_kind(Kind::Uint8).flatten(0, -1)).map_err(|e| err(path, e.to_string()))?;
+    serde_json::from_slice(&bytes).map_err(|e| err(path, format!("configuration is not valid: {e}")))
+}
+
+/// Loads a checkpoint, building the network from the configuration it carries.
+pub fn load(path: &Path, device: Device) -> Result<Model> {
+    let tensors = read(path)?;
+    let config = config_of(path, &tensors)?;
+    let mut model = Model::new(&config, device, 0)?;
+    fill(&mut model, path, &tensors)?;
+    Ok(model)
+}
+
+/// Loads weights into an existing model; the stored configuration must equal the model's.
+pub fn load_into(model: &mut Model, path: &Path) -> Result<()> {
+    let tensors = read(path)?;
+    let stored = config_of(path, &tensors)?;
+    if &stored != model.config() {
+        return Err(err(path, format!("configuration mismatch: {}", describe_mismatch(&stored, model.config()))));
+    }
+    fill(model, path, &tensors)
+}
+
+/// Lists the fields that differ, e.g. `feature.channels: checkpoint 64, expected 16`.
+pub fn describe_mismatch(stored: &NetConfig, expected: &NetConfig) -> String {
+    let (a, b) = (serde_json::to_value(stored).unwrap_or_default(), serde_json::to_value(expected).unwrap_or_default());
+    let mut diffs = Vec::new();
+    diff_json("", &a, &b, &mut diffs);
+    if diffs.is_empty() {
+        "none".into()
+    } else {
+        diffs.join(", ")
+    }
+}
+
+fn diff_json(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    match (a, b) {
+        (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+            for (k, va) in x {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                match y.get(k) {
+                    Some(vb) => diff_json(&key, va, vb, out),
+                    None => out.push(format!("{key}: only in checkpoint")),
+                }
+            }
+        }
+        _ if a != b => out.push(format!("{prefix}: checkpoint {a}, expected {b}")),
+        _ => {}
+    }
+}
+
+fn fill(model: &mut Model, path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
+    let vars = model.vs.variables();
+    for (name, var) in &vars {
+        let src = tensors.get(name).ok_or_else(|| err(path, format!("missing weight `{name}`")))?;
+        if src.size() != var.size() {
+            return Err(err(path, format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), var.size())));
+        }
+    }
+    if let Some(extra) = tensors.keys().find(|k| *k != CONFIG_KEY && !vars.contains_key(*k)) {
+        return Err(err(path, format!("unexpected weight `{extra}`")));
+    }
+    // Validated in full first, then copied: a bad file never leaves a half-loaded model.
+    tch::no_grad(|| {
+        for (name, mut var) in vars {
+            var.copy_(&tensors[&name].to_device(var.device()).to_kind(var.kind()));
+        }
+    });
+    Ok(())
+}

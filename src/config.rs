@@ -1,0 +1,257 @@
+//! Network, loss and optimiser configuration, with the two presets of the same code: `paper` (the
+//! sizes of section 3.1 / 5.1) and `fast` (real time on a few CPU cores).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Feature extractor (section 3.1.1): 3x3 convolutions with a skip connection every 3 layers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FeatureConfig {
+    /// Number of 3x3 convolutions, downsampling ones included (18 in the paper).
+    pub conv_layers: usize,
+    /// Output (and internal) channels (64 in the paper).
+    pub channels: i64,
+    /// Spatial factor of the features relative to the input: 1, 2, 4, 8 (GC-Net works at 1/2).
+    pub downsample: i64,
+}
+
+/// Cross feature volume (section 3.1.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VolumeConfig {
+    /// `concat`: F_LR(u,v,d) = f_L(u,v) || f_R(u-d,v), the paper's construction.
+    pub mode: String,
+    /// Disparity range D at input resolution: d = 0..D-1 (the paper uses 160).
+    pub max_disparity: i64,
+}
+
+/// Res-TDM 3D regulariser (section 3.1.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegularizerConfig {
+    /// Channels of the 3D convolutions (F in the paper's notation).
+    pub channels: i64,
+    /// Number of stride-2 levels C_i (4 in the paper: down to 1/16 of the volume).
+    pub down_levels: usize,
+}
+
+/// The whole network as built.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NetConfig {
+    pub preset: String,
+    pub feature: FeatureConfig,
+    pub volume: VolumeConfig,
+    pub regularizer: RegularizerConfig,
+}
+
+/// Loss weights of equation (6) and the unary term's lambdas (section 3.1.5, 5.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LossConfig {
+    /// lambda_1, lambda_2, lambda_3 of the unary term: SSIM, L1, gradient.
+    pub lambda_ssim: f64,
+    pub lambda_l1: f64,
+    pub lambda_grad: f64,
+    /// omega_p: unary (photometric) weight.
+    pub w_p: f64,
+    /// omega_c: loop consistency weight (1 in all the paper's experiments).
+    pub w_c: f64,
+    /// omega_m: maximum-depth heuristic weight (0.001 in the paper).
+    pub w_m: f64,
+    /// omega_s from scratch: <= 0.001 or training collapses to the maximum disparity (section 5.1).
+    pub w_s_start: f64,
+    /// omega_s once converged (up to 0.1).
+    pub w_s_end: f64,
+    /// Steps over which omega_s ramps (log-linearly) from `w_s_start` to `w_s_end`, after `w_s_hold`.
+    pub w_s_ramp_steps: u64,
+    /// Steps at `w_s_start` before the ramp begins.
+    pub w_s_hold: u64,
+    /// Exclude pixels whose correspondence falls outside the other image from the photometric terms.
+    pub mask_out_of_view: bool,
+    /// Image-pyramid factors at which the unary and loop terms are evaluated and averaged ([1]: the
+    /// paper's single scale). Coarse scales widen the basin of the photometric loss, whose
+    /// gradient at full resolution only sees a pixel or two around the current estimate.
+    #[serde(default = "default_scales")]
+    pub scales: Vec<i64>,
+    /// Steps with omega_m = 0 first: from scratch, the constant pull of the maximum-depth heuristic
+    /// otherwise wins over the still uninformative photometric gradient and collapses d to 0.
+    #[serde(default)]
+    pub w_m_hold: u64,
+}
+
+fn default_scales() -> Vec<i64> {
+    vec![1]
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self {
+            lambda_ssim: 0.80,
+            lambda_l1: 0.15,
+            lambda_grad: 0.15,
+            w_p: 1.0,
+            w_c: 1.0,
+            w_m: 0.001,
+            w_s_start: 0.001,
+            w_s_end: 0.1,
+            w_s_ramp_steps: 4000,
+            w_s_hold: 1000,
+            mask_out_of_view: true,
+            scales: default_scales(),
+            w_m_hold: 0,
+        }
+    }
+}
+
+impl LossConfig {
+    /// omega_m at a training step.
+    pub fn max_depth_weight(&self, step: u64) -> f64 {
+        if step < self.w_m_hold {
+            0.0
+        } else {
+            self.w_m
+        }
+    }
+
+    /// omega_s at a training step: held at the from-scratch value, then a log-linear ramp.
+    pub fn smoothness_weight(&self, step: u64) -> f64 {
+        if step <= self.w_s_hold || self.w_s_ramp_steps == 0 || self.w_s_end <= self.w_s_start {
+            return if step > self.w_s_hold && self.w_s_ramp_steps == 0 {
+                self.w_s_end
+            } else {
+                self.w_s_start
+            };
+        }
+        let t = ((step - self.w_s_hold) as f64 / self.w_s_ramp_steps as f64).min(1.0);
+        let (a, b) = (self.w_s_start.max(1e-12).ln(), self.w_s_end.ln());
+        (a + t * (b - a)).exp()
+    }
+}
+
+/// RMSProp with the paper's step schedule (1e-3, then 1e-4 after 5000 iterations).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OptimConfig {
+    pub learning_rate: f64,
+    pub decay_step: u64,
+    pub learning_rate_after: f64,
+    /// Gradient norm clip; 0 disables. Guards the first steps from scratch.
+    pub clip_grad_norm: f64,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        Self { learning_rate: 1e-3, decay_step: 5000, learning_rate_after: 1e-4, clip_grad_norm: 10.0 }
+    }
+}
+
+impl OptimConfig {
+    pub fn learning_rate_at(&self, step: u64) -> f64 {
+        if step < self.decay_step {
+            self.learning_rate
+        } else {
+            self.learning_rate_after
+        }
+    }
+}
+
+impl NetConfig {
+    /// The paper's network: 18 layers of 64 channels at 1/2 resolution (GC-Net), D = 160,
+    /// four stride-2 levels.
+    pub fn paper() -> Self {
+        Self {
+            preset: "paper".into(),
+            feature: FeatureConfig { conv_layers: 18, channels: 64, downsample: 2 },
+            volume: VolumeConfig { mode: "concat".into(), max_disparity: 160 },
+            regularizer: RegularizerConfig { channels: 32, down_levels: 4 },
+        }
+    }
+
+    /// A small network of the same structure for real time on 2 CPU cores.
+    pub fn fast() -> Self {
+        Self {
+            preset: "fast".into(),
+            feature: FeatureConfig { conv_layers: 9, channels: 16, downsample: 8 },
+            volume: VolumeConfig { mode: "concat".into(), max_disparity: 128 },
+            regularizer: RegularizerConfig { channels: 8, down_levels: 2 },
+        }
+    }
+
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "fast" => Ok(Self::fast()),
+            other => Err(Error::Config(format!("unknown preset `{other}` (expected `paper` or `fast`)"))),
+        }
+    }
+
+    /// Checks the constraints the modules rely on.
+    pub fn validate(&self) -> Result<()> {
+        let f = &self.feature;
+        if ![1, 2, 4, 8].contains(&f.downsample) {
+            return Err(Error::Config(format!("feature.downsample must be 1, 2, 4 or 8, got {}", f.downsample)));
+        }
+        let down_convs = f.downsample.trailing_zeros() as usize;
+        if f.conv_layers < down_convs + 1 {
+            return Err(Error::Config(format!(
+                "feature.conv_layers = {} is too few for downsample {} (needs at least {})",
+                f.conv_layers,
+                f.downsample,
+                down_convs + 1
+            )));
+        }
+        if f.channels < 1 || self.regularizer.channels < 1 {
+            return Err(Error::Config("channel counts must be positive".into()));
+        }
+        if self.volume.mode != "concat" {
+            return Err(Error::Config(format!("volume.mode `{}` is not supported (only `concat`)", self.volume.mode)));
+        }
+        if self.volume.max_disparity < f.downsample * 2 {
+            return Err(Error::Config(format!(
+                "volume.max_disparity {} is below twice the downsample factor {}",
+                self.volume.max_disparity, f.downsample
+            )));
+        }
+        Ok(())
+    }
+
+    /// Disparity levels of the volume at feature resolution.
+    pub fn volume_disparities(&self) -> i64 {
+        let d = self.volume.max_disparity / self.feature.downsample;
+        let m = 1i64 << self.regularizer.down_levels;
+        (d + m - 1) / m * m
+    }
+
+    /// The largest disparity the network can output, at input resolution.
+    pub fn output_max_disparity(&self) -> f64 {
+        ((self.volume_disparities() - 1) * self.feature.downsample) as f64
+    }
+
+    /// Inputs are padded to a multiple of this so that every level divides evenly.
+    pub fn size_multiple(&self) -> i64 {
+        self.feature.downsample << self.regularizer.down_levels
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoothness_schedule_holds_then_ramps() {
+        let l = LossConfig::default();
+        assert_eq!(l.smoothness_weight(0), 0.001);
+        assert_eq!(l.smoothness_weight(l.w_s_hold), 0.001);
+        let mid = l.smoothness_weight(l.w_s_hold + l.w_s_ramp_steps / 2);
+        assert!((mid - 0.01).abs() < 1e-9, "log-midpoint of 1e-3..1e-1 is 1e-2, got {mid}");
+        assert!((l.smoothness_weight(u64::MAX / 2) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn presets_validate() {
+        for p in ["paper", "fast"] {
+            NetConfig::preset(p).unwrap().validate().unwrap();
+        }
+        assert!(NetConfig::preset("huge").is_err());
+        let mut c = NetConfig::fast();
+        c.feature.downsample = 3;
+        assert!(c.validate().is_err());
+    }
+}

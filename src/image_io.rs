@@ -1,0 +1,144 @@
+//! Images and disparity maps as plain buffers (no torch), their files (PNG, PFM) and their
+//! conversion to tensors.
+
+use std::path::Path;
+
+use tch::{Kind, Tensor};
+
+use crate::error::{Error, Result};
+
+/// Interleaved RGB in [0, 1], row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbImage {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+/// A disparity map in pixels, row-major; NaN where unknown.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisparityMap {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl DisparityMap {
+    pub fn get(&self, u: usize, v: usize) -> f32 {
+        self.data[v * self.width + u]
+    }
+}
+
+impl RgbImage {
+    /// [1, 3, H, W] float tensor.
+    pub fn to_tensor(&self) -> Tensor {
+        Tensor::from_slice(&self.data)
+            .view([self.height as i64, self.width as i64, 3])
+            .permute([2, 0, 1])
+            .unsqueeze(0)
+            .contiguous()
+    }
+
+    /// From a [1, 3, H, W] tensor.
+    pub fn from_tensor(t: &Tensor) -> Result<Self> {
+        let (_, c, h, w) = t.size4().map_err(|e| Error::Input(e.to_string()))?;
+        if c != 3 {
+            return Err(Error::Input(format!("expected 3 channels, got {c}")));
+        }
+        let data = Vec::<f32>::try_from(t.get(0).permute([1, 2, 0]).contiguous().flatten(0, -1).to_kind(Kind::Float))?;
+        Ok(Self { width: w as usize, height: h as usize, data })
+    }
+
+    /// Area-averaged resize (the evaluation convention's downscale).
+    pub fn resize_area(&self, width: usize, height: usize) -> Result<Self> {
+        let t = self.to_tensor().adaptive_avg_pool2d([height as i64, width as i64]);
+        Self::from_tensor(&t)
+    }
+}
+
+pub fn load_rgb(path: &Path) -> Result<RgbImage> {
+    let img = image::open(path).map_err(|e| Error::Image { path: path.to_path_buf(), reason: e.to_string() })?;
+    let rgb = img.to_rgb8();
+    let (w, h) = rgb.dimensions();
+    let data = rgb.into_raw().into_iter().map(|b| b as f32 / 255.0).collect();
+    Ok(RgbImage { width: w as usize, height: h as usize, data })
+}
+
+/// An 8- or 16-bit PNG disparity map: disparity = value * `scale`, 0 = unknown (Middlebury).
+pub fn load_disparity_png(path: &Path, scale: f32) -> Result<DisparityMap> {
+    let img = image::open(path).map_err(|e| Error::Image { path: path.to_path_buf(), reason: e.to_string() })?;
+    let g = img.to_luma16();
+    let (w, h) = g.dimensions();
+    let is16 = matches!(img.color(), image::ColorType::L16 | image::ColorType::Rgb16 | image::ColorType::Rgba16);
+    let data = g
+        .into_raw()
+        .into_iter()
+        .map(|v| {
+            let raw = if is16 { v as f32 } else { (v >> 8) as f32 };
+            if raw == 0.0 {
+                f32::NAN
+            } else {
+                raw * scale
+            }
+        })
+        .collect();
+    Ok(DisparityMap { width: w as usize, height: h as usize, data })
+}
+
+/// A PFM disparity map (bottom-up rows as the format says; inf = unknown).
+pub fn load_pfm(path: &Path) -> Result<DisparityMap> {
+    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let bad = |r: &str| Error::Image { path: path.to_path_buf(), reason: format!("PFM: {r}") };
+    let mut fields = Vec::new();
+    let mut pos = 0;
+    while fields.len() < 4 && pos < bytes.len() {
+        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        fields.push(String::from_utf8_lossy(&bytes[start..pos]).to_string());
+    }
+    pos += 1; // the single whitespace byte after the scale
+    if fields.len() < 4 || fields[0] != "Pf" {
+        return Err(bad("only single-channel `Pf` files are supported"));
+    }
+    let w: usize = fields[1].parse().map_err(|_| bad("bad width"))?;
+    let h: usize = fields[2].parse().map_err(|_| bad("bad height"))?;
+    let scale: f32 = fields[3].parse().map_err(|_| bad("bad scale"))?;
+    let body = bytes.get(pos..pos + w * h * 4).ok_or_else(|| bad("data shorter than width x height"))?;
+    let mut data = vec![0f32; w * h];
+    for (i, c) in body.chunks_exact(4).enumerate() {
+        let arr = [c[0], c[1], c[2], c[3]];
+        let v = if scale < 0.0 { f32::from_le_bytes(arr) } else { f32::from_be_bytes(arr) };
+        let (row, col) = (h - 1 - i / w, i % w);
+        data[row * w + col] = if v.is_finite() { v } else { f32::NAN };
+    }
+    Ok(DisparityMap { width: w, height: h, data })
+}
+
+impl DisparityMap {
+    /// Nearest-sample resize with values scaled by the width ratio (the evaluation convention).
+    pub fn resize_nearest(&self, width: usize, height: usize) -> Self {
+        let scale = width as f32 / self.width as f32;
+        let mut data = Vec::with_capacity(width * height);
+        for v in 0..height {
+            let sv = ((v as f32 + 0.5) * self.height as f32 / height as f32) as usize;
+            for u in 0..width {
+                let su = ((u as f32 + 0.5) * self.width as f32 / width as f32) as usize;
+                data.push(self.get(su.min(self.width - 1), sv.min(self.height - 1)) * scale);
+            }
+        }
+        Self { width, height, data }
+    }
+
+    /// From a [1, 1, H, W] (or [H, W]) tensor.
+    pub fn from_tensor(t: &Tensor) -> Result<Self> {
+        let s = t.size();
+        let (h, w) = (s[s.len() - 2], s[s.len() - 1]);
+        let data = Vec::<f32>::try_from(t.contiguous().flatten(0, -1).to_kind(Kind::Float))?;
+        Ok(Self { width: w as usize, height: h as usize, data })
+    }
+}

@@ -1,0 +1,25 @@
+//! The SsSMnet learning core: the network of Zhong, Dai and Li, "Self-Supervised Learning for
+//! Stereo Matching with Self-Improving Ability" (section 3), its self-supervised loss, training and
+//! evaluation. Knows nothing of ROS.
+
+pub mod checkpoint;
+pub mod config;
+pub mod cost_volume;
+pub mod dataset;
+pub mod error;
+pub mod features;
+pub mod image_io;
+pub mod losses;
+pub mod metrics;
+pub mod model;
+pub mod online;
+pub mod regularizer;
+pub mod replay_buffer;
+pub mod soft_argmin;
+pub mod trainer;
+pub mod warp;
+
+pub use config::{LossConfig, NetConfig, OptimConfig};
+pub use error::{Error, Result};
+pub use model::{Model, Prediction, SsSMnet};
+pub use trainer::Trainer;

@@ -1,0 +1,154 @@
+//! The self-supervised loss of section 3.1.5, equation (6):
+//!
+//! L = w_p (L_u^l + L_u^r) + w_s (L_s^l + L_s^r) + w_c (L_c^l + L_c^r) + w_m (L_m^l + L_m^r)
+//!
+//! Images are in [0, 1]; disparities in pixels. Every term is a mean over pixels (1/N sum).
+
+use tch::{Kind, Tensor};
+
+use crate::config::LossConfig;
+use crate::warp::{warp, Lookup};
+
+/// SSIM map of two images over 3x3 windows (monodepth's form, reflection padded).
+pub fn ssim(x: &Tensor, y: &Tensor) -> Tensor {
+    const C1: f64 = 0.01 * 0.01;
+    const C2: f64 = 0.03 * 0.03;
+    let pool = |t: &Tensor| t.reflection_pad2d([1, 1, 1, 1]).avg_pool2d([3, 3], [1, 1], [0, 0], false, true, None);
+    let (mu_x, mu_y) = (pool(x), pool(y));
+    let sigma_x = pool(&(x * x)) - &mu_x * &mu_x;
+    let sigma_y = pool(&(y * y)) - &mu_y * &mu_y;
+    let sigma_xy = pool(&(x * y)) - &mu_x * &mu_y;
+    let num = (&mu_x * &mu_y * 2.0 + C1) * (sigma_xy * 2.0 + C2);
+    let den = (&mu_x * &mu_x + &mu_y * &mu_y + C1) * (sigma_x + sigma_y + C2);
+    num / den
+}
+
+/// First differences along u (width) and v (height), zero padded back to the input size.
+fn gradient(t: &Tensor) -> (Tensor, Tensor) {
+    let (h, w) = (t.size()[2], t.size()[3]);
+    let du = (t.narrow(3, 1, w - 1) - t.narrow(3, 0, w - 1)).constant_pad_nd([0, 1]);
+    let dv = (t.narrow(2, 1, h - 1) - t.narrow(2, 0, h - 1)).constant_pad_nd([0, 0, 0, 1]);
+    (du, dv)
+}
+
+/// Second differences along u and v: d(u+1) - 2 d(u) + d(u-1), zero at the border.
+fn second_derivative(t: &Tensor) -> (Tensor, Tensor) {
+    let (h, w) = (t.size()[2], t.size()[3]);
+    let duu = (t.narrow(3, 2, w - 2) - t.narrow(3, 1, w - 2) * 2.0 + t.narrow(3, 0, w - 2)).constant_pad_nd([1, 1]);
+    let dvv =
+        (t.narrow(2, 2, h - 2) - t.narrow(2, 1, h - 2) * 2.0 + t.narrow(2, 0, h - 2)).constant_pad_nd([0, 0, 1, 1]);
+    (duu, dvv)
+}
+
+/// Mean of a per-pixel map [B, 1|C, H, W] over the pixels where `mask` [B, 1, H, W] is 1.
+fn masked_mean(map: &Tensor, mask: &Tensor) -> Tensor {
+    let per_pixel = map.mean_dim([1i64].as_slice(), true, Kind::Float);
+    (per_pixel * mask).sum(Kind::Float) / (mask.sum(Kind::Float) + 1.0)
+}
+
+/// Unary term, equation (7): lambda_1 (1 - SSIM)/2 + lambda_2 |I - I'| + lambda_3 |grad I - grad I'|.
+pub fn unary_term(image: &Tensor, reconstructed: &Tensor, mask: &Tensor, cfg: &LossConfig) -> Tensor {
+    let dssim = (ssim(image, reconstructed) * -0.5 + 0.5).clamp(0.0, 1.0);
+    let l1 = (image - reconstructed).abs();
+    let (gu, gv) = gradient(image);
+    let (ru, rv) = gradient(reconstructed);
+    let grad = (gu - ru).abs() + (gv - rv).abs();
+    let map = dssim * cfg.lambda_ssim + l1 * cfg.lambda_l1 + grad * cfg.lambda_grad;
+    masked_mean(&map, mask)
+}
+
+/// Regularisation term, equation (8): second-order (TGV-like) smoothness of the disparity,
+/// weighted by exp(-|second derivative of the image|) so that it relaxes at image edges.
+pub fn smoothness_term(disparity: &Tensor, image: &Tensor) -> Tensor {
+    let (duu, dvv) = second_derivative(disparity);
+    let (iuu, ivv) = second_derivative(image);
+    let wu = (-iuu.abs().mean_dim([1i64].as_slice(), true, Kind::Float)).exp();
+    let wv = (-ivv.abs().mean_dim([1i64].as_slice(), true, Kind::Float)).exp();
+    (duu.abs() * wu + dvv.abs() * wv).mean(Kind::Float)
+}
+
+/// Loop consistency, equation (9): |I_L - I_L''| where I_L'' is the left view warped to the right
+/// view with d_R and back with d_L.
+pub fn loop_consistency_term(image: &Tensor, looped: &Tensor, mask: &Tensor) -> Tensor {
+    masked_mean(&(image - looped).abs(), mask)
+}
+
+/// Maximum-depth heuristic, equation (10): mean |d|, a weak pull towards far (small disparity).
+pub fn max_depth_term(disparity: &Tensor) -> Tensor {
+    disparity.abs().mean(Kind::Float)
+}
+
+/// The loss terms of one evaluation, summed over both views, as scalars for logging.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LossTerms {
+    pub total: f64,
+    pub unary: f64,
+    pub smoothness: f64,
+    pub consistency: f64,
+    pub max_depth: f64,
+}
+
+/// Area downscale by `s` of an image, or of a disparity map (whose values shrink with it).
+fn downscale(t: &Tensor, s: i64) -> Tensor {
+    if s == 1 {
+        t.shallow_clone()
+    } else {
+        t.avg_pool2d([s, s], [s, s], [0, 0], true, true, None)
+    }
+}
+
+/// Equation (6) for a batch of left/right images [B, 3, H, W] and their predicted disparities
+/// d_L, d_R [B, 1, H, W]. `w_s` and `w_m` are the current (scheduled) weights. The unary and loop
+/// terms are averaged over `cfg.scales`.
+pub fn total_loss(
+    left: &Tensor,
+    right: &Tensor,
+    d_left: &Tensor,
+    d_right: &Tensor,
+    cfg: &LossConfig,
+    w_s: f64,
+    w_m: f64,
+) -> (Tensor, LossTerms) {
+    let scales: Vec<i64> = if cfg.scales.is_empty() { vec![1] } else { cfg.scales.clone() };
+    let mut unary = Tensor::zeros([], (Kind::Float, left.device()));
+    let mut consistency = unary.zeros_like();
+    for &s in &scales {
+        let (l, r) = (downscale(left, s), downscale(right, s));
+        let (dl, dr) = (downscale(d_left, s) / s as f64, downscale(d_right, s) / s as f64);
+        let (u, c) = photometric_terms(&l, &r, &dl, &dr, cfg);
+        unary += u;
+        consistency += c;
+    }
+    let n = scales.len() as f64;
+    let (unary, consistency) = (unary / n, consistency / n);
+    let smooth = smoothness_term(d_left, left) + smoothness_term(d_right, right);
+    let max_depth = max_depth_term(d_left) + max_depth_term(d_right);
+
+    let total = &unary * cfg.w_p + &smooth * w_s + &consistency * cfg.w_c + &max_depth * w_m;
+    let terms = LossTerms {
+        total: total.double_value(&[]),
+        unary: unary.double_value(&[]),
+        smoothness: smooth.double_value(&[]),
+        consistency: consistency.double_value(&[]),
+        max_depth: max_depth.double_value(&[]),
+    };
+    (total, terms)
+}
+
+/// (L_u^l + L_u^r, L_c^l + L_c^r) at one scale.
+fn photometric_terms(left: &Tensor, right: &Tensor, d_left: &Tensor, d_right: &Tensor, cfg: &LossConfig) -> (Tensor, Tensor) {
+    let (left_rec, left_valid) = warp(right, d_left, Lookup::Left);
+    let (right_rec, right_valid) = warp(left, d_right, Lookup::Right);
+    let (left_mask, right_mask) = if cfg.mask_out_of_view {
+        (left_valid, right_valid)
+    } else {
+        (left_valid.ones_like(), right_valid.ones_like())
+    };
+    // I_L'' = (I_L warped to the right view with d_R) warped back with d_L, and its twin.
+    let (left_loop, _) = warp(&right_rec, d_left, Lookup::Left);
+    let (right_loop, _) = warp(&left_rec, d_right, Lookup::Right);
+    let unary = unary_term(left, &left_rec, &left_mask, cfg) + unary_term(right, &right_rec, &right_mask, cfg);
+    let consistency =
+        loop_consistency_term(left, &left_loop, &left_mask) + loop_consistency_term(right, &right_loop, &right_mask);
+    (unary, consistency)
+}

@@ -1,0 +1,168 @@
+//! SsSMnet (section 3.1): shared feature extraction, cross feature volume, Res-TDM regularisation,
+//! soft argmin, upsampling to the input size.
+//!
+//! Both directions come out of one batched pass: the right-view problem is the left-view problem on
+//! mirrored images (flip both views horizontally and swap them), so
+//! d_R = flip(f(flip(I_R), flip(I_L))). Batching the two also keeps PyTorch's CPU conv3d on its fast
+//! oneDNN path, which a batch of one small volume falls off.
+
+use tch::nn;
+use tch::{Device, Kind, Tensor};
+
+use crate::config::NetConfig;
+use crate::cost_volume;
+use crate::error::{Error, Result};
+use crate::features::FeatureExtractor;
+use crate::image_io::{DisparityMap, RgbImage};
+use crate::regularizer::ResTdm;
+use crate::soft_argmin;
+
+/// Disparity in pixels and confidence in [0, 1], both [B, 1, H, W] at the input size.
+#[derive(Debug)]
+pub struct Prediction {
+    pub disparity: Tensor,
+    pub confidence: Tensor,
+}
+
+#[derive(Debug)]
+pub struct SsSMnet {
+    config: NetConfig,
+    features: FeatureExtractor,
+    regularizer: ResTdm,
+}
+
+impl SsSMnet {
+    pub fn new(vs: &nn::Path, config: &NetConfig) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config: config.clone(),
+            features: FeatureExtractor::new(&(vs / "features"), &config.feature),
+            regularizer: ResTdm::new(&(vs / "regularizer"), 2 * config.feature.channels, &config.regularizer),
+        })
+    }
+
+    pub fn config(&self) -> &NetConfig {
+        &self.config
+    }
+
+    /// Per-image standardisation: the network sees zero-mean, unit-variance inputs whatever the
+    /// exposure, while the loss keeps working on the [0, 1] images.
+    fn normalize(image: &Tensor) -> Tensor {
+        let dims = [1i64, 2, 3];
+        let mean = image.mean_dim(dims.as_slice(), true, Kind::Float);
+        let std = image.std_dim(dims.as_slice(), false, true);
+        (image - mean) / (std + 1e-3)
+    }
+
+    /// Left-view disparity for left/right images [B, 3, H, W] in [0, 1].
+    pub fn forward(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
+        let (b, c, h, w) = left.size4().map_err(|e| Error::Input(format!("left image: {e}")))?;
+        if c != 3 || right.size() != left.size() {
+            return Err(Error::Input(format!(
+                "left and right must both be [B, 3, H, W]; got {:?} and {:?}",
+                left.size(),
+                right.size()
+            )));
+        }
+        let m = self.config.size_multiple();
+        let round_up = |x: i64| (x + m - 1) / m * m;
+        let (hp, wp) = (round_up(h), round_up(w));
+        let pad = |t: &Tensor| {
+            if (hp, wp) == (h, w) {
+                t.shallow_clone()
+            } else {
+                t.replication_pad2d([0, wp - w, 0, hp - h])
+            }
+        };
+        let both = Tensor::cat(&[pad(&Self::normalize(left)), pad(&Self::normalize(right))], 0);
+        let feats = self.features.forward(&both);
+        let (f_left, f_right) = (feats.narrow(0, 0, b), feats.narrow(0, b, b));
+        let levels = self.config.volume_disparities();
+        let volume = cost_volume::left_right(&f_left, &f_right, levels);
+        let cost = self.regularizer.forward(&volume);
+        let prob = soft_argmin::probabilities(&cost);
+        let disp_levels = soft_argmin::expectation(&prob);
+        let conf = soft_argmin::confidence(&prob, &disp_levels);
+        let factor = self.config.feature.downsample as f64;
+        let up = |t: &Tensor| {
+            if factor == 1.0 {
+                t.shallow_clone()
+            } else {
+                t.upsample_bilinear2d([hp, wp], false, None, None)
+            }
+        };
+        let crop = |t: Tensor| t.narrow(2, 0, h).narrow(3, 0, w);
+        Ok(Prediction { disparity: crop(up(&(disp_levels * factor))), confidence: crop(up(&conf)) })
+    }
+
+    /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
+    pub fn forward_stereo(&self, left: &Tensor, right: &Tensor) -> Result<(Prediction, Prediction)> {
+        let b = left.size()[0];
+        let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);
+        let targets = Tensor::cat(&[right.shallow_clone(), left.flip([3])], 0);
+        let p = self.forward(&refs, &targets)?;
+        let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
+        let (dl, dr) = split(&p.disparity);
+        let (cl, cr) = split(&p.confidence);
+        Ok((Prediction { disparity: dl, confidence: cl }, Prediction { disparity: dr, confidence: cr }))
+    }
+}
+
+/// A network with its variables, on one device.
+#[derive(Debug)]
+pub struct Model {
+    pub vs: nn::VarStore,
+    pub net: SsSMnet,
+}
+
+impl Model {
+    /// Freshly initialised weights (seeded for reproducibility).
+    pub fn new(config: &NetConfig, device: Device, seed: i64) -> Result<Self> {
+        tch::manual_seed(seed);
+        let vs = nn::VarStore::new(device);
+        let net = SsSMnet::new(&vs.root(), config)?;
+        Ok(Self { vs, net })
+    }
+
+    pub fn config(&self) -> &NetConfig {
+        self.net.config()
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// Number of trainable values.
+    pub fn parameter_count(&self) -> i64 {
+        self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+    }
+
+    /// Inference without autograd.
+    pub fn predict(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
+        tch::no_grad(|| self.net.forward(&left.to_device(self.device()), &right.to_device(self.device())))
+    }
+
+    /// Copies all weights from a model of the same configuration (the trainer -> inference swap).
+    pub fn copy_weights_from(&mut self, other: &Model) -> Result<()> {
+        if self.config() != other.config() {
+            return Err(Error::Config("cannot copy weights between different configurations".into()));
+        }
+        self.vs.copy(&other.vs)?;
+        Ok(())
+    }
+}
+
+
+impl Model {
+    /// Left-view disparity (pixels) and confidence maps of an image pair.
+    pub fn predict_images(&self, left: &RgbImage, right: &RgbImage) -> Result<(DisparityMap, DisparityMap)> {
+        if (left.width, left.height) != (right.width, right.height) {
+            return Err(Error::Input(format!(
+                "left is {}x{} but right is {}x{}",
+                left.width, left.height, right.width, right.height
+            )));
+        }
+        let p = self.predict(&left.to_tensor(), &right.to_tensor())?;
+        Ok((DisparityMap::from_tensor(&p.disparity)?, DisparityMap::from_tensor(&p.confidence)?))
+    }
+}

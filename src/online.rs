@@ -1,0 +1,188 @@
+//! Online self-improvement (section 4) made safe for a robot: training steps on mini-batches from
+//! the replay buffer, a collapse guard that rolls back to the last good weights (MADNet's reset,
+//! improved: it restores the last weights that were good, not the initial ones), and new weights
+//! published to the inference side every `steps_per_swap` steps.
+
+use tch::Tensor;
+
+use crate::config::{LossConfig, OptimConfig};
+use crate::error::Result;
+use crate::model::Model;
+use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
+use crate::trainer::{Rng, StepReport, Trainer};
+
+/// Knobs of the online learner (the node's `online_learning.*` parameters).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnlineConfig {
+    pub learning_rate: f64,
+    pub smoothness_weight: f64,
+    pub steps_per_swap: u64,
+    pub batch_size: usize,
+    /// Largest training crop (height, width); frames are used whole when smaller.
+    pub max_crop: (usize, usize),
+    /// A step whose loss exceeds `rollback_factor` x the running mean triggers a rollback.
+    pub rollback_factor: f64,
+    pub replay_capacity: usize,
+    pub replay_capacity_bytes: usize,
+    pub novelty_gate: bool,
+    pub seed: u64,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self {
+            learning_rate: 1e-4,
+            smoothness_weight: 0.01,
+            steps_per_swap: 10,
+            batch_size: 1,
+            max_crop: (384, 640),
+            rollback_factor: 3.0,
+            replay_capacity: 32,
+            replay_capacity_bytes: 512 << 20,
+            novelty_gate: true,
+            seed: 0,
+        }
+    }
+}
+
+/// What one call to [`OnlineLearner::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepOutcome {
+    /// Nothing to train on yet.
+    Idle,
+    Trained { loss: f64, swap_due: bool },
+    /// The loss spiked or was not finite: weights and optimiser were restored.
+    RolledBack { loss: f64 },
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct OnlineCounters {
+    pub steps: u64,
+    pub rollbacks: u64,
+    pub swaps: u64,
+    pub last_loss: f64,
+    pub loss_mean: f64,
+}
+
+pub struct OnlineLearner {
+    trainer: Trainer,
+    last_good: Model,
+    pub buffer: ReplayBuffer,
+    config: OnlineConfig,
+    guard: RunningStats,
+    rng: Rng,
+    pub counters: OnlineCounters,
+}
+
+impl OnlineLearner {
+    /// Starts from a copy of `initial`'s weights.
+    pub fn new(initial: &Model, config: OnlineConfig) -> Result<Self> {
+        let mut model = Model::new(initial.config(), initial.device(), 0)?;
+        model.copy_weights_from(initial)?;
+        let mut last_good = Model::new(initial.config(), initial.device(), 0)?;
+        last_good.copy_weights_from(initial)?;
+        let trainer = Self::make_trainer(model, &config)?;
+        Ok(Self {
+            trainer,
+            last_good,
+            buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
+            rng: Rng::new(config.seed),
+            config,
+            guard: RunningStats::new(0.05),
+            counters: OnlineCounters::default(),
+        })
+    }
+
+    fn make_trainer(model: Model, config: &OnlineConfig) -> Result<Trainer> {
+        let mut t = Trainer::new(model, LossConfig::default(), OptimConfig::default())?;
+        t.learning_rate_override = Some(config.learning_rate);
+        t.smoothness_override = Some(config.smoothness_weight);
+        Ok(t)
+    }
+
+    pub fn config(&self) -> &OnlineConfig {
+        &self.config
+    }
+
+    /// Applies changed knobs at once (the next step uses them).
+    pub fn reconfigure(&mut self, config: OnlineConfig) {
+        self.trainer.learning_rate_override = Some(config.learning_rate);
+        self.trainer.smoothness_override = Some(config.smoothness_weight);
+        self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
+        self.buffer.set_novelty_gate(config.novelty_gate);
+        self.config = config;
+    }
+
+    /// The weights being trained.
+    pub fn model(&self) -> &Model {
+        &self.trainer.model
+    }
+
+    /// Offers a frame ([1, 3, H, W] in [0, 1]) to the replay buffer, gated by the current loss on it.
+    pub fn observe(&mut self, left: &Tensor, right: &Tensor, stamp_ns: i64) -> Result<Admission> {
+        let cpu = tch::Device::Cpu;
+        let frame = ReplayFrame { left: left.to_device(cpu).detach(), right: right.to_device(cpu).detach(), stamp_ns };
+        let loss = if self.config.novelty_gate { Some(self.trainer.evaluate_loss(left, right)?.total) } else { None };
+        Ok(self.buffer.offer(frame, loss))
+    }
+
+    /// One training step on a mini-batch from the buffer.
+    pub fn step(&mut self) -> Result<StepOutcome> {
+        let Some((left, right)) = self.batch() else {
+            return Ok(StepOutcome::Idle);
+        };
+        let result = self.trainer.train_step(&left, &right);
+        let loss = match &result {
+            Ok(StepReport { terms, .. }) => terms.total,
+            Err(_) => f64::NAN,
+        };
+        self.counters.last_loss = loss;
+        let spiked = self.guard.count >= 10 && loss > self.config.rollback_factor * self.guard.mean;
+        if !loss.is_finite() || spiked {
+            self.rollback()?;
+            return Ok(StepOutcome::RolledBack { loss });
+        }
+        self.guard.update(loss);
+        self.counters.steps += 1;
+        self.counters.loss_mean = self.guard.mean;
+        let swap_due = self.counters.steps % self.config.steps_per_swap.max(1) == 0;
+        if swap_due {
+            // Weights that trained without a spike for a whole swap period become the fallback.
+            self.last_good.copy_weights_from(&self.trainer.model)?;
+            self.counters.swaps += 1;
+        }
+        Ok(StepOutcome::Trained { loss, swap_due })
+    }
+
+    /// Restores the last good weights and a fresh optimiser (its running averages may be poisoned).
+    fn rollback(&mut self) -> Result<()> {
+        let mut model = Model::new(self.last_good.config(), self.last_good.device(), 0)?;
+        model.copy_weights_from(&self.last_good)?;
+        let step = self.trainer.step;
+        self.trainer = Self::make_trainer(model, &self.config)?;
+        self.trainer.step = step;
+        self.counters.rollbacks += 1;
+        Ok(())
+    }
+
+    /// Crops of one common size from `batch_size` drawn frames.
+    fn batch(&mut self) -> Option<(Tensor, Tensor)> {
+        let n = self.config.batch_size.max(1);
+        let mut picks = Vec::with_capacity(n);
+        for _ in 0..n {
+            picks.push(self.buffer.sample(&mut self.rng)?);
+        }
+        let h = picks.iter().map(|f| f.size().0).min()?.min(self.config.max_crop.0 as i64);
+        let w = picks.iter().map(|f| f.size().1).min()?.min(self.config.max_crop.1 as i64);
+        let mut ls = Vec::with_capacity(n);
+        let mut rs = Vec::with_capacity(n);
+        for f in picks {
+            let (fh, fw) = f.size();
+            let y = self.rng.below((fh - h + 1) as usize) as i64;
+            let x = self.rng.below((fw - w + 1) as usize) as i64;
+            ls.push(f.left.narrow(2, y, h).narrow(3, x, w));
+            rs.push(f.right.narrow(2, y, h).narrow(3, x, w));
+        }
+        Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0)))
+    }
+}

@@ -1,0 +1,218 @@
+//! The replay buffer of recent frames the online learner trains from: bounded in frames and in
+//! bytes, with novelty-gated admission after cou_stereo (a frame is kept when its loss is unusual
+//! for the current model: (loss - mean)^2 > var of a running estimate), so that a static scene
+//! does not flood the buffer with copies while a new one gets in at once.
+
+use std::collections::VecDeque;
+
+use tch::Tensor;
+
+use crate::trainer::Rng;
+
+/// One stored stereo pair, [1, 3, H, W] float tensors on the CPU.
+#[derive(Debug)]
+pub struct ReplayFrame {
+    pub left: Tensor,
+    pub right: Tensor,
+    pub stamp_ns: i64,
+}
+
+impl ReplayFrame {
+    pub fn bytes(&self) -> usize {
+        (self.left.numel() + self.right.numel()) * 4
+    }
+
+    pub fn size(&self) -> (i64, i64) {
+        let s = self.left.size();
+        (s[2], s[3])
+    }
+}
+
+/// Running mean and variance of the photometric loss (exponential moving average).
+#[derive(Debug, Clone, Copy)]
+pub struct RunningStats {
+    pub mean: f64,
+    pub var: f64,
+    pub rate: f64,
+    pub count: u64,
+}
+
+impl RunningStats {
+    pub fn new(rate: f64) -> Self {
+        Self { mean: 0.0, var: 0.0, rate, count: 0 }
+    }
+
+    pub fn update(&mut self, x: f64) {
+        if self.count == 0 {
+            self.mean = x;
+            self.var = 0.0;
+        } else {
+            let d = x - self.mean;
+            self.mean += self.rate * d;
+            self.var = (1.0 - self.rate) * (self.var + self.rate * d * d);
+        }
+        self.count += 1;
+    }
+}
+
+/// Admission decision of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    Admitted,
+    /// Not novel enough for the current model.
+    Rejected,
+    /// Larger than the whole byte budget.
+    TooLarge,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BufferCounters {
+    pub admitted: u64,
+    pub rejected: u64,
+    pub evicted: u64,
+    pub too_large: u64,
+}
+
+#[derive(Debug)]
+pub struct ReplayBuffer {
+    capacity_frames: usize,
+    capacity_bytes: usize,
+    /// Admit everything while the buffer holds fewer frames than this.
+    min_fill: usize,
+    novelty_gate: bool,
+    frames: VecDeque<ReplayFrame>,
+    bytes: usize,
+    stats: RunningStats,
+    pub counters: BufferCounters,
+}
+
+impl ReplayBuffer {
+    pub fn new(capacity_frames: usize, capacity_bytes: usize, novelty_gate: bool) -> Self {
+        Self {
+            capacity_frames: capacity_frames.max(1),
+            capacity_bytes,
+            min_fill: 2,
+            novelty_gate,
+            frames: VecDeque::new(),
+            bytes: 0,
+            stats: RunningStats::new(0.1),
+            counters: BufferCounters::default(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    pub fn bytes(&self) -> usize {
+        self.bytes
+    }
+
+    pub fn capacity_frames(&self) -> usize {
+        self.capacity_frames
+    }
+
+    /// Changes the bounds at run time, evicting the oldest frames as needed.
+    pub fn set_capacity(&mut self, frames: usize, bytes: usize) {
+        self.capacity_frames = frames.max(1);
+        self.capacity_bytes = bytes;
+        self.evict();
+    }
+
+    pub fn set_novelty_gate(&mut self, on: bool) {
+        self.novelty_gate = on;
+    }
+
+    /// Offers a frame with the current model's loss on it (None: admit unconditionally).
+    pub fn offer(&mut self, frame: ReplayFrame, loss: Option<f64>) -> Admission {
+        if frame.bytes() > self.capacity_bytes {
+            self.counters.too_large += 1;
+            return Admission::TooLarge;
+        }
+        let novel = match loss {
+            Some(l) if self.novelty_gate && self.frames.len() >= self.min_fill && self.stats.count > 0 => {
+                let d = l - self.stats.mean;
+                d * d > self.stats.var
+            }
+            _ => true,
+        };
+        if let Some(l) = loss.filter(|l| l.is_finite()) {
+            self.stats.update(l);
+        }
+        if !novel {
+            self.counters.rejected += 1;
+            return Admission::Rejected;
+        }
+        self.bytes += frame.bytes();
+        self.frames.push_back(frame);
+        self.counters.admitted += 1;
+        self.evict();
+        Admission::Admitted
+    }
+
+    fn evict(&mut self) {
+        while self.frames.len() > self.capacity_frames || self.bytes > self.capacity_bytes {
+            match self.frames.pop_front() {
+                Some(f) => {
+                    self.bytes -= f.bytes();
+                    self.counters.evicted += 1;
+                }
+                None => break,
+            }
+        }
+    }
+
+    /// A uniformly drawn frame.
+    pub fn sample(&self, rng: &mut Rng) -> Option<&ReplayFrame> {
+        if self.frames.is_empty() {
+            None
+        } else {
+            self.frames.get(rng.below(self.frames.len()))
+        }
+    }
+
+    /// The most recent frame.
+    pub fn newest(&self) -> Option<&ReplayFrame> {
+        self.frames.back()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    fn frame(h: i64, w: i64, stamp: i64) -> ReplayFrame {
+        let t = Tensor::zeros([1, 3, h, w], (Kind::Float, Device::Cpu));
+        ReplayFrame { left: t.shallow_clone(), right: t, stamp_ns: stamp }
+    }
+
+    #[test]
+    fn bounded_in_frames_and_bytes() {
+        let one = frame(10, 10, 0).bytes();
+        let mut b = ReplayBuffer::new(3, 10 * one, false);
+        for i in 0..10 {
+            assert_eq!(b.offer(frame(10, 10, i), None), Admission::Admitted);
+        }
+        assert_eq!(b.len(), 3);
+        assert_eq!(b.newest().unwrap().stamp_ns, 9);
+        b.set_capacity(10, 2 * one);
+        assert_eq!(b.len(), 2);
+        assert!(b.bytes() <= 2 * one);
+        assert_eq!(b.offer(frame(100, 100, 11), None), Admission::TooLarge);
+    }
+
+    #[test]
+    fn novelty_gate_rejects_repeats_and_admits_a_new_scene() {
+        let mut b = ReplayBuffer::new(100, usize::MAX, true);
+        for i in 0..20 {
+            b.offer(frame(4, 4, i), Some(0.2 + 1e-4 * (i % 2) as f64));
+        }
+        assert!(b.counters.rejected > 10, "repeats of one scene must mostly be rejected: {:?}", b.counters);
+        assert_eq!(b.offer(frame(4, 4, 99), Some(0.6)), Admission::Admitted);
+    }
+}

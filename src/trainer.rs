@@ -1,0 +1,154 @@
+//! Self-supervised training: RMSProp on the loss of equation (6) with the paper's schedules
+//! (learning rate 1e-3 then 1e-4 after 5000 iterations; omega_s held small from scratch, then raised).
+
+use tch::nn::{self, OptimizerConfig};
+use tch::{Device, Tensor};
+
+use crate::config::{LossConfig, OptimConfig};
+use crate::error::{Error, Result};
+use crate::image_io::RgbImage;
+use crate::losses::{total_loss, LossTerms};
+use crate::model::Model;
+
+pub struct Trainer {
+    pub model: Model,
+    opt: nn::Optimizer,
+    pub loss: LossConfig,
+    pub optim: OptimConfig,
+    /// Steps taken (drives the schedules).
+    pub step: u64,
+    /// Runtime overrides (the node's parameters), in place of the schedules.
+    pub learning_rate_override: Option<f64>,
+    pub smoothness_override: Option<f64>,
+}
+
+/// Outcome of one step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepReport {
+    pub terms: LossTerms,
+    pub learning_rate: f64,
+    pub smoothness_weight: f64,
+}
+
+impl Trainer {
+    pub fn new(model: Model, loss: LossConfig, optim: OptimConfig) -> Result<Self> {
+        let opt = nn::RmsProp { alpha: 0.9, eps: 1e-7, ..Default::default() }.build(&model.vs, optim.learning_rate)?;
+        Ok(Self { model, opt, loss, optim, step: 0, learning_rate_override: None, smoothness_override: None })
+    }
+
+    pub fn learning_rate(&self) -> f64 {
+        self.learning_rate_override.unwrap_or_else(|| self.optim.learning_rate_at(self.step))
+    }
+
+    pub fn smoothness_weight(&self) -> f64 {
+        self.smoothness_override.unwrap_or_else(|| self.loss.smoothness_weight(self.step))
+    }
+
+    /// The loss of the current weights on a batch, without a step.
+    pub fn evaluate_loss(&self, left: &Tensor, right: &Tensor) -> Result<LossTerms> {
+        tch::no_grad(|| {
+            let (pl, pr) = self.model.net.forward_stereo(left, right)?;
+            let w_m = self.loss.max_depth_weight(self.step);
+            Ok(total_loss(left, right, &pl.disparity, &pr.disparity, &self.loss, self.smoothness_weight(), w_m).1)
+        })
+    }
+
+    /// One optimisation step on left/right batches [B, 3, H, W] in [0, 1]. A non-finite loss is
+    /// reported as an error and no update is applied.
+    pub fn train_step(&mut self, left: &Tensor, right: &Tensor) -> Result<StepReport> {
+        let device = self.model.device();
+        let (left, right) = (left.to_device(device), right.to_device(device));
+        let (lr, w_s) = (self.learning_rate(), self.smoothness_weight());
+        self.opt.set_lr(lr);
+        let (pl, pr) = self.model.net.forward_stereo(&left, &right)?;
+        let w_m = self.loss.max_depth_weight(self.step);
+        let (loss, terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &self.loss, w_s, w_m);
+        if !terms.total.is_finite() {
+            return Err(Error::Input(format!("non-finite loss at step {}", self.step)));
+        }
+        self.opt.zero_grad();
+        loss.backward();
+        if self.optim.clip_grad_norm > 0.0 {
+            self.opt.clip_grad_norm(self.optim.clip_grad_norm);
+        }
+        self.opt.step();
+        self.step += 1;
+        Ok(StepReport { terms, learning_rate: lr, smoothness_weight: w_s })
+    }
+}
+
+/// A small deterministic generator (SplitMix64) for crops and sampling: reproducible runs without
+/// another dependency.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in 0..n (n > 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n.max(1) as u64) as usize
+    }
+
+    pub fn coin(&mut self) -> bool {
+        self.next_u64() & 1 == 1
+    }
+}
+
+/// The same random crop of both views as [1, 3, h, w] tensors (the whole image where it is smaller).
+pub fn random_crop(left: &RgbImage, right: &RgbImage, h: usize, w: usize, rng: &mut Rng) -> (Tensor, Tensor) {
+    let (ch, cw) = (h.min(left.height), w.min(left.width));
+    let y = rng.below(left.height - ch + 1) as i64;
+    let x = rng.below(left.width - cw + 1) as i64;
+    let crop = |img: &RgbImage| img.to_tensor().narrow(2, y, ch as i64).narrow(3, x, cw as i64).contiguous();
+    (crop(left), crop(right))
+}
+
+/// The device for `auto`, `cpu`, `cuda` or `cuda:N`.
+pub fn parse_device(name: &str) -> Result<Device> {
+    match name {
+        "auto" => Ok(Device::cuda_if_available()),
+        "cpu" => Ok(Device::Cpu),
+        "cuda" => {
+            if tch::Cuda::is_available() {
+                Ok(Device::Cuda(0))
+            } else {
+                Err(Error::Config("--device cuda: CUDA is not available (no GPU, or a CPU-only LibTorch)".into()))
+            }
+        }
+        other => match other.strip_prefix("cuda:").and_then(|n| n.parse().ok()) {
+            Some(n) if tch::Cuda::is_available() => Ok(Device::Cuda(n)),
+            _ => Err(Error::Config(format!("unknown or unavailable device `{other}` (auto, cpu, cuda, cuda:N)"))),
+        },
+    }
+}
+
+impl Trainer {
+    /// The self-improving protocol of section 4: `steps` iterations on one pair (whole images when
+    /// they fit `max_crop`, random crops otherwise). Returns the report of each step.
+    pub fn adapt_on(
+        &mut self,
+        left: &RgbImage,
+        right: &RgbImage,
+        steps: usize,
+        max_crop: (usize, usize),
+        rng: &mut Rng,
+    ) -> Result<Vec<StepReport>> {
+        let mut reports = Vec::with_capacity(steps);
+        for _ in 0..steps {
+            let (l, r) = random_crop(left, right, max_crop.0, max_crop.1, rng);
+            reports.push(self.train_step(&l, &r)?);
+        }
+        Ok(reports)
+    }
+}
