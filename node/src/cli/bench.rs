@@ -1,0 +1,100 @@
+//! `sssmnet bench`: inference and training-step time for a preset at a given size.
+//! Random inputs: speed does not depend on the content.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use serde_json::json;
+use sssmnet::{LossConfig, Model, OptimConfig, Trainer};
+use tch::{Kind, Tensor};
+
+use super::common;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[arg(long, default_value = "fast")]
+    preset: String,
+    /// A network configuration file (YAML) instead of a preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Time these weights' network instead of a fresh preset.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    #[arg(long, default_value_t = 1242)]
+    width: i64,
+    #[arg(long, default_value_t = 375)]
+    height: i64,
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+    /// Training-step runs (0 skips the training benchmark).
+    #[arg(long, default_value_t = 3)]
+    train_runs: usize,
+    #[arg(long, default_value = "auto")]
+    device: String,
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Time a batch-1 left-view pass instead of the product's batched two-view pass.
+    #[arg(long)]
+    left_only: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    common::set_threads(args.threads);
+    let device = common::device(&args.device)?;
+    let model = match &args.weights {
+        Some(w) => common::load_model(Some(w), None, device)?,
+        None => Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, 0)?,
+    };
+    let opts = (Kind::Float, device);
+    let left = Tensor::rand([1, 3, args.height, args.width], opts);
+    let right = Tensor::rand([1, 3, args.height, args.width], opts);
+    let sync = || {
+        if let tch::Device::Cuda(i) = device {
+            tch::Cuda::synchronize(i as i64);
+        }
+    };
+    let mut infer_ms = Vec::new();
+    for i in 0..args.warmup + args.runs {
+        let t = Instant::now();
+        let d = if args.left_only {
+            tch::no_grad(|| model.net.forward(&left, &right))?.disparity
+        } else {
+            model.predict(&left, &right)?.disparity
+        };
+        let _ = d.double_value(&[0, 0, 0, 0]);
+        sync();
+        if i >= args.warmup {
+            infer_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let infer_peak = common::peak_rss_mib();
+    let preset = model.config().preset.clone();
+    let mut train_ms = Vec::new();
+    if args.train_runs > 0 {
+        let mut trainer = Trainer::new(model, LossConfig::default(), OptimConfig::default())?;
+        for i in 0..args.train_runs + 1 {
+            let t = Instant::now();
+            trainer.train_step(&left, &right)?;
+            sync();
+            if i >= 1 {
+                train_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    let infer_median = common::median(&mut infer_ms);
+    let out = json!({
+        "preset": preset,
+        "device": format!("{device:?}"),
+        "threads": tch::get_num_threads(),
+        "size": [args.width, args.height],
+        "inference": {"both_views": !args.left_only, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
+        "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(),
+                       "note": "both views, one batched forward and backward of the full image"},
+        "peak_rss_mib": common::peak_rss_mib(),
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}

@@ -1,0 +1,107 @@
+//! `sssmnet eval`: accuracy of weights on pairs with ground truth, optionally after the
+//! self-improving protocol (N self-supervised steps on each pair alone, section 4).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde_json::json;
+use sssmnet::dataset;
+use sssmnet::metrics::{self, Evaluation};
+use sssmnet::trainer::Rng;
+use sssmnet::{LossConfig, Model, OptimConfig, Trainer};
+
+use super::common;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Weights to score (default: the shipped weights of --preset).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    #[arg(long)]
+    preset: Option<String>,
+    /// A scene folder, a folder of scenes, or a manifest; only pairs with ground truth are scored.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
+    /// Resize factor before evaluation: 0.6667 is the paper's third size for the half-size
+    /// Middlebury scenes (../shared/README.md).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// Self-supervised steps on each pair before predicting it (100: the paper's protocol).
+    #[arg(long, default_value_t = 0)]
+    adapt_steps: usize,
+    /// Learning rate of the adaptation steps.
+    #[arg(long, default_value_t = 1e-4)]
+    adapt_lr: f64,
+    /// Smoothness weight omega_s of the adaptation steps (converged-network value).
+    #[arg(long, default_value_t = 0.01)]
+    adapt_smoothness: f64,
+    #[arg(long, default_value = "auto")]
+    device: String,
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Write per-pair and mean metrics as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn row(name: &str, e: &Evaluation) -> String {
+    let (n, a) = (&e.noc, &e.all);
+    format!(
+        "{name:<28} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.3} {:>6.2} | {:>6.2} {:>6.2} {:>6.3}",
+        n.bad_0_5, n.bad_1, n.bad_2, n.bad_3, n.epe, n.d1, a.bad_1, a.bad_3, a.epe
+    )
+}
+
+pub fn run(args: Args) -> Result<()> {
+    common::set_threads(args.threads);
+    let device = common::device(&args.device)?;
+    let base = common::load_model(args.weights.as_deref(), args.preset.as_deref(), device)?;
+    let mut pairs = Vec::new();
+    for d in &args.data {
+        pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
+    }
+    anyhow::ensure!(!pairs.is_empty(), "no pair with ground truth in {:?}", args.data);
+    println!(
+        "{:<28} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6}",
+        "pair (noc | all)", "bad.5", "bad1", "bad2", "bad3", "EPE", "D1", "bad1", "bad3", "EPE"
+    );
+    let mut results = Vec::new();
+    let mut rng = Rng::new(args.seed);
+    for spec in &pairs {
+        let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
+        let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
+        let t = Instant::now();
+        let (disparity, adapt_s) = if args.adapt_steps > 0 {
+            let mut fresh = Model::new(base.config(), device, 0)?;
+            fresh.copy_weights_from(&base)?;
+            let mut trainer = Trainer::new(fresh, LossConfig::default(), OptimConfig::default())?;
+            trainer.learning_rate_override = Some(args.adapt_lr);
+            trainer.smoothness_override = Some(args.adapt_smoothness);
+            let crop = (sample.left.height, sample.left.width);
+            trainer.adapt_on(&sample.left, &sample.right, args.adapt_steps, crop, &mut rng)?;
+            let adapt_s = t.elapsed().as_secs_f64();
+            (trainer.model.predict_images(&sample.left, &sample.right)?.0, adapt_s)
+        } else {
+            (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
+        };
+        let e = metrics::evaluate_pair(&disparity, gt, sample.gt_right.as_ref());
+        println!("{}", row(&spec.name, &e));
+        results.push((spec.name.clone(), e, adapt_s, sample.left.width, sample.left.height));
+    }
+    let noc: Vec<_> = results.iter().map(|r| r.1.noc).collect();
+    let all: Vec<_> = results.iter().map(|r| r.1.all).collect();
+    let mean = Evaluation { noc: metrics::mean(&noc), all: metrics::mean(&all) };
+    println!("{}", row("MEAN", &mean));
+    if let Some(path) = &args.json {
+        let out = json!({
+            "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
+            "pairs": results.iter().map(|(n, e, s, w, h)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e})).collect::<Vec<_>>(),
+            "mean": mean,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&out)?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,49 @@
+//! Subcommands. Each one is a thin edge over the learning core: it parses, loads, reports.
+
+mod bench;
+mod common;
+mod eval;
+pub mod node;
+mod replay;
+mod summary;
+mod train;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "sssmnet", version, about = "Self-supervised stereo depth (SsSMnet) that keeps learning")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Print the network as built, as one JSON object.
+    Summary(summary::Args),
+    /// Train self-supervised from stereo pairs (no ground truth).
+    Train(train::Args),
+    /// Score weights on pairs with ground truth, optionally after N self-supervised steps on each.
+    Eval(eval::Args),
+    /// Time inference and one training step.
+    Bench(bench::Args),
+    /// The live ROS 2 node (`sssmnet node --ros-args -p name:=value ...`); handled before parsing.
+    #[command(disable_help_flag = true)]
+    Node {
+        #[arg(allow_hyphen_values = true, trailing_var_arg = true)]
+        args: Vec<String>,
+    },
+    /// Run the node's pipeline over a rosbag2 bag: outputs, accuracy, online learning.
+    Replay(replay::Args),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Summary(a) => summary::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Node { args } => node::run(args),
+    }
+}

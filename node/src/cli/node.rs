@@ -1,0 +1,51 @@
+//! `sssmnet node [--ros-args ...]`: the live ROS 2 node.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use sssmnet_node::params::ParamStore;
+use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
+use sssmnet_node::pipeline::settings::PipelineSettings;
+use sssmnet_node::ros::{run_node, RosArgs, StereoBackend};
+
+use super::common;
+
+pub fn run(argv: Vec<String>) -> Result<()> {
+    let args = RosArgs::parse(argv).context("parsing the node's arguments")?;
+    let level = args.log_levels.iter().rev().find(|l| !l.contains(":=")).cloned().unwrap_or_else(|| "info".into());
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level)).init();
+    if let Some(extra) = args.other.first() {
+        anyhow::bail!("unexpected argument `{extra}` (node options go after --ros-args, e.g. -p name:=value)");
+    }
+    let mut store = ParamStore::new();
+    args.apply_params(&mut store).context("invalid parameters")?;
+    let settings = PipelineSettings::from_params(&store)?;
+    let device = common::device(&settings.device)?;
+    let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
+    let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
+    let max_disp = store.get_i64("model.max_disparity")?;
+    anyhow::ensure!(
+        max_disp == 0 || max_disp == model.config().volume.max_disparity,
+        "model.max_disparity = {max_disp} does not match the weights' {} (0 = the weights' value)",
+        model.config().volume.max_disparity
+    );
+    if !settings.checkpoint_dir.is_empty() {
+        let dir = PathBuf::from(&settings.checkpoint_dir);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        if let Some(p) = resume_from_checkpoints(&dir, &mut model) {
+            log::info!("resumed from checkpoint {}", p.display());
+        }
+    }
+    log::info!(
+        "{} preset ({} parameters) on {device:?}; online learning {}",
+        model.config().preset,
+        model.parameter_count(),
+        if settings.online_enabled { "on" } else { "off" }
+    );
+    let backend = Arc::new(LiveBackend::start(model, &settings)?);
+    let result = run_node(args, backend.clone() as Arc<dyn StereoBackend>);
+    // SIGINT/SIGTERM ends run_node; the trainer writes its final checkpoint here.
+    backend.shutdown();
+    result
+}

@@ -1,0 +1,108 @@
+//! `sssmnet replay BAG --out OUT`: offline evaluation through the node's own pipeline.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use sssmnet_node::params::{parse_assignment, ParamFile, ParamStore};
+use sssmnet_node::pipeline::settings::PipelineSettings;
+use sssmnet_node::replay::{self, ReplayOptions, Topics};
+use sssmnet_node::sync::SyncPolicy;
+
+use super::common;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A `.mcap` file or a rosbag2 directory.
+    bag: PathBuf,
+    /// Output: a `.mcap` file, or a rosbag2 directory when it has no extension.
+    #[arg(long)]
+    out: PathBuf,
+    /// Set a node parameter, e.g. `--set online_learning.enabled=false` (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
+    /// A ROS 2 parameter file (`/**:` or `sssmnet:` then `ros__parameters:`), e.g. launch-configs/default.yaml.
+    #[arg(long)]
+    params: Vec<PathBuf>,
+    /// Before predicting each frame, run N training steps on the replay buffer holding it
+    /// (deterministic; 100 is the paper's self-improving protocol).
+    #[arg(long, default_value_t = 0)]
+    adapt_steps: usize,
+    /// Pair left/right images whose stamps differ by at most this many seconds.
+    #[arg(long, value_name = "SECONDS")]
+    approximate_sync: Option<f64>,
+    /// Exit 0 even when the bag is truncated or corrupt (what was intact is still processed).
+    #[arg(long)]
+    allow_truncated: bool,
+    /// Write per-frame CSV/JSON, disparity and error PNGs and plots here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Write one JSON object summarising the run here.
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Namespace of the topics in the bag.
+    #[arg(long, default_value = "/stereo")]
+    namespace: String,
+    /// Frames that get PNGs in the report.
+    #[arg(long, default_value_t = 4)]
+    report_images: usize,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    common::set_threads(args.threads);
+    let mut params = ParamStore::new();
+    let fqn = format!("{}/sssmnet", args.namespace.trim_end_matches('/'));
+    for file in &args.params {
+        let f = ParamFile::load(file).with_context(|| format!("reading {}", file.display()))?;
+        params.apply_overrides(&f.overrides_for(&fqn)).with_context(|| format!("applying {}", file.display()))?;
+    }
+    let sets = args.set.iter().map(|s| parse_assignment(s)).collect::<Result<Vec<_>, _>>()?;
+    params.apply_overrides(&sets)?;
+    let settings = PipelineSettings::from_params(&params)?;
+    let sync = match args.approximate_sync {
+        Some(t) => SyncPolicy::from_params(true, t),
+        None => SyncPolicy::from_params(params.get_bool("approximate_sync")?, params.get_f64("approximate_sync_tolerance_seconds")?),
+    };
+    let device = common::device(&settings.device)?;
+    let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
+    let model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
+    let opts = ReplayOptions {
+        bag: args.bag,
+        out: args.out,
+        topics: Topics::under(&args.namespace),
+        settings,
+        sync,
+        queue_size: params.get_i64("queue_size")?.max(1) as usize,
+        adapt_steps: args.adapt_steps,
+        allow_truncated: args.allow_truncated,
+        report_dir: args.report,
+        summary: args.summary,
+        report_images: args.report_images,
+    };
+    let outcome = replay::run(&opts, model)?;
+    println!("frames in {}, frames out {}", outcome.frames_in, outcome.frames_out);
+    for (reason, n) in &outcome.drops {
+        println!("dropped {n} image(s): {}", reason.as_str());
+    }
+    if let Some(m) = replay::report::mean(&outcome.frames) {
+        let (n, a) = (m.noc, m.all);
+        println!(
+            "MEAN over {} frames with ground truth (non-occluded): bad-0.5 {:.2}%  bad-1 {:.2}%  bad-2 {:.2}%  bad-3 {:.2}%  EPE {:.3} px  D1 {:.2}%",
+            outcome.frames.iter().filter(|f| f.metrics.is_some()).count(),
+            n.bad_0_5, n.bad_1, n.bad_2, n.bad_3, n.epe, n.d1
+        );
+        println!(
+            "MEAN (all pixels with ground truth): bad-0.5 {:.2}%  bad-1 {:.2}%  bad-2 {:.2}%  bad-3 {:.2}%  EPE {:.3} px  D1 {:.2}%",
+            a.bad_0_5, a.bad_1, a.bad_2, a.bad_3, a.epe, a.d1
+        );
+    }
+    if let Some(d) = &outcome.damage {
+        if args.allow_truncated {
+            eprintln!("warning: the bag ended early: {d}");
+        } else {
+            anyhow::bail!("the bag ended early: {d} (the {} frames before it were processed and written; --allow-truncated to accept)", outcome.frames_out);
+        }
+    }
+    Ok(())
+}

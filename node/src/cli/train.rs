@@ -1,0 +1,276 @@
+//! `sssmnet train`: self-supervised training from stereo pairs. Ground truth, where a dataset has it,
+//! is only used to print progress (`--eval`); it never reaches the loss.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use sssmnet::dataset::{self, StereoSample};
+use sssmnet::metrics;
+use sssmnet::trainer::{random_crop, Rng};
+use sssmnet::{checkpoint, LossConfig, Model, OptimConfig, Trainer};
+use tch::Tensor;
+
+use super::common;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Training pairs: scene folders, folders of scenes, or manifests (every view pair is used).
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
+    #[arg(long, default_value = "fast")]
+    preset: String,
+    /// A network configuration file (YAML) instead of a preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Start from these weights instead of a random initialisation.
+    #[arg(long, conflicts_with = "from_scratch")]
+    weights: Option<PathBuf>,
+    /// Start from a random initialisation (the default when no --weights).
+    #[arg(long)]
+    from_scratch: bool,
+    /// Continue from OUT/latest.safetensors and its step count.
+    #[arg(long)]
+    resume: bool,
+    #[arg(long, default_value = "runs/train")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 2000)]
+    steps: u64,
+    #[arg(long, default_value_t = 1)]
+    batch: usize,
+    /// Crop height and width (the paper trains on 256x512).
+    #[arg(long, default_value_t = 256)]
+    crop_height: usize,
+    #[arg(long, default_value_t = 512)]
+    crop_width: usize,
+    /// Resize factors the training images are loaded at (several: multi-scale training).
+    #[arg(long, default_values_t = vec![0.6667])]
+    scale: Vec<f64>,
+    /// Randomly flip pairs upside down (rows stay rectified).
+    #[arg(long)]
+    vflip: bool,
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: u64,
+    /// Pairs with ground truth to report accuracy on while training (never used for the loss).
+    #[arg(long)]
+    eval: Vec<PathBuf>,
+    #[arg(long, default_value_t = 1.0)]
+    eval_scale: f64,
+    #[arg(long, default_value_t = 250)]
+    eval_every: u64,
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    #[arg(long, default_value_t = 1e-4)]
+    lr_after: f64,
+    #[arg(long, default_value_t = 5000)]
+    decay_step: u64,
+    #[arg(long, default_value_t = 0.001)]
+    ws_start: f64,
+    #[arg(long, default_value_t = 0.1)]
+    ws_end: f64,
+    #[arg(long, default_value_t = 1000)]
+    ws_hold: u64,
+    #[arg(long, default_value_t = 4000)]
+    ws_ramp: u64,
+    #[arg(long, default_value_t = 0.001)]
+    w_m: f64,
+    #[arg(long, default_value_t = 1.0)]
+    w_c: f64,
+    /// Steps with omega_m = 0 at the start.
+    #[arg(long, default_value_t = 0)]
+    w_m_hold: u64,
+    /// Pyramid factors of the photometric terms (e.g. 1 2 4 8); the paper uses 1.
+    #[arg(long, num_args = 1.., default_values_t = vec![1])]
+    loss_scales: Vec<i64>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value = "auto")]
+    device: String,
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print a progress line every N steps.
+    #[arg(long, default_value_t = 10)]
+    log_every: u64,
+}
+
+fn load_all(paths: &[PathBuf], scales: &[f64]) -> Result<Vec<StereoSample>> {
+    let mut out = Vec::new();
+    for p in paths {
+        for spec in dataset::discover(p)? {
+            for &s in scales {
+                let mut sample = spec.load(s).with_context(|| format!("loading {}", spec.name))?;
+                // Training never sees ground truth.
+                sample.gt_left = None;
+                sample.gt_right = None;
+                out.push(sample);
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn load_eval(paths: &[PathBuf], scale: f64) -> Result<Vec<StereoSample>> {
+    let mut out = Vec::new();
+    for p in paths {
+        for spec in dataset::with_ground_truth(dataset::discover(p)?) {
+            out.push(spec.load(scale)?);
+        }
+    }
+    Ok(out)
+}
+
+/// Mean bad-1 / bad-3 / EPE (non-occluded) over the evaluation pairs.
+fn evaluate(model: &Model, samples: &[StereoSample]) -> Result<(f64, f64, f64)> {
+    let mut ms = Vec::new();
+    for s in samples {
+        let (d, _) = model.predict_images(&s.left, &s.right)?;
+        if let Some(gt) = &s.gt_left {
+            ms.push(metrics::evaluate_pair(&d, gt, s.gt_right.as_ref()).noc);
+        }
+    }
+    let m = metrics::mean(&ms);
+    Ok((m.bad_1, m.bad_3, m.epe))
+}
+
+fn batch(samples: &[StereoSample], args: &Args, rng: &mut Rng) -> (Tensor, Tensor) {
+    let mut ls = Vec::new();
+    let mut rs = Vec::new();
+    // Crops of one batch must share a size: use the smallest sample's extent when it is smaller.
+    let picks: Vec<&StereoSample> = (0..args.batch).map(|_| &samples[rng.below(samples.len())]).collect();
+    let h = picks.iter().map(|s| s.left.height).min().unwrap_or(0).min(args.crop_height);
+    let w = picks.iter().map(|s| s.left.width).min().unwrap_or(0).min(args.crop_width);
+    for s in picks {
+        let (mut l, mut r) = random_crop(&s.left, &s.right, h, w, rng);
+        if args.vflip && rng.coin() {
+            l = l.flip([2]);
+            r = r.flip([2]);
+        }
+        ls.push(l);
+        rs.push(r);
+    }
+    (Tensor::cat(&ls, 0), Tensor::cat(&rs, 0))
+}
+
+pub fn run(args: Args) -> Result<()> {
+    common::set_threads(args.threads);
+    let device = common::device(&args.device)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let latest = args.out.join("latest.safetensors");
+    let state_path = args.out.join("state.json");
+    let (model, start_step) = if args.resume && latest.exists() {
+        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state_path)?)?;
+        let step = state["step"].as_u64().context("state.json has no step")?;
+        println!("resuming from {} at step {step}", latest.display());
+        (checkpoint::load(&latest, device)?, step)
+    } else if let Some(w) = &args.weights {
+        (common::load_model(Some(w), None, device)?, 0)
+    } else {
+        (Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, args.seed as i64)?, 0)
+    };
+    let loss = LossConfig {
+        w_s_start: args.ws_start,
+        w_s_end: args.ws_end,
+        w_s_hold: args.ws_hold,
+        w_s_ramp_steps: args.ws_ramp,
+        w_m: args.w_m,
+        w_c: args.w_c,
+        w_m_hold: args.w_m_hold,
+        scales: args.loss_scales.clone(),
+        ..Default::default()
+    };
+    let optim = OptimConfig { learning_rate: args.lr, learning_rate_after: args.lr_after, decay_step: args.decay_step, ..Default::default() };
+    let mut trainer = Trainer::new(model, loss, optim)?;
+    trainer.step = start_step;
+
+    let samples = load_all(&args.data, &args.scale)?;
+    let eval = load_eval(&args.eval, args.eval_scale)?;
+    println!(
+        "training {} ({} parameters) on {} pairs, crop {}x{}, batch {}, {} steps, device {device:?}",
+        trainer.model.config().preset,
+        trainer.model.parameter_count(),
+        samples.len(),
+        args.crop_height,
+        args.crop_width,
+        args.batch,
+        args.steps
+    );
+    let log_path = args.out.join("log.csv");
+    let new_log = !log_path.exists() || !args.resume;
+    let mut log = std::fs::OpenOptions::new().create(true).append(!new_log).write(true).truncate(new_log).open(&log_path)?;
+    if new_log {
+        writeln!(log, "step,total,unary,smoothness,consistency,max_depth,lr,w_s,seconds,eval_bad1,eval_bad3,eval_epe")?;
+    }
+    let mut rng = Rng::new(args.seed.wrapping_add(start_step.wrapping_mul(7919)));
+    let t0 = Instant::now();
+    let mut window = Vec::new();
+    while trainer.step < args.steps {
+        let (l, r) = batch(&samples, &args, &mut rng);
+        let report = match trainer.train_step(&l, &r) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("step {}: {e}; skipped", trainer.step);
+                continue;
+            }
+        };
+        let step = trainer.step;
+        window.push(report.terms.total);
+        let evaluation = if !eval.is_empty() && (step % args.eval_every == 0 || step == args.steps) {
+            Some(evaluate(&trainer.model, &eval)?)
+        } else {
+            None
+        };
+        let t = report.terms;
+        let (b1, b3, epe) = evaluation.map_or((String::new(), String::new(), String::new()), |(a, b, c)| {
+            (format!("{a:.3}"), format!("{b:.3}"), format!("{c:.4}"))
+        });
+        writeln!(
+            log,
+            "{step},{:.6},{:.6},{:.6},{:.6},{:.4},{:.2e},{:.2e},{:.1},{b1},{b3},{epe}",
+            t.total,
+            t.unary,
+            t.smoothness,
+            t.consistency,
+            t.max_depth,
+            report.learning_rate,
+            report.smoothness_weight,
+            t0.elapsed().as_secs_f64()
+        )?;
+        if step % args.log_every == 0 || evaluation.is_some() {
+            let done = (step - start_step) as f64;
+            let rate = t0.elapsed().as_secs_f64() / done.max(1.0);
+            let eta = rate * (args.steps - step) as f64;
+            let mean = window.iter().sum::<f64>() / window.len().max(1) as f64;
+            window.clear();
+            let ev = evaluation.map_or(String::new(), |(a, b, c)| format!("  eval bad1 {a:.2}% bad3 {b:.2}% epe {c:.3}"));
+            println!(
+                "[{step}/{}] loss {mean:.4} (unary {:.4} smooth {:.3} loop {:.4} mdh {:.2}) lr {:.1e} w_s {:.1e}  {rate:.2}s/step eta {}{ev}",
+                args.steps,
+                t.unary,
+                t.smoothness,
+                t.consistency,
+                t.max_depth,
+                report.learning_rate,
+                report.smoothness_weight,
+                fmt_duration(eta)
+            );
+            log.flush()?;
+        }
+        if step % args.checkpoint_every == 0 || step == args.steps {
+            save(&trainer, &args.out, step, &latest, &state_path)?;
+        }
+    }
+    Ok(())
+}
+
+fn save(trainer: &Trainer, out: &Path, step: u64, latest: &Path, state: &Path) -> Result<()> {
+    checkpoint::save(&trainer.model, &out.join(format!("step{step:06}.safetensors")))?;
+    checkpoint::save(&trainer.model, latest)?;
+    std::fs::write(state, serde_json::json!({"step": step}).to_string())?;
+    Ok(())
+}
+
+fn fmt_duration(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}

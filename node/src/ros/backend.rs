@@ -1,0 +1,27 @@
+//! The interface between the DDS side and the frame processing (the lead's pipeline): the node
+//! hands over synchronized pairs and publishes whatever outputs the backend has ready.
+
+/// Frame processing behind the node. Implementations must not block in any method: they are
+/// called from the node's receive/publish loop.
+pub trait StereoBackend: Send + Sync + 'static {
+    /// Called on the receiving side for each synchronized pair; must not block.
+    fn submit(
+        &self,
+        pair: crate::sync::SyncedPair<sssmnet_msgs::sensor_msgs::Image, sssmnet_msgs::sensor_msgs::CameraInfo>,
+    );
+    /// Next output ready to publish, if any (non-blocking).
+    fn try_next_output(&self) -> Option<FrameOutput>;
+    /// Called after a parameter change was accepted (post-set).
+    fn on_parameter_changed(&self, name: &str, value: &crate::params::ParamValue);
+    /// Key/values for /diagnostics (the node adds its own: input rate, drop counters).
+    fn diagnostics(&self) -> Vec<sssmnet_msgs::diagnostic_msgs::KeyValue>;
+}
+
+/// One processed frame. Headers must carry the input pair's stamp (never "now"); the node
+/// publishes `depth` / `confidence` only when present and enabled by `publish_depth` /
+/// `publish_confidence`.
+pub struct FrameOutput {
+    pub disparity: sssmnet_msgs::stereo_msgs::DisparityImage,
+    pub depth: Option<sssmnet_msgs::sensor_msgs::Image>,
+    pub confidence: Option<sssmnet_msgs::sensor_msgs::Image>,
+}

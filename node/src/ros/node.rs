@@ -1,0 +1,502 @@
+//! The running node: subscribes the four stereo inputs, feeds the synchronizer, hands pairs to
+//! the backend, publishes its outputs, answers parameter services, publishes /parameter_events
+//! and /diagnostics, and returns on SIGINT/SIGTERM (so the caller can checkpoint).
+//!
+//! One single-threaded async loop owns all state (no locks around the synchronizer or the
+//! parameter store); the ros2-client spinner (graph discovery) runs on its own thread.
+
+use std::collections::VecDeque;
+use std::future::Future;
+use std::net::{IpAddr, Ipv4Addr};
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use futures::stream::{self, StreamExt};
+use ros2_client::parameters::raw;
+use ros2_client::{
+    Context, MessageInfo, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, ReadResult,
+};
+use rustdds::{DomainParticipant, DomainParticipantBuilder, Topic};
+use sssmnet_msgs::diagnostic_msgs::DiagnosticArray;
+use sssmnet_msgs::rosgraph_msgs::Clock;
+use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::stereo_msgs::DisparityImage;
+use sssmnet_msgs::RosMessage;
+
+use super::args::RosArgs;
+use super::backend::StereoBackend;
+use super::diagnostics::{self, Snapshot};
+use super::input::check_image;
+use super::param_services::{parameter_event, ParamServices};
+use super::qos;
+use super::ratelimit::LogLimiter;
+use crate::params::{ParamStore, ParamValue};
+use crate::sync::{stamp_ns, DropReason, StereoSynchronizer, SyncPolicy};
+
+/// Relative topic names (stereo_image_proc's), remappable with `-r`.
+pub const LEFT_IMAGE: &str = "left/image_rect";
+pub const RIGHT_IMAGE: &str = "right/image_rect";
+pub const LEFT_INFO: &str = "left/camera_info";
+pub const RIGHT_INFO: &str = "right/camera_info";
+pub const DISPARITY: &str = "disparity";
+pub const DEPTH: &str = "depth";
+pub const CONFIDENCE: &str = "confidence";
+pub const DIAGNOSTICS: &str = "/diagnostics";
+pub const CLOCK: &str = "/clock";
+
+const OUTPUT_POLL: Duration = Duration::from_millis(1);
+const DIAGNOSTICS_PERIOD: Duration = Duration::from_secs(1);
+const LOG_PERIOD: Duration = Duration::from_secs(5);
+
+/// Runs the node until SIGINT or SIGTERM. Creates its own (single-threaded) tokio runtime, so
+/// call it from synchronous code, not from inside an async runtime.
+pub fn run_node(args: RosArgs, backend: Arc<dyn StereoBackend>) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot create the node's tokio runtime")?;
+    rt.block_on(async {
+        let shutdown = shutdown_signal()?;
+        run_node_until(args, backend, shutdown).await
+    })
+}
+
+/// Completes on the first SIGINT or SIGTERM.
+pub fn shutdown_signal() -> anyhow::Result<impl Future<Output = ()>> {
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut term = signal(SignalKind::terminate()).context("cannot install a SIGTERM handler")?;
+    let mut int = signal(SignalKind::interrupt()).context("cannot install a SIGINT handler")?;
+    Ok(async move {
+        tokio::select! {
+            _ = term.recv() => log::info!("SIGTERM: shutting down"),
+            _ = int.recv() => log::info!("SIGINT: shutting down"),
+        }
+    })
+}
+
+/// Runs the node until `shutdown` completes (tests and embedding use this directly). Must be
+/// polled on a tokio runtime with time enabled; the future is not `Send` (single-threaded loop).
+pub async fn run_node_until(
+    args: RosArgs,
+    backend: Arc<dyn StereoBackend>,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let mut store = ParamStore::new();
+    args.apply_params(&mut store).context("invalid parameters")?;
+    store.start();
+    let fqn = args.fully_qualified_name();
+
+    let dp = participant()?;
+    let context = Context::from_domain_participant(dp.clone()).context("cannot create the ROS context")?;
+    let node_name = NodeName::new(&args.namespace, &args.node_name)
+        .map_err(|e| anyhow::anyhow!("invalid node name {fqn}: {e:?}"))?;
+    let mut node = context
+        .new_node(node_name, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+        .map_err(|e| anyhow::anyhow!("cannot create node {fqn}: {e:?}"))?;
+    let spinner = node.spinner().context("cannot create the node spinner")?;
+    let spin_thread = std::thread::Builder::new()
+        .name("ros2-spinner".into())
+        .spawn(move || {
+            if let Err(e) = futures::executor::block_on(spinner.spin()) {
+                log::error!("ros2-client spinner stopped: {e:?}");
+            }
+        })
+        .context("cannot start the spinner thread")?;
+
+    let sub_qos = qos::subscription(&store)?;
+    let pub_qos = qos::publisher(&store)?;
+    let topic = |node: &mut Node, name: &str, ty: MessageTypeName, q: &QosProfile| -> anyhow::Result<Topic> {
+        let resolved = args.resolve(name)?;
+        let parsed = Name::parse(&resolved).map_err(|e| anyhow::anyhow!("topic name {resolved}: {e:?}"))?;
+        node.create_topic(&parsed, ty, q).with_context(|| format!("cannot create topic {resolved}"))
+    };
+    let t_left = topic(&mut node, LEFT_IMAGE, type_name::<Image>(), &sub_qos)?;
+    let t_right = topic(&mut node, RIGHT_IMAGE, type_name::<Image>(), &sub_qos)?;
+    let t_left_info = topic(&mut node, LEFT_INFO, type_name::<CameraInfo>(), &sub_qos)?;
+    let t_right_info = topic(&mut node, RIGHT_INFO, type_name::<CameraInfo>(), &sub_qos)?;
+    let left = node.create_subscription::<Image>(&t_left, Some(sub_qos.clone()))?;
+    let right = node.create_subscription::<Image>(&t_right, Some(sub_qos.clone()))?;
+    let left_info = node.create_subscription::<CameraInfo>(&t_left_info, Some(sub_qos.clone()))?;
+    let right_info = node.create_subscription::<CameraInfo>(&t_right_info, Some(sub_qos.clone()))?;
+
+    let t_disparity = topic(&mut node, DISPARITY, type_name::<DisparityImage>(), &pub_qos)?;
+    let t_depth = topic(&mut node, DEPTH, type_name::<Image>(), &pub_qos)?;
+    let t_confidence = topic(&mut node, CONFIDENCE, type_name::<Image>(), &pub_qos)?;
+    let t_diagnostics = topic(&mut node, DIAGNOSTICS, type_name::<DiagnosticArray>(), &qos::events())?;
+    let t_clock = topic(&mut node, CLOCK, type_name::<Clock>(), &qos::clock())?;
+    let disparity = node.create_publisher::<DisparityImage>(&t_disparity, Some(pub_qos.clone()))?;
+    let diagnostics_pub = node.create_publisher::<DiagnosticArray>(&t_diagnostics, None)?;
+    let param_events = node.create_publisher::<raw::ParameterEvent>(&context.get_parameter_events_topic(), None)?;
+    let services = ParamServices::new(&dp, &fqn, &(&qos::services()).into())?;
+
+    let policy = SyncPolicy::from_params(
+        store.get_bool("approximate_sync")?,
+        store.get_f64("approximate_sync_tolerance_seconds")?,
+    );
+    let queue_size = usize::try_from(store.get_i64("queue_size")?).unwrap_or(5);
+    let mut rt = Runtime {
+        fqn: fqn.clone(),
+        node_name: args.node_name.clone(),
+        sync: StereoSynchronizer::new(policy, queue_size),
+        backend,
+        pub_qos,
+        disparity,
+        depth: None,
+        confidence: None,
+        publish_depth: false,
+        publish_confidence: false,
+        t_depth,
+        t_confidence,
+        t_clock,
+        diagnostics_pub,
+        param_events,
+        clock: None,
+        outputs: 0,
+        last_snapshot: Snapshot::default(),
+        last_diag: Instant::now(),
+        recent_stamps: VecDeque::new(),
+        limit_input: LogLimiter::new(LOG_PERIOD),
+        limit_output: LogLimiter::new(LOG_PERIOD),
+        limit_service: LogLimiter::new(LOG_PERIOD),
+        store,
+    };
+    rt.configure_outputs(&mut node)?;
+    rt.configure_clock(&mut node)?;
+    log::info!(
+        "{fqn}: listening on {}, {}, {}, {} ({:?}); publishing {}",
+        args.resolve(LEFT_IMAGE)?,
+        args.resolve(RIGHT_IMAGE)?,
+        args.resolve(LEFT_INFO)?,
+        args.resolve(RIGHT_INFO)?,
+        policy,
+        args.resolve(DISPARITY)?,
+    );
+
+    let mut inputs = stream::select_all([
+        left.async_stream().map(Input::LeftImage).boxed_local(),
+        right.async_stream().map(Input::RightImage).boxed_local(),
+        left_info.async_stream().map(Input::LeftInfo).boxed_local(),
+        right_info.async_stream().map(Input::RightInfo).boxed_local(),
+    ]);
+    let mut requests = stream::select_all(
+        services
+            .endpoints
+            .iter()
+            .enumerate()
+            .map(|(i, ep)| ep.reader.as_async_stream().map(move |r| (i, r)).boxed_local()),
+    );
+    let mut output_tick = tokio::time::interval(OUTPUT_POLL);
+    output_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut diag_tick = tokio::time::interval(DIAGNOSTICS_PERIOD);
+    diag_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tokio::pin!(shutdown);
+
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            Some(input) = inputs.next() => rt.on_input(input),
+            Some((i, request)) = requests.next() => match request {
+                Ok(sample) => match services.handle(i, sample, &mut rt.store) {
+                    Ok(events) => rt.post_set(&mut node, events),
+                    Err(e) => rt.limit_service.warn(|| format!("{fqn}: {e}")),
+                },
+                Err(e) => rt.limit_service.warn(|| format!("{fqn}: parameter service read error: {e:?}")),
+            },
+            _ = output_tick.tick() => {
+                rt.publish_outputs();
+                services.flush_replies();
+            }
+            _ = diag_tick.tick() => rt.publish_diagnostics(),
+        }
+    }
+
+    // Count what is still queued, so the final counters add up.
+    rt.sync.flush();
+    log::info!("{fqn}: stopped; drops: {:?}", rt.sync.drops());
+    drop(rt);
+    node.stop_spinner();
+    if spin_thread.join().is_err() {
+        log::warn!("{fqn}: spinner thread panicked");
+    }
+    Ok(())
+}
+
+/// The DDS participant: `ROS_DOMAIN_ID` (default 0); loopback only when
+/// `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` (Iron+) or `ROS_LOCALHOST_ONLY=1` (Humble).
+fn participant() -> anyhow::Result<DomainParticipant> {
+    let domain = match std::env::var("ROS_DOMAIN_ID") {
+        Ok(s) if !s.trim().is_empty() => s
+            .trim()
+            .parse::<u16>()
+            .ok()
+            .filter(|d| *d <= 232)
+            .with_context(|| format!("ROS_DOMAIN_ID `{s}` is not a domain id in 0..=232"))?,
+        _ => 0,
+    };
+    let localhost = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").is_ok_and(|v| v == "LOCALHOST")
+        || std::env::var("ROS_LOCALHOST_ONLY").is_ok_and(|v| v == "1");
+    let mut builder = DomainParticipantBuilder::new(domain);
+    if localhost {
+        builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+    }
+    builder.build().with_context(|| format!("cannot create a DDS participant in domain {domain}"))
+}
+
+/// ros2-client's type name from a message's `pkg/msg/Type`.
+fn type_name<M: RosMessage>() -> MessageTypeName {
+    let pkg = M::TYPE_NAME.split('/').next().unwrap_or_default();
+    let ty = M::TYPE_NAME.rsplit('/').next().unwrap_or_default();
+    MessageTypeName::new(pkg, ty)
+}
+
+enum Input {
+    LeftImage(ReadResult<(Image, MessageInfo)>),
+    RightImage(ReadResult<(Image, MessageInfo)>),
+    LeftInfo(ReadResult<(CameraInfo, MessageInfo)>),
+    RightInfo(ReadResult<(CameraInfo, MessageInfo)>),
+}
+
+/// /clock, read on its own thread while `use_sim_time` is on.
+struct SimClock {
+    latest_ns: Arc<AtomicI64>,
+    stop: Option<futures::channel::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl SimClock {
+    fn start(sub: ros2_client::Subscription<Clock>) -> std::io::Result<SimClock> {
+        let latest_ns = Arc::new(AtomicI64::new(0));
+        let latest = Arc::clone(&latest_ns);
+        let (stop, mut stopped) = futures::channel::oneshot::channel::<()>();
+        let thread = std::thread::Builder::new().name("sim-clock".into()).spawn(move || {
+            futures::executor::block_on(async {
+                let mut clock = Box::pin(sub.async_stream());
+                loop {
+                    futures::select! {
+                        m = clock.select_next_some() => if let Ok((c, _)) = m {
+                            latest.store(stamp_ns(c.clock.sec, c.clock.nanosec), Ordering::Relaxed);
+                        },
+                        _ = stopped => break,
+                    }
+                }
+            })
+        })?;
+        Ok(SimClock { latest_ns, stop: Some(stop), thread: Some(thread) })
+    }
+
+    fn now_ns(&self) -> i64 {
+        self.latest_ns.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for SimClock {
+    fn drop(&mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+struct Runtime {
+    fqn: String,
+    node_name: String,
+    store: ParamStore,
+    sync: StereoSynchronizer<Image, CameraInfo>,
+    backend: Arc<dyn StereoBackend>,
+    pub_qos: QosProfile,
+    disparity: Publisher<DisparityImage>,
+    depth: Option<Publisher<Image>>,
+    confidence: Option<Publisher<Image>>,
+    publish_depth: bool,
+    publish_confidence: bool,
+    t_depth: Topic,
+    t_confidence: Topic,
+    t_clock: Topic,
+    diagnostics_pub: Publisher<DiagnosticArray>,
+    param_events: Publisher<raw::ParameterEvent>,
+    clock: Option<SimClock>,
+    outputs: u64,
+    last_snapshot: Snapshot,
+    last_diag: Instant,
+    /// Stamps of recently submitted pairs, to catch outputs not stamped with an input stamp.
+    recent_stamps: VecDeque<i64>,
+    limit_input: LogLimiter,
+    limit_output: LogLimiter,
+    limit_service: LogLimiter,
+}
+
+const RECENT_STAMPS: usize = 64;
+
+impl Runtime {
+    fn now_ns(&self) -> i64 {
+        match &self.clock {
+            Some(c) => c.now_ns(),
+            None => std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX)),
+        }
+    }
+
+    fn on_input(&mut self, input: Input) {
+        let pairs = match input {
+            Input::LeftImage(r) => match self.accept_image(r, "left") {
+                Some(img) => self.sync.push_left_image(img),
+                None => Vec::new(),
+            },
+            Input::RightImage(r) => match self.accept_image(r, "right") {
+                Some(img) => self.sync.push_right_image(img),
+                None => Vec::new(),
+            },
+            Input::LeftInfo(r) => match self.accept_info(r, "left") {
+                Some(info) => self.sync.push_left_info(info),
+                None => Vec::new(),
+            },
+            Input::RightInfo(r) => match self.accept_info(r, "right") {
+                Some(info) => self.sync.push_right_info(info),
+                None => Vec::new(),
+            },
+        };
+        for pair in pairs {
+            self.recent_stamps.push_back(pair.stamp_ns);
+            if self.recent_stamps.len() > RECENT_STAMPS {
+                self.recent_stamps.pop_front();
+            }
+            self.backend.submit(pair);
+        }
+    }
+
+    fn accept_image(&mut self, r: ReadResult<(Image, MessageInfo)>, side: &str) -> Option<Image> {
+        let fqn = &self.fqn;
+        match r {
+            Ok((img, _)) => match check_image(&img) {
+                Ok(()) => Some(img),
+                Err((reason, msg)) => {
+                    self.sync.record_drop(reason, 1);
+                    self.limit_input.warn(|| format!("{fqn}: dropping {side} image: {msg}"));
+                    None
+                }
+            },
+            Err(e) => {
+                self.sync.record_drop(DropReason::Decode, 1);
+                self.limit_input.warn(|| format!("{fqn}: undecodable {side} image: {e:?}"));
+                None
+            }
+        }
+    }
+
+    fn accept_info(&mut self, r: ReadResult<(CameraInfo, MessageInfo)>, side: &str) -> Option<CameraInfo> {
+        match r {
+            Ok((info, _)) => Some(info),
+            Err(e) => {
+                let fqn = &self.fqn;
+                self.sync.record_drop(DropReason::Decode, 1);
+                self.limit_input.warn(|| format!("{fqn}: undecodable {side} camera_info: {e:?}"));
+                None
+            }
+        }
+    }
+
+    fn publish_outputs(&mut self) {
+        while let Some(out) = self.backend.try_next_output() {
+            let stamp = &out.disparity.header.stamp;
+            let t = stamp_ns(stamp.sec, stamp.nanosec);
+            if !self.recent_stamps.contains(&t) {
+                let fqn = &self.fqn;
+                self.limit_output
+                    .warn(|| format!("{fqn}: output stamp {t} ns is not the stamp of a recent input pair"));
+            }
+            let fqn = self.fqn.clone();
+            if let Err(e) = self.disparity.publish(out.disparity) {
+                self.limit_output.warn(|| format!("{fqn}: cannot publish disparity: {e:?}"));
+            }
+            if let (Some(img), Some(p), true) = (out.depth, &self.depth, self.publish_depth) {
+                if let Err(e) = p.publish(img) {
+                    self.limit_output.warn(|| format!("{fqn}: cannot publish depth: {e:?}"));
+                }
+            }
+            if let (Some(img), Some(p), true) = (out.confidence, &self.confidence, self.publish_confidence) {
+                if let Err(e) = p.publish(img) {
+                    self.limit_output.warn(|| format!("{fqn}: cannot publish confidence: {e:?}"));
+                }
+            }
+            self.outputs += 1;
+        }
+    }
+
+    fn publish_diagnostics(&mut self) {
+        let now = Snapshot { stats: *self.sync.stats(), drops: *self.sync.drops(), outputs: self.outputs };
+        let period = self.last_diag.elapsed().as_secs_f64();
+        let status = diagnostics::status(
+            &self.node_name,
+            self.sync.policy(),
+            &self.last_snapshot,
+            &now,
+            period,
+            self.backend.diagnostics(),
+        );
+        self.last_snapshot = now;
+        self.last_diag = Instant::now();
+        let t = self.now_ns();
+        let stamp = sssmnet_msgs::builtin_interfaces::Time {
+            sec: i32::try_from(t.div_euclid(1_000_000_000)).unwrap_or(i32::MAX),
+            nanosec: u32::try_from(t.rem_euclid(1_000_000_000)).unwrap_or(0),
+        };
+        if let Err(e) = self.diagnostics_pub.publish(diagnostics::array(stamp, status)) {
+            let fqn = &self.fqn;
+            self.limit_output.warn(|| format!("{fqn}: cannot publish diagnostics: {e:?}"));
+        }
+    }
+
+    /// Post-set: publish the events, apply what the node itself owns, tell the backend.
+    fn post_set(&mut self, node: &mut Node, events: Vec<Vec<(String, ParamValue)>>) {
+        for changes in events {
+            let event = parameter_event(&self.fqn, self.now_ns(), &changes);
+            if let Err(e) = self.param_events.publish(event) {
+                log::warn!("{}: cannot publish /parameter_events: {e:?}", self.fqn);
+            }
+            for (name, value) in &changes {
+                log::info!("{}: parameter {name} = {value}", self.fqn);
+                let applied = match name.as_str() {
+                    "publish_depth" | "publish_confidence" => self.configure_outputs(node),
+                    "use_sim_time" => self.configure_clock(node),
+                    _ => Ok(()),
+                };
+                if let Err(e) = applied {
+                    log::error!("{}: cannot apply {name}: {e:#}", self.fqn);
+                }
+                self.backend.on_parameter_changed(name, value);
+            }
+        }
+    }
+
+    /// Creates an optional publisher when it is first enabled; disabling only stops publishing
+    /// (ros2-client does not announce removed writers, so a dropped one would linger in the graph).
+    fn configure_outputs(&mut self, node: &mut Node) -> anyhow::Result<()> {
+        self.publish_depth = self.store.get_bool("publish_depth")?;
+        self.publish_confidence = self.store.get_bool("publish_confidence")?;
+        if self.publish_depth && self.depth.is_none() {
+            self.depth = Some(node.create_publisher(&self.t_depth, Some(self.pub_qos.clone()))?);
+        }
+        if self.publish_confidence && self.confidence.is_none() {
+            self.confidence = Some(node.create_publisher(&self.t_confidence, Some(self.pub_qos.clone()))?);
+        }
+        Ok(())
+    }
+
+    fn configure_clock(&mut self, node: &mut Node) -> anyhow::Result<()> {
+        if self.store.get_bool("use_sim_time")? {
+            if self.clock.is_none() {
+                let sub = node.create_subscription::<Clock>(&self.t_clock, Some(qos::clock()))?;
+                self.clock = Some(SimClock::start(sub)?);
+            }
+        } else {
+            self.clock = None;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,456 @@
+//! The six rcl_interfaces parameter services (`~/list_parameters`, `~/get_parameters`,
+//! `~/get_parameter_types`, `~/set_parameters`, `~/set_parameters_atomically`,
+//! `~/describe_parameters`) on raw RustDDS endpoints, so that one server answers callers using
+//! either service layout (see [`super::rpc`]).
+//!
+//! Semantics follow rclcpp's ParameterService: get/describe with an undeclared name answer an
+//! empty list, get_parameter_types answers NOT_SET for it; set_parameters validates and applies
+//! each parameter on its own, set_parameters_atomically all or none. Accepted changes are
+//! returned to the caller (post-set), which publishes /parameter_events and informs the backend.
+//!
+//! Replies to a client whose reply reader we have not discovered yet would be lost (volatile
+//! writer), so such replies wait (up to [`REPLY_MATCH_TIMEOUT`]) until the reader matches.
+
+use std::cell::RefCell;
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use ros2_client::parameters::raw;
+use ros2_client::rcl_interfaces as rcl;
+use rustdds::no_key::{DataWriter, DeserializedCacheChange, SimpleDataReader};
+use rustdds::{
+    DataWriterStatus, DomainParticipant, QosPolicies, StatusEvented, Timestamp, TopicKind, WriteOptionsBuilder, GUID,
+};
+use serde::Serialize;
+
+use super::rpc::{self, IncomingRequest, RawAdapter, RawReply, RawSample, ReplyTo, RpcError};
+use crate::params::{NumericRange, ParamDescriptor, ParamStore, ParamType, ParamValue, SetResult};
+
+pub const REPLY_MATCH_TIMEOUT: Duration = Duration::from_secs(1);
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error("cannot create parameter service endpoints: {0}")]
+    Create(String),
+    #[error("{service}: {source}")]
+    Request {
+        service: &'static str,
+        #[source]
+        source: RpcError,
+    },
+    #[error("{service}: cannot send reply: {detail}")]
+    Reply { service: &'static str, detail: String },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServiceKind {
+    ListParameters,
+    GetParameters,
+    GetParameterTypes,
+    SetParameters,
+    SetParametersAtomically,
+    DescribeParameters,
+}
+
+impl ServiceKind {
+    pub const ALL: [ServiceKind; 6] = [
+        ServiceKind::ListParameters,
+        ServiceKind::GetParameters,
+        ServiceKind::GetParameterTypes,
+        ServiceKind::SetParameters,
+        ServiceKind::SetParametersAtomically,
+        ServiceKind::DescribeParameters,
+    ];
+
+    /// Name under the node (`~/<name>`).
+    pub fn service_name(self) -> &'static str {
+        match self {
+            ServiceKind::ListParameters => "list_parameters",
+            ServiceKind::GetParameters => "get_parameters",
+            ServiceKind::GetParameterTypes => "get_parameter_types",
+            ServiceKind::SetParameters => "set_parameters",
+            ServiceKind::SetParametersAtomically => "set_parameters_atomically",
+            ServiceKind::DescribeParameters => "describe_parameters",
+        }
+    }
+
+    /// rcl_interfaces service type.
+    pub fn type_name(self) -> &'static str {
+        match self {
+            ServiceKind::ListParameters => "ListParameters",
+            ServiceKind::GetParameters => "GetParameters",
+            ServiceKind::GetParameterTypes => "GetParameterTypes",
+            ServiceKind::SetParameters => "SetParameters",
+            ServiceKind::SetParametersAtomically => "SetParametersAtomically",
+            ServiceKind::DescribeParameters => "DescribeParameters",
+        }
+    }
+}
+
+/// One service: the request reader and reply writer.
+pub struct Endpoint {
+    pub kind: ServiceKind,
+    pub reader: SimpleDataReader<RawSample, RawAdapter<RawSample>>,
+    writer: DataWriter<RawReply, RawAdapter<RawReply>>,
+    /// Remote readers matched to `writer` (from its PublicationMatched statuses).
+    matched: RefCell<BTreeSet<GUID>>,
+}
+
+struct PendingReply {
+    endpoint: usize,
+    client_prefix: [u8; 12],
+    reply: RawReply,
+    to: ReplyTo,
+    deadline: Instant,
+}
+
+/// The parameter services of one node.
+pub struct ParamServices {
+    pub endpoints: Vec<Endpoint>,
+    pending: RefCell<Vec<PendingReply>>,
+    // Keep the DDS publisher/subscriber alive as long as the endpoints.
+    _publisher: rustdds::Publisher,
+    _subscriber: rustdds::Subscriber,
+}
+
+fn prefix_of(guid: &GUID) -> [u8; 12] {
+    let b = guid.to_bytes();
+    let mut p = [0; 12];
+    p.copy_from_slice(&b[..12]);
+    p
+}
+
+impl ParamServices {
+    /// Creates the endpoints `rq/<fqn>/<service>Request` and `rr/<fqn>/<service>Reply`.
+    pub fn new(dp: &DomainParticipant, node_fqn: &str, qos: &QosPolicies) -> Result<Self, ServiceError> {
+        let err = |e: &dyn std::fmt::Display| ServiceError::Create(e.to_string());
+        let publisher = dp.create_publisher(qos).map_err(|e| err(&e))?;
+        let subscriber = dp.create_subscriber(qos).map_err(|e| err(&e))?;
+        let mut endpoints = Vec::new();
+        for kind in ServiceKind::ALL {
+            let base = format!("{node_fqn}/{}", kind.service_name());
+            let ty = kind.type_name();
+            let rq = dp
+                .create_topic(
+                    format!("rq{base}Request"),
+                    format!("rcl_interfaces::srv::dds_::{ty}_Request_"),
+                    qos,
+                    TopicKind::NoKey,
+                )
+                .map_err(|e| err(&e))?;
+            let rr = dp
+                .create_topic(
+                    format!("rr{base}Reply"),
+                    format!("rcl_interfaces::srv::dds_::{ty}_Response_"),
+                    qos,
+                    TopicKind::NoKey,
+                )
+                .map_err(|e| err(&e))?;
+            let reader = subscriber
+                .create_simple_datareader_no_key::<RawSample, RawAdapter<RawSample>>(&rq, None)
+                .map_err(|e| err(&e))?;
+            let writer =
+                publisher.create_datawriter_no_key::<RawReply, RawAdapter<RawReply>>(&rr, None).map_err(|e| err(&e))?;
+            endpoints.push(Endpoint { kind, reader, writer, matched: RefCell::new(BTreeSet::new()) });
+        }
+        Ok(ParamServices {
+            endpoints,
+            pending: RefCell::new(Vec::new()),
+            _publisher: publisher,
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Answers one request of endpoint `index`. Returns the accepted changes, one group per
+    /// /parameter_events message (rclcpp publishes one event per parameter for SetParameters and
+    /// one for a whole SetParametersAtomically).
+    pub fn handle(
+        &self,
+        index: usize,
+        sample: DeserializedCacheChange<RawSample>,
+        store: &mut ParamStore,
+    ) -> Result<Vec<Vec<(String, ParamValue)>>, ServiceError> {
+        let Some(ep) = self.endpoints.get(index) else {
+            return Ok(Vec::new());
+        };
+        let service = ep.kind.service_name();
+        let req = IncomingRequest {
+            body: &sample.sample.body,
+            encoding: sample.sample.encoding,
+            writer_guid: sample.writer_guid,
+            sequence_number: sample.sequence_number,
+            related: sample.write_options.related_sample_identity(),
+        };
+        let bad = |source| ServiceError::Request { service, source };
+        let mut events = Vec::new();
+        let (reply, to) = match ep.kind {
+            ServiceKind::ListParameters => {
+                let (r, to) = rpc::decode_request::<rcl::ListParametersRequest>(&req).map_err(bad)?;
+                let (names, prefixes) = store.list(&r.prefixes, r.depth);
+                let resp = rcl::ListParametersResponse { result: rcl::ListParametersResult { names, prefixes } };
+                (encode(&resp, &to, service)?, to)
+            }
+            ServiceKind::GetParameters => {
+                let (r, to) = rpc::decode_request::<rcl::GetParametersRequest>(&req).map_err(bad)?;
+                let values: Option<Vec<_>> = r.names.iter().map(|n| store.get(n).map(to_raw)).collect();
+                let resp = rcl::GetParametersResponse { values: values.unwrap_or_default() };
+                (encode(&resp, &to, service)?, to)
+            }
+            ServiceKind::GetParameterTypes => {
+                let (r, to) = rpc::decode_request::<rcl::GetParameterTypesRequest>(&req).map_err(bad)?;
+                let values = r
+                    .names
+                    .iter()
+                    .map(|n| store.get(n).map_or(ParamType::NotSet, ParamValue::param_type) as u8)
+                    .collect();
+                (encode(&rcl::GetParameterTypesResponse { values }, &to, service)?, to)
+            }
+            ServiceKind::SetParameters => {
+                let (r, to) = rpc::decode_request::<rcl::SetParametersRequest>(&req).map_err(bad)?;
+                let mut results = Vec::with_capacity(r.parameter.len());
+                for p in &r.parameter {
+                    let result = match from_raw(&p.value) {
+                        Ok(v) => {
+                            let res = store.validate_and_set(&[(p.name.clone(), v)]).remove(0);
+                            if res.successful {
+                                if let Some(v) = store.get(&p.name) {
+                                    events.push(vec![(p.name.clone(), v.clone())]);
+                                }
+                            }
+                            res
+                        }
+                        Err(reason) => SetResult::refused(reason),
+                    };
+                    results.push(raw::SetParametersResult { successful: result.successful, reason: result.reason });
+                }
+                (encode(&rcl::SetParametersResponse { results }, &to, service)?, to)
+            }
+            ServiceKind::SetParametersAtomically => {
+                let (r, to) = rpc::decode_request::<rcl::SetParametersRequest>(&req).map_err(bad)?;
+                let changes: Result<Vec<_>, String> =
+                    r.parameter.iter().map(|p| from_raw(&p.value).map(|v| (p.name.clone(), v))).collect();
+                let result = match changes {
+                    Ok(changes) => {
+                        let res = store.set_atomically(&changes);
+                        if res.successful {
+                            events.push(
+                                changes
+                                    .iter()
+                                    .filter_map(|(n, _)| store.get(n).map(|v| (n.clone(), v.clone())))
+                                    .collect(),
+                            );
+                        }
+                        res
+                    }
+                    Err(reason) => SetResult::refused(reason),
+                };
+                let resp = rcl::SetParametersAtomicallyResponse {
+                    result: raw::SetParametersResult { successful: result.successful, reason: result.reason },
+                };
+                (encode(&resp, &to, service)?, to)
+            }
+            ServiceKind::DescribeParameters => {
+                let (r, to) = rpc::decode_request::<rcl::DescribeParametersRequest>(&req).map_err(bad)?;
+                let values: Option<Vec<_>> =
+                    r.names.iter().map(|n| store.descriptor(n).map(descriptor_to_raw)).collect();
+                let resp = rcl::DescribeParametersResponse { values: values.unwrap_or_default() };
+                (encode(&resp, &to, service)?, to)
+            }
+        };
+        let client_prefix = match to.related_sample_identity() {
+            Some(rel) => prefix_of(&rel.writer_guid),
+            None => prefix_of(&req.writer_guid),
+        };
+        self.pending.borrow_mut().push(PendingReply {
+            endpoint: index,
+            client_prefix,
+            reply,
+            to,
+            deadline: Instant::now() + REPLY_MATCH_TIMEOUT,
+        });
+        self.flush_replies();
+        Ok(events)
+    }
+
+    /// Sends the replies whose client reader has matched (or whose wait timed out). Call often.
+    pub fn flush_replies(&self) {
+        let mut pending = self.pending.borrow_mut();
+        if pending.is_empty() {
+            return;
+        }
+        let now = Instant::now();
+        pending.retain(|p| {
+            let Some(ep) = self.endpoints.get(p.endpoint) else { return false };
+            ep.refresh_matches();
+            let matched = ep.matched.borrow().iter().any(|g| prefix_of(g) == p.client_prefix);
+            if !matched && now < p.deadline {
+                return true;
+            }
+            if !matched {
+                log::warn!(
+                    "{}: the client's reply reader did not match within {:?}; replying anyway",
+                    ep.kind.service_name(),
+                    REPLY_MATCH_TIMEOUT
+                );
+            }
+            let opts = WriteOptionsBuilder::new()
+                .source_timestamp(Timestamp::now())
+                .related_sample_identity_opt(p.to.related_sample_identity())
+                .build();
+            if let Err(e) = ep.writer.write_with_options(p.reply.clone(), opts) {
+                log::warn!("{}: cannot send reply: {e:?}", ep.kind.service_name());
+            }
+            false
+        });
+    }
+}
+
+impl Endpoint {
+    fn refresh_matches(&self) {
+        while let Some(status) = self.writer.try_recv_status() {
+            if let DataWriterStatus::PublicationMatched { current, reader, .. } = status {
+                let mut m = self.matched.borrow_mut();
+                if current.count_change() > 0 {
+                    m.insert(reader);
+                } else if current.count_change() < 0 {
+                    m.remove(&reader);
+                }
+            }
+        }
+    }
+}
+
+fn encode<R: Serialize>(resp: &R, to: &ReplyTo, service: &'static str) -> Result<RawReply, ServiceError> {
+    rpc::encode_reply(resp, to)
+        .map(|b| RawReply(b.into()))
+        .map_err(|e| ServiceError::Reply { service, detail: e.to_string() })
+}
+
+fn empty_raw(ptype: ParamType) -> raw::ParameterValue {
+    raw::ParameterValue {
+        ptype: ptype as u8,
+        boolean_value: false,
+        int_value: 0,
+        double_value: 0.0,
+        string_value: String::new(),
+        byte_array: Vec::new(),
+        bool_array: Vec::new(),
+        int_array: Vec::new(),
+        double_array: Vec::new(),
+        string_array: Vec::new(),
+    }
+}
+
+/// Our value → rcl_interfaces/ParameterValue.
+pub fn to_raw(v: &ParamValue) -> raw::ParameterValue {
+    let mut r = empty_raw(v.param_type());
+    match v {
+        ParamValue::Bool(b) => r.boolean_value = *b,
+        ParamValue::Integer(i) => r.int_value = *i,
+        ParamValue::Double(d) => r.double_value = *d,
+        ParamValue::String(s) => r.string_value = s.clone(),
+        ParamValue::ByteArray(a) => r.byte_array = a.clone(),
+        ParamValue::BoolArray(a) => r.bool_array = a.clone(),
+        ParamValue::IntegerArray(a) => r.int_array = a.clone(),
+        ParamValue::DoubleArray(a) => r.double_array = a.clone(),
+        ParamValue::StringArray(a) => r.string_array = a.clone(),
+    }
+    r
+}
+
+/// rcl_interfaces/ParameterValue → our value; `None` for NOT_SET, an error for unknown types.
+pub fn from_raw(r: &raw::ParameterValue) -> Result<Option<ParamValue>, String> {
+    Ok(Some(match r.ptype {
+        0 => return Ok(None),
+        1 => ParamValue::Bool(r.boolean_value),
+        2 => ParamValue::Integer(r.int_value),
+        3 => ParamValue::Double(r.double_value),
+        4 => ParamValue::String(r.string_value.clone()),
+        5 => ParamValue::ByteArray(r.byte_array.clone()),
+        6 => ParamValue::BoolArray(r.bool_array.clone()),
+        7 => ParamValue::IntegerArray(r.int_array.clone()),
+        8 => ParamValue::DoubleArray(r.double_array.clone()),
+        9 => ParamValue::StringArray(r.string_array.clone()),
+        t => return Err(format!("unknown parameter type {t}")),
+    }))
+}
+
+pub fn descriptor_to_raw(d: &ParamDescriptor) -> raw::ParameterDescriptor {
+    let (integer_range, floating_point_range) = match d.range {
+        NumericRange::None => (vec![], vec![]),
+        NumericRange::Integer { from, to, step } => {
+            (vec![raw::IntegerRange { from_value: from, to_value: to, step: i64::try_from(step).unwrap_or(0) }], vec![])
+        }
+        NumericRange::Floating { from, to, step } => {
+            (vec![], vec![raw::FloatingPointRange { from_value: from, to_value: to, step }])
+        }
+    };
+    raw::ParameterDescriptor {
+        name: d.name.clone(),
+        r#type: d.param_type as u8,
+        description: d.description.clone(),
+        additional_constraints: d.additional_constraints.clone(),
+        read_only: d.read_only,
+        dynamic_typing: false,
+        floating_point_range,
+        integer_range,
+    }
+}
+
+/// rcl_interfaces/ParameterEvent for accepted changes (all declared at start-up, so "changed").
+pub fn parameter_event(node_fqn: &str, stamp_ns: i64, changes: &[(String, ParamValue)]) -> raw::ParameterEvent {
+    raw::ParameterEvent {
+        stamp: ros2_client::builtin_interfaces::Time::from_nanos(stamp_ns),
+        node: node_fqn.to_string(),
+        new_parameters: Vec::new(),
+        changed_parameters: changes
+            .iter()
+            .map(|(name, v)| raw::Parameter { name: name.clone(), value: to_raw(v) })
+            .collect(),
+        deleted_parameters: Vec::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn value_round_trip() {
+        for v in [
+            ParamValue::Bool(true),
+            ParamValue::Integer(-3),
+            ParamValue::Double(0.5),
+            ParamValue::String("x".into()),
+            ParamValue::DoubleArray(vec![1.0]),
+            ParamValue::StringArray(vec!["a".into()]),
+        ] {
+            assert_eq!(from_raw(&to_raw(&v)).unwrap(), Some(v.clone()));
+        }
+        assert_eq!(from_raw(&empty_raw(ParamType::NotSet)).unwrap(), None);
+        let mut bad = empty_raw(ParamType::NotSet);
+        bad.ptype = 42;
+        assert!(from_raw(&bad).is_err());
+    }
+
+    #[test]
+    fn descriptors_carry_ranges() {
+        let s = ParamStore::new();
+        let d = descriptor_to_raw(s.descriptor("online_learning.batch_size").unwrap());
+        assert_eq!(d.r#type, ParamType::Integer as u8);
+        assert_eq!((d.integer_range[0].from_value, d.integer_range[0].to_value), (1, 16));
+        let d = descriptor_to_raw(s.descriptor("model.preset").unwrap());
+        assert!(d.read_only);
+        assert!(d.additional_constraints.contains("fast, paper"));
+        let d = descriptor_to_raw(s.descriptor("confidence_threshold").unwrap());
+        assert_eq!(d.floating_point_range[0].to_value, 1.0);
+    }
+
+    #[test]
+    fn event_lists_changes() {
+        let e = parameter_event("/stereo/sssmnet", 5, &[("publish_depth".into(), ParamValue::Bool(false))]);
+        assert_eq!(e.node, "/stereo/sssmnet");
+        assert_eq!(e.changed_parameters[0].name, "publish_depth");
+        assert_eq!(e.changed_parameters[0].value.ptype, ParamType::Bool as u8);
+    }
+}

@@ -1,0 +1,650 @@
+//! Four-input stereo synchronizer (left/right image, left/right camera_info), the job
+//! `message_filters` does for stereo_image_proc, without any clock or DDS so that the live node
+//! and the offline replay pair frames identically.
+//!
+//! Pairing of the two images:
+//! * [`SyncPolicy::Exact`] (default, `approximate_sync: false`): left and right stamps are equal.
+//! * [`SyncPolicy::ApproximateEpsilon`] (`approximate_sync: true`,
+//!   `approximate_sync_tolerance_seconds > 0`): stamps differ by at most the tolerance; among all
+//!   queued candidates the nearest pair goes first. A pair is committed as soon as it is within
+//!   the tolerance, so choose a tolerance below half the frame period.
+//! * [`SyncPolicy::ApproximateNearest`] (`approximate_sync: true`, tolerance `0.0`, like
+//!   message_filters' ApproximateTime): a left image is paired with its nearest right image once a
+//!   right image at least as new has been seen (and vice versa), so the nearest is certain.
+//!
+//! Output is monotonic per side, as in message_filters: once a pair is emitted, queued or late
+//! images older than it can no longer be paired and are dropped as [`DropReason::NoPartner`].
+//!
+//! Camera info: each side's *latest* camera_info is used for every pair (the Isaac ROS decoder's
+//! `cache_camera_info: true` behaviour): camera_info stamps are not matched, so drivers that stamp
+//! camera_info differently from the image still work. A matched pair waits (in a bounded queue)
+//! until both camera_infos have arrived, so the first frames of a bag are not lost to arrival
+//! order.
+//!
+//! Accounting: every image (left or right) that enters is either part of exactly one emitted pair
+//! or counted once in [`DropCounters`] with its reason; camera_info messages are consumed by the
+//! cache and never counted as drops.
+
+use std::collections::VecDeque;
+use std::fmt;
+
+/// Nanoseconds since the epoch of the stamp's clock (ROS time or sim time; never compared with
+/// "now" here).
+pub type StampNs = i64;
+
+/// Converts a `builtin_interfaces/Time` (sec, nanosec) to nanoseconds.
+pub fn stamp_ns(sec: i32, nanosec: u32) -> StampNs {
+    i64::from(sec) * 1_000_000_000 + i64::from(nanosec)
+}
+
+/// What the synchronizer needs from an image: its header stamp and its size.
+pub trait SyncImage {
+    fn stamp_ns(&self) -> StampNs;
+    /// (width, height) in pixels.
+    fn dims(&self) -> (u32, u32);
+}
+
+/// What the synchronizer needs from a camera_info: the size of the image it describes.
+pub trait SyncInfo {
+    /// (width, height) of the images this camera_info describes.
+    fn image_dims(&self) -> (u32, u32);
+}
+
+/// Lets callers (the replay) attach their own metadata to a message without a wrapper type.
+impl<T: SyncImage, M> SyncImage for (T, M) {
+    fn stamp_ns(&self) -> StampNs {
+        self.0.stamp_ns()
+    }
+    fn dims(&self) -> (u32, u32) {
+        self.0.dims()
+    }
+}
+
+impl<T: SyncInfo, M> SyncInfo for (T, M) {
+    fn image_dims(&self) -> (u32, u32) {
+        self.0.image_dims()
+    }
+}
+
+impl SyncImage for sssmnet_msgs::sensor_msgs::Image {
+    fn stamp_ns(&self) -> StampNs {
+        stamp_ns(self.header.stamp.sec, self.header.stamp.nanosec)
+    }
+    fn dims(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+}
+
+impl SyncInfo for sssmnet_msgs::sensor_msgs::CameraInfo {
+    /// The size of the published image: the ROI if one is set, else the full sensor size, divided
+    /// by the binning (image_geometry's convention; binning 0 means 1).
+    fn image_dims(&self) -> (u32, u32) {
+        let (w, h) = if self.roi.width > 0 && self.roi.height > 0 {
+            (self.roi.width, self.roi.height)
+        } else {
+            (self.width, self.height)
+        };
+        (w / self.binning_x.max(1), h / self.binning_y.max(1))
+    }
+}
+
+/// How left and right images are paired.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SyncPolicy {
+    /// Equal stamps.
+    Exact,
+    /// |left − right| ≤ tolerance, nearest first.
+    ApproximateEpsilon { tolerance_ns: i64 },
+    /// Nearest partner, committed once no later message can be nearer.
+    ApproximateNearest,
+}
+
+impl SyncPolicy {
+    /// The policy stereo_image_proc would pick from its parameters.
+    pub fn from_params(approximate_sync: bool, tolerance_seconds: f64) -> Self {
+        if !approximate_sync {
+            SyncPolicy::Exact
+        } else if tolerance_seconds > 0.0 {
+            SyncPolicy::ApproximateEpsilon { tolerance_ns: (tolerance_seconds * 1e9).round() as i64 }
+        } else {
+            SyncPolicy::ApproximateNearest
+        }
+    }
+}
+
+/// Why an input did not become part of a pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DropReason {
+    /// Evicted from its queue, older than the last emitted pair, or left at end of stream.
+    NoPartner,
+    /// Matched, but a camera_info for one side never arrived in time.
+    NoCameraInfo,
+    /// Left and right sizes differ, or an image's size differs from its camera_info.
+    SizeMismatch,
+    /// Reported by the caller: encoding the backend cannot use.
+    UnsupportedEncoding,
+    /// Reported by the caller: the message could not be decoded.
+    Decode,
+    /// Reported by the caller: replaced by a newer pair before it was processed.
+    Superseded,
+}
+
+impl DropReason {
+    pub const ALL: [DropReason; 6] = [
+        DropReason::NoPartner,
+        DropReason::NoCameraInfo,
+        DropReason::SizeMismatch,
+        DropReason::UnsupportedEncoding,
+        DropReason::Decode,
+        DropReason::Superseded,
+    ];
+
+    /// Stable snake_case name, used as a diagnostics key.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DropReason::NoPartner => "no_partner",
+            DropReason::NoCameraInfo => "no_camera_info",
+            DropReason::SizeMismatch => "size_mismatch",
+            DropReason::UnsupportedEncoding => "unsupported_encoding",
+            DropReason::Decode => "decode",
+            DropReason::Superseded => "superseded",
+        }
+    }
+}
+
+impl fmt::Display for DropReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Number of dropped inputs per reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DropCounters {
+    pub no_partner: u64,
+    pub no_camera_info: u64,
+    pub size_mismatch: u64,
+    pub unsupported_encoding: u64,
+    pub decode: u64,
+    pub superseded: u64,
+}
+
+impl DropCounters {
+    pub fn add(&mut self, reason: DropReason, n: u64) {
+        *self.slot(reason) += n;
+    }
+
+    pub fn get(&self, reason: DropReason) -> u64 {
+        match reason {
+            DropReason::NoPartner => self.no_partner,
+            DropReason::NoCameraInfo => self.no_camera_info,
+            DropReason::SizeMismatch => self.size_mismatch,
+            DropReason::UnsupportedEncoding => self.unsupported_encoding,
+            DropReason::Decode => self.decode,
+            DropReason::Superseded => self.superseded,
+        }
+    }
+
+    pub fn total(&self) -> u64 {
+        DropReason::ALL.iter().map(|r| self.get(*r)).sum()
+    }
+
+    /// (reason, count) for every reason, in a fixed order.
+    pub fn iter(&self) -> impl Iterator<Item = (DropReason, u64)> + '_ {
+        DropReason::ALL.iter().map(move |r| (*r, self.get(*r)))
+    }
+
+    fn slot(&mut self, reason: DropReason) -> &mut u64 {
+        match reason {
+            DropReason::NoPartner => &mut self.no_partner,
+            DropReason::NoCameraInfo => &mut self.no_camera_info,
+            DropReason::SizeMismatch => &mut self.size_mismatch,
+            DropReason::UnsupportedEncoding => &mut self.unsupported_encoding,
+            DropReason::Decode => &mut self.decode,
+            DropReason::Superseded => &mut self.superseded,
+        }
+    }
+}
+
+/// Inputs seen and pairs emitted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SyncStats {
+    pub left_images: u64,
+    pub right_images: u64,
+    pub left_infos: u64,
+    pub right_infos: u64,
+    pub pairs: u64,
+}
+
+/// A synchronized stereo frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyncedPair<I, C> {
+    pub left: I,
+    pub right: I,
+    pub left_info: C,
+    pub right_info: C,
+    /// The left image's stamp; outputs are stamped with it (never with "now").
+    pub stamp_ns: StampNs,
+    /// right stamp − left stamp (0 for exact sync).
+    pub skew_ns: i64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Left,
+    Right,
+}
+
+/// The synchronizer. `I` is the image type, `C` the camera_info type; both are cloned only for
+/// camera_info (each pair gets a copy of the cached infos).
+pub struct StereoSynchronizer<I, C> {
+    policy: SyncPolicy,
+    queue_size: usize,
+    left: VecDeque<I>,
+    right: VecDeque<I>,
+    left_info: Option<C>,
+    right_info: Option<C>,
+    /// Matched pairs waiting for camera_info.
+    pending: VecDeque<(I, I)>,
+    /// Stamps of the last emitted (or pending) pair; older images cannot pair any more.
+    last_matched: Option<(StampNs, StampNs)>,
+    newest_seen: [Option<StampNs>; 2],
+    drops: DropCounters,
+    stats: SyncStats,
+}
+
+impl<I: SyncImage, C: SyncInfo + Clone> StereoSynchronizer<I, C> {
+    /// `queue_size` bounds each image queue and the camera_info wait queue (0 is taken as 1).
+    pub fn new(policy: SyncPolicy, queue_size: usize) -> Self {
+        StereoSynchronizer {
+            policy,
+            queue_size: queue_size.max(1),
+            left: VecDeque::new(),
+            right: VecDeque::new(),
+            left_info: None,
+            right_info: None,
+            pending: VecDeque::new(),
+            last_matched: None,
+            newest_seen: [None, None],
+            drops: DropCounters::default(),
+            stats: SyncStats::default(),
+        }
+    }
+
+    pub fn policy(&self) -> SyncPolicy {
+        self.policy
+    }
+
+    pub fn drops(&self) -> &DropCounters {
+        &self.drops
+    }
+
+    pub fn stats(&self) -> &SyncStats {
+        &self.stats
+    }
+
+    /// Counts drops that happen outside the synchronizer (decode errors, unsupported encodings,
+    /// the newest-wins hand-off), so that one set of counters describes the whole input path.
+    pub fn record_drop(&mut self, reason: DropReason, n: u64) {
+        self.drops.add(reason, n);
+    }
+
+    pub fn push_left_image(&mut self, image: I) -> Vec<SyncedPair<I, C>> {
+        self.push_image(Side::Left, image)
+    }
+
+    pub fn push_right_image(&mut self, image: I) -> Vec<SyncedPair<I, C>> {
+        self.push_image(Side::Right, image)
+    }
+
+    pub fn push_left_info(&mut self, info: C) -> Vec<SyncedPair<I, C>> {
+        self.stats.left_infos += 1;
+        self.left_info = Some(info);
+        self.release_pending()
+    }
+
+    pub fn push_right_info(&mut self, info: C) -> Vec<SyncedPair<I, C>> {
+        self.stats.right_infos += 1;
+        self.right_info = Some(info);
+        self.release_pending()
+    }
+
+    /// End of stream: every image still queued counts as NoPartner, every matched pair still
+    /// waiting for camera_info as NoCameraInfo.
+    pub fn flush(&mut self) {
+        let unpaired = (self.left.len() + self.right.len()) as u64;
+        self.drops.add(DropReason::NoPartner, unpaired);
+        self.drops.add(DropReason::NoCameraInfo, 2 * self.pending.len() as u64);
+        self.left.clear();
+        self.right.clear();
+        self.pending.clear();
+    }
+
+    fn push_image(&mut self, side: Side, image: I) -> Vec<SyncedPair<I, C>> {
+        let t = image.stamp_ns();
+        let idx = side as usize;
+        match side {
+            Side::Left => self.stats.left_images += 1,
+            Side::Right => self.stats.right_images += 1,
+        }
+        self.newest_seen[idx] = Some(self.newest_seen[idx].map_or(t, |s| s.max(t)));
+        if let Some(last) = self.last_matched {
+            let last_t = if side == Side::Left { last.0 } else { last.1 };
+            if t <= last_t {
+                // Too late: its partner slot is already in the past (message_filters behaviour).
+                self.drops.add(DropReason::NoPartner, 1);
+                return Vec::new();
+            }
+        }
+        let queue = match side {
+            Side::Left => &mut self.left,
+            Side::Right => &mut self.right,
+        };
+        // Keep the queue sorted by stamp so eviction takes the oldest even with reordering.
+        let pos = queue.partition_point(|q| q.stamp_ns() <= t);
+        queue.insert(pos, image);
+        while queue.len() > self.queue_size {
+            queue.pop_front();
+            self.drops.add(DropReason::NoPartner, 1);
+        }
+        self.match_images();
+        self.release_pending()
+    }
+
+    /// Moves every acceptable (left, right) match, nearest first, into `pending`.
+    fn match_images(&mut self) {
+        while let Some((i, j)) = self.best_match() {
+            let (Some(l), Some(r)) = (self.left.remove(i), self.right.remove(j)) else {
+                break; // indices come from best_match, so both exist
+            };
+            let (tl, tr) = (l.stamp_ns(), r.stamp_ns());
+            self.last_matched = Some((tl, tr));
+            // Older images on either side can no longer pair (monotonic output).
+            let old_left = self.left.iter().take_while(|q| q.stamp_ns() <= tl).count();
+            let old_right = self.right.iter().take_while(|q| q.stamp_ns() <= tr).count();
+            self.left.drain(..old_left);
+            self.right.drain(..old_right);
+            self.drops.add(DropReason::NoPartner, (old_left + old_right) as u64);
+            if l.dims() != r.dims() {
+                self.drops.add(DropReason::SizeMismatch, 2);
+                continue;
+            }
+            self.pending.push_back((l, r));
+            while self.pending.len() > self.queue_size {
+                self.pending.pop_front();
+                self.drops.add(DropReason::NoCameraInfo, 2);
+            }
+        }
+    }
+
+    fn best_match(&self) -> Option<(usize, usize)> {
+        let dist = |i: usize, j: usize| (self.left[i].stamp_ns() - self.right[j].stamp_ns()).saturating_abs();
+        // Index of the nearest queued partner of each image (for ApproximateNearest).
+        let nearest_right = |i: usize| (0..self.right.len()).min_by_key(|&j| dist(i, j));
+        let nearest_left = |j: usize| (0..self.left.len()).min_by_key(|&i| dist(i, j));
+        let newest_left = self.newest_seen[Side::Left as usize];
+        let newest_right = self.newest_seen[Side::Right as usize];
+        let mut best: Option<(i64, usize, usize)> = None;
+        for i in 0..self.left.len() {
+            for j in 0..self.right.len() {
+                let d = dist(i, j);
+                let ok = match self.policy {
+                    SyncPolicy::Exact => d == 0,
+                    SyncPolicy::ApproximateEpsilon { tolerance_ns } => d <= tolerance_ns,
+                    // Mutually nearest, and no later arrival can be nearer: a message at least
+                    // as new as each one has been seen on the other side.
+                    SyncPolicy::ApproximateNearest => {
+                        d == 0
+                            || (nearest_right(i) == Some(j)
+                                && nearest_left(j) == Some(i)
+                                && newest_right.is_some_and(|s| s >= self.left[i].stamp_ns())
+                                && newest_left.is_some_and(|s| s >= self.right[j].stamp_ns()))
+                    }
+                };
+                if ok && best.is_none_or(|(bd, _, _)| d < bd) {
+                    best = Some((d, i, j));
+                }
+            }
+        }
+        best.map(|(_, i, j)| (i, j))
+    }
+
+    fn release_pending(&mut self) -> Vec<SyncedPair<I, C>> {
+        let mut out = Vec::new();
+        let (Some(li), Some(ri)) = (&self.left_info, &self.right_info) else {
+            return out;
+        };
+        while let Some((l, r)) = self.pending.pop_front() {
+            if l.dims() != li.image_dims() || r.dims() != ri.image_dims() {
+                self.drops.add(DropReason::SizeMismatch, 2);
+                continue;
+            }
+            let (tl, tr) = (l.stamp_ns(), r.stamp_ns());
+            self.stats.pairs += 1;
+            out.push(SyncedPair {
+                left: l,
+                right: r,
+                left_info: li.clone(),
+                right_info: ri.clone(),
+                stamp_ns: tl,
+                skew_ns: tr - tl,
+            });
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, Clone, PartialEq)]
+    struct Img {
+        t: i64,
+        w: u32,
+        h: u32,
+    }
+    impl SyncImage for Img {
+        fn stamp_ns(&self) -> StampNs {
+            self.t
+        }
+        fn dims(&self) -> (u32, u32) {
+            (self.w, self.h)
+        }
+    }
+    #[derive(Debug, Clone, PartialEq)]
+    struct Info(u32, u32);
+    impl SyncInfo for Info {
+        fn image_dims(&self) -> (u32, u32) {
+            (self.0, self.1)
+        }
+    }
+
+    fn img(t: i64) -> Img {
+        Img { t, w: 64, h: 48 }
+    }
+    fn sync(policy: SyncPolicy) -> StereoSynchronizer<Img, Info> {
+        let mut s = StereoSynchronizer::new(policy, 5);
+        assert!(s.push_left_info(Info(64, 48)).is_empty());
+        assert!(s.push_right_info(Info(64, 48)).is_empty());
+        s
+    }
+    fn stamps(pairs: &[SyncedPair<Img, Info>]) -> Vec<(i64, i64)> {
+        pairs.iter().map(|p| (p.left.t, p.right.t)).collect()
+    }
+
+    #[test]
+    fn exact_pairs_equal_stamps() {
+        let mut s = sync(SyncPolicy::Exact);
+        assert!(s.push_left_image(img(100)).is_empty());
+        let out = s.push_right_image(img(100));
+        assert_eq!(stamps(&out), vec![(100, 100)]);
+        assert_eq!(out[0].stamp_ns, 100);
+        assert_eq!(out[0].skew_ns, 0);
+        assert!(s.push_left_image(img(200)).is_empty());
+        assert!(s.push_right_image(img(201)).is_empty(), "1 ns apart is not exact");
+        assert_eq!(s.stats().pairs, 1);
+        assert_eq!(s.drops().total(), 0);
+        s.flush();
+        assert_eq!(s.drops().no_partner, 2);
+    }
+
+    #[test]
+    fn out_of_order_arrival_between_sides() {
+        let mut s = sync(SyncPolicy::Exact);
+        assert!(s.push_left_image(img(1)).is_empty());
+        assert!(s.push_left_image(img(2)).is_empty());
+        assert_eq!(stamps(&s.push_right_image(img(1))), vec![(1, 1)]);
+        assert_eq!(stamps(&s.push_right_image(img(2))), vec![(2, 2)]);
+        assert_eq!(s.drops().total(), 0);
+    }
+
+    #[test]
+    fn late_image_older_than_emitted_pair_is_dropped() {
+        let mut s = sync(SyncPolicy::Exact);
+        s.push_right_image(img(2));
+        s.push_left_image(img(1)); // queued, waits for right 1
+        assert_eq!(stamps(&s.push_left_image(img(2))), vec![(2, 2)]);
+        // left 1 was older than the emitted pair: dropped with it.
+        assert_eq!(s.drops().no_partner, 1);
+        assert!(s.push_right_image(img(1)).is_empty());
+        assert_eq!(s.drops().no_partner, 2);
+    }
+
+    #[test]
+    fn reordered_within_one_side_still_pairs() {
+        let mut s = sync(SyncPolicy::Exact);
+        s.push_left_image(img(3));
+        s.push_left_image(img(2));
+        assert_eq!(stamps(&s.push_right_image(img(2))), vec![(2, 2)]);
+        assert_eq!(stamps(&s.push_right_image(img(3))), vec![(3, 3)]);
+        assert_eq!(s.drops().total(), 0);
+    }
+
+    #[test]
+    fn epsilon_pairs_within_tolerance_nearest_first() {
+        let ms = 1_000_000;
+        let mut s = sync(SyncPolicy::from_params(true, 0.005));
+        assert_eq!(s.policy(), SyncPolicy::ApproximateEpsilon { tolerance_ns: 5 * ms });
+        assert!(s.push_left_image(img(0)).is_empty());
+        assert!(s.push_left_image(img(33 * ms)).is_empty());
+        // 31 ms is within 5 ms of 33 ms only: left 0 cannot pair any more.
+        assert_eq!(stamps(&s.push_right_image(img(31 * ms))), vec![(33 * ms, 31 * ms)]);
+        assert_eq!(s.drops().no_partner, 1);
+        // 10 ms apart: outside the tolerance.
+        assert!(s.push_left_image(img(66 * ms)).is_empty());
+        assert!(s.push_right_image(img(76 * ms)).is_empty());
+        // Right 76 and 100 are both queued candidates for left 100: the nearest (exact) wins.
+        s.push_left_image(img(100 * ms));
+        let out = s.push_right_image(img(100 * ms));
+        assert_eq!(stamps(&out), vec![(100 * ms, 100 * ms)]);
+        // 66 (left) and 76 (right) are older than the pair: dropped.
+        assert_eq!(s.drops().no_partner, 3);
+        let p = &s.push_left_image(img(133 * ms));
+        assert!(p.is_empty());
+        let out = s.push_right_image(img(131 * ms));
+        assert_eq!(out[0].skew_ns, -2 * ms);
+    }
+
+    #[test]
+    fn nearest_waits_until_certain() {
+        let mut s = sync(SyncPolicy::from_params(true, 0.0));
+        assert_eq!(s.policy(), SyncPolicy::ApproximateNearest);
+        s.push_left_image(img(100));
+        // right 90 is older than left 100; a later right could be nearer: wait.
+        assert!(s.push_right_image(img(90)).is_empty());
+        // right 103 is nearer to left 100, but a later left could be nearer to 103: wait.
+        assert!(s.push_right_image(img(103)).is_empty());
+        // left 133 settles it: (100, 103) is the nearest pair.
+        assert_eq!(stamps(&s.push_left_image(img(133))), vec![(100, 103)]);
+        assert_eq!(s.drops().no_partner, 1); // right 90
+                                             // (133, 140) waits for a left at least as new as 140; equal stamps never wait.
+        assert!(s.push_right_image(img(140)).is_empty());
+        assert_eq!(stamps(&s.push_left_image(img(166))), vec![(133, 140)]);
+        assert_eq!(stamps(&s.push_right_image(img(166))), vec![(166, 166)]);
+    }
+
+    #[test]
+    fn missing_camera_info_waits_then_counts() {
+        let mut s: StereoSynchronizer<Img, Info> = StereoSynchronizer::new(SyncPolicy::Exact, 2);
+        for t in 1..=3 {
+            s.push_left_image(img(t));
+            assert!(s.push_right_image(img(t)).is_empty());
+        }
+        // Only the two newest matched pairs are kept waiting (queue_size 2).
+        assert_eq!(s.drops().no_camera_info, 2);
+        assert!(s.push_left_info(Info(64, 48)).is_empty());
+        let out = s.push_right_info(Info(64, 48));
+        assert_eq!(stamps(&out), vec![(2, 2), (3, 3)]);
+        // A pair matched without a right camera_info ever arriving counts at flush.
+        let mut s: StereoSynchronizer<Img, Info> = StereoSynchronizer::new(SyncPolicy::Exact, 5);
+        s.push_left_info(Info(64, 48));
+        s.push_left_image(img(1));
+        s.push_right_image(img(1));
+        s.flush();
+        assert_eq!(s.drops().no_camera_info, 2);
+        assert_eq!(s.drops().total(), 2);
+    }
+
+    #[test]
+    fn latest_camera_info_is_used() {
+        let mut s = sync(SyncPolicy::Exact);
+        s.push_left_info(Info(64, 48)); // replaces the first, stamps are not matched
+        s.push_left_image(img(5));
+        let out = s.push_right_image(img(5));
+        assert_eq!(out.len(), 1);
+        assert_eq!(s.stats().left_infos, 2);
+    }
+
+    #[test]
+    fn size_mismatch_left_right_and_info() {
+        let mut s = sync(SyncPolicy::Exact);
+        s.push_left_image(img(1));
+        let out = s.push_right_image(Img { t: 1, w: 32, h: 48 });
+        assert!(out.is_empty());
+        assert_eq!(s.drops().size_mismatch, 2);
+        // Images agree with each other but not with the camera_info.
+        s.push_left_info(Info(640, 480));
+        s.push_left_image(img(2));
+        assert!(s.push_right_image(img(2)).is_empty());
+        assert_eq!(s.drops().size_mismatch, 4);
+        assert_eq!(s.drops().total(), 4);
+    }
+
+    #[test]
+    fn queue_overflow_counts_no_partner() {
+        let mut s: StereoSynchronizer<Img, Info> = StereoSynchronizer::new(SyncPolicy::Exact, 3);
+        s.push_left_info(Info(64, 48));
+        s.push_right_info(Info(64, 48));
+        for t in 1..=5 {
+            assert!(s.push_left_image(img(t)).is_empty());
+        }
+        assert_eq!(s.drops().no_partner, 2); // 1 and 2 evicted
+        assert!(s.push_right_image(img(2)).is_empty()); // already evicted -> waits, no partner
+        assert_eq!(stamps(&s.push_right_image(img(4))), vec![(4, 4)]);
+        // left 3 and right 2 were older than the pair.
+        assert_eq!(s.drops().no_partner, 4);
+        s.flush();
+        assert_eq!(s.drops().no_partner, 5); // left 5
+        let st = *s.stats();
+        assert_eq!(st.left_images + st.right_images, 2 * st.pairs + s.drops().total());
+    }
+
+    #[test]
+    fn caller_reported_drops_are_counted() {
+        let mut s = sync(SyncPolicy::Exact);
+        s.record_drop(DropReason::Decode, 1);
+        s.record_drop(DropReason::UnsupportedEncoding, 2);
+        s.record_drop(DropReason::Superseded, 2);
+        assert_eq!(s.drops().total(), 5);
+        let names: Vec<_> = s.drops().iter().map(|(r, _)| r.as_str()).collect();
+        assert_eq!(names.len(), 6);
+        assert!(names.contains(&"superseded"));
+    }
+
+    #[test]
+    fn stamp_conversion() {
+        assert_eq!(stamp_ns(1, 5), 1_000_000_005);
+        assert_eq!(stamp_ns(-1, 0), -1_000_000_000);
+    }
+}
