@@ -137,9 +137,16 @@ impl Model {
         self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
     }
 
-    /// Inference without autograd.
+    /// Left-view inference without autograd. It runs the batched two-view pass: on CPU that is
+    /// faster than the left view alone (a batch of one small volume leaves oneDNN's conv3d path).
     pub fn predict(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
-        tch::no_grad(|| self.net.forward(&left.to_device(self.device()), &right.to_device(self.device())))
+        Ok(self.predict_stereo(left, right)?.0)
+    }
+
+    /// Both views' predictions without autograd.
+    pub fn predict_stereo(&self, left: &Tensor, right: &Tensor) -> Result<(Prediction, Prediction)> {
+        let d = self.device();
+        tch::no_grad(|| self.net.forward_stereo(&left.to_device(d), &right.to_device(d)))
     }
 
     /// Copies all weights from a model of the same configuration (the trainer -> inference swap).

@@ -49,14 +49,15 @@ impl ResTdm {
             down: (0..levels).map(|i| conv3(vs / "down" / i, c, c, 2)).collect(),
             residual: (0..=levels).map(|i| Residual::new(vs / "res" / i, c)).collect(),
             up: (0..levels).map(|i| nn::conv_transpose3d(vs / "up" / i, c, c, 3, deconv)).collect(),
-            // Zero-initialised: the first softmax is uniform, so soft argmin starts at the middle of
-            // the range with gradients reaching every level, instead of saturating on one of them.
+            // Near-zero initial weights: the first softmax is almost uniform, so soft argmin starts
+            // mid-range with gradients reaching every level instead of saturating on one of them
+            // (exactly zero would also block every gradient to the layers before it).
             output: nn::conv3d(
                 vs / "output",
                 c,
                 1,
                 3,
-                nn::ConvConfig { padding: 1, ws_init: nn::Init::Const(0.0), ..Default::default() },
+                nn::ConvConfig { padding: 1, ws_init: nn::Init::Randn { mean: 0.0, stdev: 1e-3 }, ..Default::default() },
             ),
         }
     }
