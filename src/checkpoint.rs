@@ -22,12 +22,8 @@ fn err(path: &Path, reason: impl Into<String>) -> Error {
 /// Saves `model` to `path` atomically.
 pub fn save(model: &Model, path: &Path) -> Result<()> {
     let json = serde_json::to_vec(model.config()).map_err(|e| err(path, e.to_string()))?;
-    let mut named: Vec<(String, Tensor)> = model
-        .vs
-        .variables()
-        .into_iter()
-        .map(|(name, t)| (name, t.detach().to_device(Device::Cpu)))
-        .collect();
+    let mut named: Vec<(String, Tensor)> =
+        model.vs.variables().into_iter().map(|(name, t)| (name, t.detach().to_device(Device::Cpu))).collect();
     named.sort_by(|a, b| a.0.cmp(&b.0));
     named.push((CONFIG_KEY.to_string(), Tensor::from_slice(&json)));
     let tmp = tmp_path(path);
@@ -57,13 +53,15 @@ fn read(path: &Path) -> Result<HashMap<String, Tensor>> {
     if !path.exists() {
         return Err(err(path, "file does not exist"));
     }
-    let tensors = Tensor::read_safetensors(path).map_err(|e| err(path, format!("not a readable safetensors file: {e}")))?;
+    let tensors =
+        Tensor::read_safetensors(path).map_err(|e| err(path, format!("not a readable safetensors file: {e}")))?;
     Ok(tensors.into_iter().collect())
 }
 
 fn config_of(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<NetConfig> {
     let t = tensors.get(CONFIG_KEY).ok_or_else(|| err(path, format!("no `{CONFIG_KEY}` entry")))?;
-    let bytes: Vec<u8> = Vec::<u8>::try_from(t.to_kind(Kind::Uint8).flatten(0, -1)).map_err(|e| err(path, e.to_string()))?;
+    let bytes: Vec<u8> =
+        Vec::<u8>::try_from(t.to_kind(Kind::Uint8).flatten(0, -1)).map_err(|e| err(path, e.to_string()))?;
     serde_json::from_slice(&bytes).map_err(|e| err(path, format!("configuration is not valid: {e}")))
 }
 
@@ -119,7 +117,10 @@ fn fill(model: &mut Model, path: &Path, tensors: &HashMap<String, Tensor>) -> Re
     for (name, var) in &vars {
         let src = tensors.get(name).ok_or_else(|| err(path, format!("missing weight `{name}`")))?;
         if src.size() != var.size() {
-            return Err(err(path, format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), var.size())));
+            return Err(err(
+                path,
+                format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), var.size()),
+            ));
         }
     }
     if let Some(extra) = tensors.keys().find(|k| *k != CONFIG_KEY && !vars.contains_key(*k)) {

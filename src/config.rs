@@ -75,6 +75,10 @@ pub struct LossConfig {
     /// otherwise wins over the still uninformative photometric gradient and collapses d to 0.
     #[serde(default)]
     pub w_m_hold: u64,
+    /// Weight of the hypothesis-level unary term (`losses::hypothesis_term`, not in the paper);
+    /// 0 gives exactly the paper's equation (6).
+    #[serde(default)]
+    pub w_volume: f64,
 }
 
 fn default_scales() -> Vec<i64> {
@@ -97,6 +101,7 @@ impl Default for LossConfig {
             mask_out_of_view: true,
             scales: default_scales(),
             w_m_hold: 0,
+            w_volume: 0.0,
         }
     }
 }
@@ -114,11 +119,7 @@ impl LossConfig {
     /// omega_s at a training step: held at the from-scratch value, then a log-linear ramp.
     pub fn smoothness_weight(&self, step: u64) -> f64 {
         if step <= self.w_s_hold || self.w_s_ramp_steps == 0 || self.w_s_end <= self.w_s_start {
-            return if step > self.w_s_hold && self.w_s_ramp_steps == 0 {
-                self.w_s_end
-            } else {
-                self.w_s_start
-            };
+            return if step > self.w_s_hold && self.w_s_ramp_steps == 0 { self.w_s_end } else { self.w_s_start };
         }
         let t = ((step - self.w_s_hold) as f64 / self.w_s_ramp_steps as f64).min(1.0);
         let (a, b) = (self.w_s_start.max(1e-12).ln(), self.w_s_end.ln());
@@ -134,11 +135,24 @@ pub struct OptimConfig {
     pub learning_rate_after: f64,
     /// Gradient norm clip; 0 disables. Guards the first steps from scratch.
     pub clip_grad_norm: f64,
+    /// `rmsprop` (the paper's) or `adam`.
+    #[serde(default = "default_optimizer")]
+    pub optimizer: String,
+}
+
+fn default_optimizer() -> String {
+    "rmsprop".into()
 }
 
 impl Default for OptimConfig {
     fn default() -> Self {
-        Self { learning_rate: 1e-3, decay_step: 5000, learning_rate_after: 1e-4, clip_grad_norm: 10.0 }
+        Self {
+            learning_rate: 1e-3,
+            decay_step: 5000,
+            learning_rate_after: 1e-4,
+            clip_grad_norm: 10.0,
+            optimizer: default_optimizer(),
+        }
     }
 }
 

@@ -35,9 +35,8 @@ pub fn right_left(f_right: &Tensor, f_left: &Tensor, disparities: i64) -> Tensor
 }
 
 fn build(reference: &Tensor, target: &Tensor, disparities: i64, sign: i64) -> Tensor {
-    let slices: Vec<Tensor> = (0..disparities)
-        .map(|d| Tensor::cat(&[reference.shallow_clone(), shift_width(target, sign * d)], 1))
-        .collect();
+    let slices: Vec<Tensor> =
+        (0..disparities).map(|d| Tensor::cat(&[reference.shallow_clone(), shift_width(target, sign * d)], 1)).collect();
     Tensor::stack(&slices, 2)
 }
 
@@ -53,14 +52,20 @@ mod tests {
         for d in 0..disparities {
             for v in 0..h {
                 for u in 0..w {
-                    let _ = out.narrow(2, d, 1).narrow(3, v, 1).narrow(4, u, 1).narrow(1, 0, c).copy_(
-                        &reference.narrow(2, v, 1).narrow(3, u, 1).unsqueeze(2),
-                    );
+                    out
+                        .narrow(2, d, 1)
+                        .narrow(3, v, 1)
+                        .narrow(4, u, 1)
+                        .narrow(1, 0, c)
+                        .copy_(&reference.narrow(2, v, 1).narrow(3, u, 1).unsqueeze(2));
                     let src = u - sign * d;
                     if (0..w).contains(&src) {
-                        let _ = out.narrow(2, d, 1).narrow(3, v, 1).narrow(4, u, 1).narrow(1, c, c).copy_(
-                            &target.narrow(2, v, 1).narrow(3, src, 1).unsqueeze(2),
-                        );
+                        out
+                            .narrow(2, d, 1)
+                            .narrow(3, v, 1)
+                            .narrow(4, u, 1)
+                            .narrow(1, c, c)
+                            .copy_(&target.narrow(2, v, 1).narrow(3, src, 1).unsqueeze(2));
                     }
                 }
             }

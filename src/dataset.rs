@@ -120,7 +120,7 @@ fn from_dir(dir: &Path) -> Vec<PairSpec> {
             for &j in &views[a + 1..] {
                 let gt = |k: usize| {
                     let p = dir.join(format!("disp{k}.png"));
-                    p.is_file().then(|| GroundTruth::Png { path: p, scale: 0.5 })
+                    p.is_file().then_some(GroundTruth::Png { path: p, scale: 0.5 })
                 };
                 let standard = (i, j) == (1, 5);
                 out.push(PairSpec {
@@ -178,7 +178,10 @@ impl PairSpec {
         if (left.width, left.height) != (right.width, right.height) {
             return Err(dataset_err(
                 &self.right,
-                format!("size {}x{} differs from the left view's {}x{}", right.width, right.height, left.width, left.height),
+                format!(
+                    "size {}x{} differs from the left view's {}x{}",
+                    right.width, right.height, left.width, left.height
+                ),
             ));
         }
         let gt_left = self.gt_left.as_ref().map(GroundTruth::load).transpose()?;

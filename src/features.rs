@@ -8,33 +8,63 @@ use tch::Tensor;
 use crate::config::FeatureConfig;
 
 fn conv(vs: nn::Path, cin: i64, cout: i64, stride: i64) -> nn::Conv2D {
-    nn::conv2d(vs, cin, cout, 3, nn::ConvConfig { stride, padding: 1, ..Default::default() })
+    nn::conv2d(vs, cin, cout, 3, nn::ConvConfig { stride, padding: 1, bias: false, ..Default::default() })
+}
+
+/// Group normalisation after each convolution: independent of the batch size (online learning
+/// trains on batches of one or two), and it keeps activations in range, without which training
+/// from scratch settles on one constant disparity before it learns to match.
+pub(crate) fn norm(vs: nn::Path, c: i64) -> nn::GroupNorm {
+    let groups = if c % 4 == 0 { 4 } else { 1 };
+    nn::group_norm(vs, groups, c, Default::default())
+}
+
+/// conv -> group norm -> leaky ReLU.
+#[derive(Debug)]
+struct Unit {
+    conv: nn::Conv2D,
+    norm: nn::GroupNorm,
+}
+
+impl Unit {
+    fn new(vs: nn::Path, cin: i64, cout: i64, stride: i64) -> Self {
+        Self { conv: conv(&vs / "conv", cin, cout, stride), norm: norm(&vs / "norm", cout) }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        self.norm.forward(&self.conv.forward(x)).leaky_relu()
+    }
+
+    /// Without the activation (before a residual sum).
+    fn forward_linear(&self, x: &Tensor) -> Tensor {
+        self.norm.forward(&self.conv.forward(x))
+    }
 }
 
 /// Three 3x3 convolutions with a skip connection around them.
 #[derive(Debug)]
 struct ResidualGroup {
-    convs: [nn::Conv2D; 3],
+    units: [Unit; 3],
 }
 
 impl ResidualGroup {
     fn new(vs: nn::Path, c: i64) -> Self {
-        Self { convs: [conv(&vs / "0", c, c, 1), conv(&vs / "1", c, c, 1), conv(&vs / "2", c, c, 1)] }
+        Self { units: [Unit::new(&vs / "0", c, c, 1), Unit::new(&vs / "1", c, c, 1), Unit::new(&vs / "2", c, c, 1)] }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
-        let y = self.convs[0].forward(x).leaky_relu();
-        let y = self.convs[1].forward(&y).leaky_relu();
-        (self.convs[2].forward(&y) + x).leaky_relu()
+        let y = self.units[0].forward(x);
+        let y = self.units[1].forward(&y);
+        (self.units[2].forward_linear(&y) + x).leaky_relu()
     }
 }
 
 /// The shared 2D feature extractor f(I) -> [B, channels, H / downsample, W / downsample].
 #[derive(Debug)]
 pub struct FeatureExtractor {
-    stem: Vec<nn::Conv2D>,
+    stem: Vec<Unit>,
     groups: Vec<ResidualGroup>,
-    plain: Vec<nn::Conv2D>,
+    plain: Vec<Unit>,
     last: nn::Conv2D,
 }
 
@@ -45,26 +75,24 @@ impl FeatureExtractor {
         let c = cfg.channels;
         let n_down = (cfg.downsample.trailing_zeros() as usize).max(1);
         let stride = |i: usize| if i < cfg.downsample.trailing_zeros() as usize { 2 } else { 1 };
-        let stem = (0..n_down)
-            .map(|i| conv(vs / "stem" / i, if i == 0 { 3 } else { c }, c, stride(i)))
-            .collect();
+        let stem = (0..n_down).map(|i| Unit::new(vs / "stem" / i, if i == 0 { 3 } else { c }, c, stride(i))).collect();
         let rest = cfg.conv_layers.saturating_sub(n_down + 1);
         let groups = (0..rest / 3).map(|i| ResidualGroup::new(vs / "res" / i, c)).collect();
-        let plain = (0..rest % 3).map(|i| conv(vs / "plain" / i, c, c, 1)).collect();
-        let last = conv(vs / "last", c, c, 1);
+        let plain = (0..rest % 3).map(|i| Unit::new(vs / "plain" / i, c, c, 1)).collect();
+        let last = nn::conv2d(vs / "last", c, c, 3, nn::ConvConfig { padding: 1, ..Default::default() });
         Self { stem, groups, plain, last }
     }
 
     pub fn forward(&self, image: &Tensor) -> Tensor {
         let mut x = image.shallow_clone();
-        for c in &self.stem {
-            x = c.forward(&x).leaky_relu();
+        for u in &self.stem {
+            x = u.forward(&x);
         }
         for g in &self.groups {
             x = g.forward(&x);
         }
-        for c in &self.plain {
-            x = c.forward(&x).leaky_relu();
+        for u in &self.plain {
+            x = u.forward(&x);
         }
         self.last.forward(&x)
     }

@@ -86,6 +86,8 @@ pub struct LossTerms {
     pub smoothness: f64,
     pub consistency: f64,
     pub max_depth: f64,
+    /// The hypothesis-level term (0 when its weight is 0).
+    pub hypothesis: f64,
 }
 
 /// Area downscale by `s` of an image, or of a disparity map (whose values shrink with it).
@@ -131,12 +133,19 @@ pub fn total_loss(
         smoothness: smooth.double_value(&[]),
         consistency: consistency.double_value(&[]),
         max_depth: max_depth.double_value(&[]),
+        hypothesis: 0.0,
     };
     (total, terms)
 }
 
 /// (L_u^l + L_u^r, L_c^l + L_c^r) at one scale.
-fn photometric_terms(left: &Tensor, right: &Tensor, d_left: &Tensor, d_right: &Tensor, cfg: &LossConfig) -> (Tensor, Tensor) {
+fn photometric_terms(
+    left: &Tensor,
+    right: &Tensor,
+    d_left: &Tensor,
+    d_right: &Tensor,
+    cfg: &LossConfig,
+) -> (Tensor, Tensor) {
     let (left_rec, left_valid) = warp(right, d_left, Lookup::Left);
     let (right_rec, right_valid) = warp(left, d_right, Lookup::Right);
     let (left_mask, right_mask) = if cfg.mask_out_of_view {
@@ -151,4 +160,42 @@ fn photometric_terms(left: &Tensor, right: &Tensor, d_left: &Tensor, d_right: &T
     let consistency =
         loop_consistency_term(left, &left_loop, &left_mask) + loop_consistency_term(right, &right_loop, &right_mask);
     (unary, consistency)
+}
+
+/// Hypothesis-level unary term (our addition to equation 6; weight `w_volume`): the expected
+/// photometric error under the network's disparity distribution, sum_k p_k e_k, where e_k is the
+/// SSIM + L1 error of matching at level k of the volume. The paper's unary term only sees the
+/// error near the current soft-argmin estimate, so from scratch it is easily trapped; this term
+/// tells every level how well it matches and pulls probability mass to the best one.
+///
+/// `reference`/`target` [B, 3, H, W]: the views of the batched pass (reference looks up the target
+/// at u - d); `prob` [B, D, H', W'] at 1/`downsample` of the padded input.
+pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downsample: i64) -> Tensor {
+    let (_, d, hp, wp) = prob.size4().expect("probabilities must be [B, D, H, W]");
+    let (h, w) = (reference.size()[2], reference.size()[3]);
+    // Matching at 1/(downsample/2) resolution, two shifts per level: finer matching costs
+    // quadratically more and did not learn faster.
+    let half = downsample.min(2);
+    let pad = |t: &Tensor| t.replication_pad2d([0, wp * downsample - w, 0, hp * downsample - h]);
+    let r = downscale(&pad(reference), downsample / half);
+    let t = downscale(&pad(target), downsample / half);
+    let width = r.size()[3];
+    let shifts = d * half;
+    let mut errors = Vec::with_capacity(shifts as usize);
+    for s in 0..shifts {
+        let shifted =
+            if s == 0 { t.shallow_clone() } else { t.narrow(3, 0, width - s).replication_pad2d([s, 0, 0, 0]) };
+        let dssim = (ssim(&r, &shifted) * -0.5 + 0.5).clamp(0.0, 1.0);
+        let e = (dssim * 0.85 + (&r - &shifted).abs() * 0.15).mean_dim([1i64].as_slice(), true, Kind::Float);
+        errors.push(e);
+    }
+    // [B, shifts, H2, W2] -> best sub-level shift of each level -> pooled to the volume resolution.
+    let e = Tensor::cat(&errors, 1);
+    let (b, _, h2, w2) = e.size4().expect("4-d");
+    // Shifts outside the searched range count as the worst match.
+    let centred = e.pad([0, 0, 0, 0, half / 2, half - half / 2], "constant", Some(1.0));
+    let per_level = centred.narrow(1, 0, d * half).view([b, d, half, h2, w2]).amin([2i64].as_slice(), false);
+    let per_level = per_level.avg_pool2d([half, half], [half, half], [0, 0], false, true, None);
+    let expected = (prob * per_level.detach()).sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
+    expected.mean(Kind::Float)
 }

@@ -22,6 +22,9 @@ use crate::soft_argmin;
 pub struct Prediction {
     pub disparity: Tensor,
     pub confidence: Tensor,
+    /// softmax(-c) over the volume's disparity levels, [B, D, H', W'] at feature resolution
+    /// (padded size); used by the hypothesis-level loss.
+    pub probabilities: Tensor,
 }
 
 #[derive(Debug)]
@@ -92,7 +95,11 @@ impl SsSMnet {
             }
         };
         let crop = |t: Tensor| t.narrow(2, 0, h).narrow(3, 0, w);
-        Ok(Prediction { disparity: crop(up(&(disp_levels * factor))), confidence: crop(up(&conf)) })
+        Ok(Prediction {
+            disparity: crop(up(&(disp_levels * factor))),
+            confidence: crop(up(&conf)),
+            probabilities: prob,
+        })
     }
 
     /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
@@ -104,7 +111,12 @@ impl SsSMnet {
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);
-        Ok((Prediction { disparity: dl, confidence: cl }, Prediction { disparity: dr, confidence: cr }))
+        // Probabilities stay in the mirrored layout of the batched pass: [left; flipped right].
+        let (pl, pr) = (p.probabilities.narrow(0, 0, b), p.probabilities.narrow(0, b, b));
+        Ok((
+            Prediction { disparity: dl, confidence: cl, probabilities: pl },
+            Prediction { disparity: dr, confidence: cr, probabilities: pr },
+        ))
     }
 }
 
@@ -158,7 +170,6 @@ impl Model {
         Ok(())
     }
 }
-
 
 impl Model {
     /// Left-view disparity (pixels) and confidence maps of an image pair.

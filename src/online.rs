@@ -50,9 +50,14 @@ impl Default for OnlineConfig {
 pub enum StepOutcome {
     /// Nothing to train on yet.
     Idle,
-    Trained { loss: f64, swap_due: bool },
+    Trained {
+        loss: f64,
+        swap_due: bool,
+    },
     /// The loss spiked or was not finite: weights and optimiser were restored.
-    RolledBack { loss: f64 },
+    RolledBack {
+        loss: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -145,7 +150,7 @@ impl OnlineLearner {
         self.guard.update(loss);
         self.counters.steps += 1;
         self.counters.loss_mean = self.guard.mean;
-        let swap_due = self.counters.steps % self.config.steps_per_swap.max(1) == 0;
+        let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
             // Weights that trained without a spike for a whole swap period become the fallback.
             self.last_good.copy_weights_from(&self.trainer.model)?;

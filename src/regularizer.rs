@@ -7,21 +7,43 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use crate::config::RegularizerConfig;
+use crate::features::norm;
 
-fn conv3(vs: nn::Path, cin: i64, cout: i64, stride: i64) -> nn::Conv3D {
-    nn::conv3d(vs, cin, cout, 3, nn::ConvConfig { stride, padding: 1, ..Default::default() })
+/// 3x3x3 convolution followed by group normalisation (see `features::norm`).
+#[derive(Debug)]
+struct Conv3 {
+    conv: nn::Conv3D,
+    norm: nn::GroupNorm,
+}
+
+impl Conv3 {
+    fn new(vs: nn::Path, cin: i64, cout: i64, stride: i64) -> Self {
+        let cfg = nn::ConvConfig { stride, padding: 1, bias: false, ..Default::default() };
+        Self { conv: nn::conv3d(&vs / "conv", cin, cout, 3, cfg), norm: norm(&vs / "norm", cout) }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        self.norm.forward(&self.conv.forward(x))
+    }
+}
+
+/// Deconvolution DC_i followed by group normalisation.
+#[derive(Debug)]
+struct Deconv3 {
+    conv: nn::ConvTranspose3D,
+    norm: nn::GroupNorm,
 }
 
 /// R_i: two stride-1 3D convolutions with an identity skip.
 #[derive(Debug)]
 struct Residual {
-    a: nn::Conv3D,
-    b: nn::Conv3D,
+    a: Conv3,
+    b: Conv3,
 }
 
 impl Residual {
     fn new(vs: nn::Path, c: i64) -> Self {
-        Self { a: conv3(&vs / "a", c, c, 1), b: conv3(&vs / "b", c, c, 1) }
+        Self { a: Conv3::new(&vs / "a", c, c, 1), b: Conv3::new(&vs / "b", c, c, 1) }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
@@ -31,10 +53,10 @@ impl Residual {
 
 #[derive(Debug)]
 pub struct ResTdm {
-    input: nn::Conv3D,
-    down: Vec<nn::Conv3D>,
+    input: Conv3,
+    down: Vec<Conv3>,
     residual: Vec<Residual>,
-    up: Vec<nn::ConvTranspose3D>,
+    up: Vec<Deconv3>,
     output: nn::Conv3D,
 }
 
@@ -43,12 +65,23 @@ impl ResTdm {
     pub fn new(vs: &nn::Path, in_channels: i64, cfg: &RegularizerConfig) -> Self {
         let c = cfg.channels;
         let levels = cfg.down_levels;
-        let deconv = nn::ConvTransposeConfigND::<i64> { stride: 2, padding: 1, output_padding: 1, ..Default::default() };
+        let deconv = nn::ConvTransposeConfigND::<i64> {
+            stride: 2,
+            padding: 1,
+            output_padding: 1,
+            bias: false,
+            ..Default::default()
+        };
         Self {
-            input: conv3(vs / "input", in_channels, c, 1),
-            down: (0..levels).map(|i| conv3(vs / "down" / i, c, c, 2)).collect(),
+            input: Conv3::new(vs / "input", in_channels, c, 1),
+            down: (0..levels).map(|i| Conv3::new(vs / "down" / i, c, c, 2)).collect(),
             residual: (0..=levels).map(|i| Residual::new(vs / "res" / i, c)).collect(),
-            up: (0..levels).map(|i| nn::conv_transpose3d(vs / "up" / i, c, c, 3, deconv)).collect(),
+            up: (0..levels)
+                .map(|i| Deconv3 {
+                    conv: nn::conv_transpose3d(vs / "up" / i / "conv", c, c, 3, deconv),
+                    norm: norm(vs / "up" / i / "norm", c),
+                })
+                .collect(),
             // Near-zero initial weights: the first softmax is almost uniform, so soft argmin starts
             // mid-range with gradients reaching every level instead of saturating on one of them
             // (exactly zero would also block every gradient to the layers before it).
@@ -57,7 +90,11 @@ impl ResTdm {
                 c,
                 1,
                 3,
-                nn::ConvConfig { padding: 1, ws_init: nn::Init::Randn { mean: 0.0, stdev: 1e-3 }, ..Default::default() },
+                nn::ConvConfig {
+                    padding: 1,
+                    ws_init: nn::Init::Randn { mean: 0.0, stdev: 1e-3 },
+                    ..Default::default()
+                },
             ),
         }
     }
@@ -72,7 +109,7 @@ impl ResTdm {
         }
         let mut y = self.residual[self.down.len()].forward(&x);
         for (i, dc) in self.up.iter().enumerate().rev() {
-            y = dc.forward(&y).leaky_relu() + self.residual[i].forward(&skips[i]);
+            y = dc.norm.forward(&dc.conv.forward(&y)).leaky_relu() + self.residual[i].forward(&skips[i]);
         }
         self.output.forward(&y).squeeze_dim(1)
     }

@@ -7,7 +7,7 @@ use tch::{Device, Tensor};
 use crate::config::{LossConfig, OptimConfig};
 use crate::error::{Error, Result};
 use crate::image_io::RgbImage;
-use crate::losses::{total_loss, LossTerms};
+use crate::losses::{hypothesis_term, total_loss, LossTerms};
 use crate::model::Model;
 
 pub struct Trainer {
@@ -32,7 +32,13 @@ pub struct StepReport {
 
 impl Trainer {
     pub fn new(model: Model, loss: LossConfig, optim: OptimConfig) -> Result<Self> {
-        let opt = nn::RmsProp { alpha: 0.9, eps: 1e-7, ..Default::default() }.build(&model.vs, optim.learning_rate)?;
+        let opt = match optim.optimizer.as_str() {
+            "rmsprop" => {
+                nn::RmsProp { alpha: 0.9, eps: 1e-7, ..Default::default() }.build(&model.vs, optim.learning_rate)?
+            }
+            "adam" => nn::Adam::default().build(&model.vs, optim.learning_rate)?,
+            other => return Err(Error::Config(format!("unknown optimizer `{other}` (rmsprop or adam)"))),
+        };
         Ok(Self { model, opt, loss, optim, step: 0, learning_rate_override: None, smoothness_override: None })
     }
 
@@ -62,7 +68,17 @@ impl Trainer {
         self.opt.set_lr(lr);
         let (pl, pr) = self.model.net.forward_stereo(&left, &right)?;
         let w_m = self.loss.max_depth_weight(self.step);
-        let (loss, terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &self.loss, w_s, w_m);
+        let (mut loss, mut terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &self.loss, w_s, w_m);
+        if self.loss.w_volume > 0.0 {
+            // The batched pass's layout: references [left; flipped right], targets [right; flipped left].
+            let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);
+            let targets = Tensor::cat(&[right.shallow_clone(), left.flip([3])], 0);
+            let prob = Tensor::cat(&[pl.probabilities, pr.probabilities], 0);
+            let h = hypothesis_term(&refs, &targets, &prob, self.model.config().feature.downsample);
+            terms.hypothesis = h.double_value(&[]);
+            terms.total += self.loss.w_volume * terms.hypothesis;
+            loss += h * self.loss.w_volume;
+        }
         if !terms.total.is_finite() {
             return Err(Error::Input(format!("non-finite loss at step {}", self.step)));
         }

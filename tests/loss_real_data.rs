@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use sssmnet::dataset::PairSpec;
 use sssmnet::image_io::{DisparityMap, RgbImage};
-use sssmnet::metrics::non_occluded;
 use sssmnet::losses::{loop_consistency_term, smoothness_term, total_loss, unary_term};
+use sssmnet::metrics::non_occluded;
 use sssmnet::warp::{warp, Lookup};
 use sssmnet::{LossConfig, Model, NetConfig};
 use tch::{Device, Kind, Tensor};
@@ -89,7 +89,8 @@ fn each_loss_term_is_lower_at_the_true_disparity() {
     // Smoothness: noise on the true map raises it.
     tch::manual_seed(0);
     let noisy = &dl + Tensor::randn_like(&dl) * 2.0;
-    let (s_truth, s_noisy) = (smoothness_term(&dl, &l).double_value(&[]), smoothness_term(&noisy, &l).double_value(&[]));
+    let (s_truth, s_noisy) =
+        (smoothness_term(&dl, &l).double_value(&[]), smoothness_term(&noisy, &l).double_value(&[]));
     assert!(s_truth < s_noisy, "smoothness at truth {s_truth:.4} vs noisy {s_noisy:.4}");
     // The whole equation (6), with unknown pixels filled by the other map's value at 0 weight.
     let _ = kr;

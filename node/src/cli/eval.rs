@@ -11,6 +11,8 @@ use sssmnet::metrics::{self, Evaluation};
 use sssmnet::trainer::Rng;
 use sssmnet::{LossConfig, Model, OptimConfig, Trainer};
 
+use sssmnet_node::replay::report;
+
 use super::common;
 
 #[derive(clap::Args, Debug)]
@@ -45,6 +47,12 @@ pub struct Args {
     json: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Weight of the hypothesis-level term during adaptation (0: the paper's loss alone).
+    #[arg(long, default_value_t = 0.0)]
+    adapt_w_volume: f64,
+    /// Write each pair's disparity, ground truth and error PNGs here.
+    #[arg(long)]
+    png: Option<PathBuf>,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -77,7 +85,8 @@ pub fn run(args: Args) -> Result<()> {
         let (disparity, adapt_s) = if args.adapt_steps > 0 {
             let mut fresh = Model::new(base.config(), device, 0)?;
             fresh.copy_weights_from(&base)?;
-            let mut trainer = Trainer::new(fresh, LossConfig::default(), OptimConfig::default())?;
+            let loss = LossConfig { w_volume: args.adapt_w_volume, ..Default::default() };
+            let mut trainer = Trainer::new(fresh, loss, OptimConfig::default())?;
             trainer.learning_rate_override = Some(args.adapt_lr);
             trainer.smoothness_override = Some(args.adapt_smoothness);
             let crop = (sample.left.height, sample.left.width);
@@ -88,6 +97,14 @@ pub fn run(args: Args) -> Result<()> {
             (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
         };
         let e = metrics::evaluate_pair(&disparity, gt, sample.gt_right.as_ref());
+        if let Some(dir) = &args.png {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let stem = spec.name.replace('/', "_");
+            let max = gt.data.iter().copied().filter(|v| v.is_finite()).fold(1f32, f32::max);
+            report::disparity_png(&disparity, max, &dir.join(format!("{stem}_disparity.png")))?;
+            report::disparity_png(gt, max, &dir.join(format!("{stem}_ground_truth.png")))?;
+            report::error_png(&disparity, gt, &dir.join(format!("{stem}_error.png")))?;
+        }
         println!("{}", row(&spec.name, &e));
         results.push((spec.name.clone(), e, adapt_s, sample.left.width, sample.left.height));
     }
@@ -101,7 +118,8 @@ pub fn run(args: Args) -> Result<()> {
             "pairs": results.iter().map(|(n, e, s, w, h)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e})).collect::<Vec<_>>(),
             "mean": mean,
         });
-        std::fs::write(path, serde_json::to_string_pretty(&out)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&out)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

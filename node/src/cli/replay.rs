@@ -62,7 +62,10 @@ pub fn run(args: Args) -> Result<()> {
     let settings = PipelineSettings::from_params(&params)?;
     let sync = match args.approximate_sync {
         Some(t) => SyncPolicy::from_params(true, t),
-        None => SyncPolicy::from_params(params.get_bool("approximate_sync")?, params.get_f64("approximate_sync_tolerance_seconds")?),
+        None => SyncPolicy::from_params(
+            params.get_bool("approximate_sync")?,
+            params.get_f64("approximate_sync_tolerance_seconds")?,
+        ),
     };
     let device = common::device(&settings.device)?;
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));

@@ -12,6 +12,8 @@ use sssmnet::trainer::{random_crop, Rng};
 use sssmnet::{checkpoint, LossConfig, Model, OptimConfig, Trainer};
 use tch::Tensor;
 
+use sssmnet_node::replay::report;
+
 use super::common;
 
 #[derive(clap::Args, Debug)]
@@ -61,6 +63,9 @@ pub struct Args {
     eval_every: u64,
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
+    /// `rmsprop` (the paper's) or `adam`.
+    #[arg(long, default_value = "rmsprop")]
+    optimizer: String,
     #[arg(long, default_value_t = 1e-4)]
     lr_after: f64,
     #[arg(long, default_value_t = 5000)]
@@ -80,6 +85,9 @@ pub struct Args {
     /// Steps with omega_m = 0 at the start.
     #[arg(long, default_value_t = 0)]
     w_m_hold: u64,
+    /// Weight of the hypothesis-level unary term (0: the paper's loss alone).
+    #[arg(long, default_value_t = 0.0)]
+    w_volume: f64,
     /// Pyramid factors of the photometric terms (e.g. 1 2 4 8); the paper uses 1.
     #[arg(long, num_args = 1.., default_values_t = vec![1])]
     loss_scales: Vec<i64>,
@@ -176,10 +184,17 @@ pub fn run(args: Args) -> Result<()> {
         w_m: args.w_m,
         w_c: args.w_c,
         w_m_hold: args.w_m_hold,
+        w_volume: args.w_volume,
         scales: args.loss_scales.clone(),
         ..Default::default()
     };
-    let optim = OptimConfig { learning_rate: args.lr, learning_rate_after: args.lr_after, decay_step: args.decay_step, ..Default::default() };
+    let optim = OptimConfig {
+        learning_rate: args.lr,
+        learning_rate_after: args.lr_after,
+        decay_step: args.decay_step,
+        optimizer: args.optimizer.clone(),
+        ..Default::default()
+    };
     let mut trainer = Trainer::new(model, loss, optim)?;
     trainer.step = start_step;
 
@@ -197,7 +212,8 @@ pub fn run(args: Args) -> Result<()> {
     );
     let log_path = args.out.join("log.csv");
     let new_log = !log_path.exists() || !args.resume;
-    let mut log = std::fs::OpenOptions::new().create(true).append(!new_log).write(true).truncate(new_log).open(&log_path)?;
+    let mut log =
+        std::fs::OpenOptions::new().create(true).append(!new_log).write(true).truncate(new_log).open(&log_path)?;
     if new_log {
         writeln!(log, "step,total,unary,smoothness,consistency,max_depth,lr,w_s,seconds,eval_bad1,eval_bad3,eval_epe")?;
     }
@@ -242,14 +258,16 @@ pub fn run(args: Args) -> Result<()> {
             let eta = rate * (args.steps - step) as f64;
             let mean = window.iter().sum::<f64>() / window.len().max(1) as f64;
             window.clear();
-            let ev = evaluation.map_or(String::new(), |(a, b, c)| format!("  eval bad1 {a:.2}% bad3 {b:.2}% epe {c:.3}"));
+            let ev =
+                evaluation.map_or(String::new(), |(a, b, c)| format!("  eval bad1 {a:.2}% bad3 {b:.2}% epe {c:.3}"));
             println!(
-                "[{step}/{}] loss {mean:.4} (unary {:.4} smooth {:.3} loop {:.4} mdh {:.2}) lr {:.1e} w_s {:.1e}  {rate:.2}s/step eta {}{ev}",
+                "[{step}/{}] loss {mean:.4} (unary {:.4} smooth {:.3} loop {:.4} mdh {:.2} hyp {:.4}) lr {:.1e} w_s {:.1e}  {rate:.2}s/step eta {}{ev}",
                 args.steps,
                 t.unary,
                 t.smoothness,
                 t.consistency,
                 t.max_depth,
+                t.hypothesis,
                 report.learning_rate,
                 report.smoothness_weight,
                 fmt_duration(eta)
@@ -267,7 +285,23 @@ fn save(trainer: &Trainer, out: &Path, step: u64, latest: &Path, state: &Path) -
     checkpoint::save(&trainer.model, &out.join(format!("step{step:06}.safetensors")))?;
     checkpoint::save(&trainer.model, latest)?;
     std::fs::write(state, serde_json::json!({"step": step}).to_string())?;
-    Ok(())
+    plot_curves(out)
+}
+
+/// `curves.png` from `log.csv`: the training loss (red, mean of 25-step windows) and the
+/// evaluation bad-1 (blue) against steps.
+fn plot_curves(out: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(out.join("log.csv"))?;
+    let mut loss = Vec::new();
+    let mut bad1 = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        loss.push(f.get(1).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN));
+        bad1.push(f.get(9).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN));
+    }
+    let smooth: Vec<f64> = loss.chunks(25).map(|c| c.iter().sum::<f64>() / c.len() as f64).collect();
+    let bad1: Vec<f64> = bad1.chunks(25).map(|c| c.iter().copied().find(|v| v.is_finite()).unwrap_or(f64::NAN)).collect();
+    report::plot_png(&[("loss", smooth), ("bad-1", bad1)], &out.join("curves.png"))
 }
 
 fn fmt_duration(s: f64) -> String {

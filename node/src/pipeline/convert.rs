@@ -66,8 +66,7 @@ pub fn frame_messages(
     }
     let largest = raw.data.iter().copied().filter(|d| d.is_finite()).fold(0f32, f32::max);
     let x_offset = (largest.ceil().max(0.0) as u32).min(w.saturating_sub(1));
-    let valid_window =
-        RegionOfInterest { x_offset, y_offset: 0, height: h, width: w - x_offset, do_rectify: false };
+    let valid_window = RegionOfInterest { x_offset, y_offset: 0, height: h, width: w - x_offset, do_rectify: false };
     let image = Image::from_mono_f32(header.clone(), w, h, &corrected)?;
     let disparity = DisparityImage {
         header: header.clone(),

@@ -132,9 +132,11 @@ impl LiveBackend {
         });
         let learner = OnlineLearner::new(&model, settings.online.clone())?;
         let s1 = shared.clone();
-        let inference = std::thread::Builder::new().name("sssmnet-inference".into()).spawn(move || inference_loop(&s1, model))?;
+        let inference =
+            std::thread::Builder::new().name("sssmnet-inference".into()).spawn(move || inference_loop(&s1, model))?;
         let s2 = shared.clone();
-        let trainer = std::thread::Builder::new().name("sssmnet-trainer".into()).spawn(move || trainer_loop(&s2, learner))?;
+        let trainer =
+            std::thread::Builder::new().name("sssmnet-trainer".into()).spawn(move || trainer_loop(&s2, learner))?;
         Ok(Self { shared, threads: Mutex::new(vec![inference, trainer]) })
     }
 
@@ -177,7 +179,11 @@ fn inference_loop(shared: &Shared, mut model: Model) {
         let pair = {
             let mut slot = lock(&shared.input);
             while slot.is_none() && !shared.shutdown.load(Ordering::SeqCst) {
-                slot = shared.input_cv.wait_timeout(slot, Duration::from_millis(100)).map(|r| r.0).unwrap_or_else(|e| e.into_inner().0);
+                slot = shared
+                    .input_cv
+                    .wait_timeout(slot, Duration::from_millis(100))
+                    .map(|r| r.0)
+                    .unwrap_or_else(|e| e.into_inner().0);
             }
             match slot.take() {
                 Some(p) => p,
@@ -281,7 +287,9 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 }
             }
             Ok(Ok(StepOutcome::Trained { .. })) => {}
-            Ok(Ok(StepOutcome::RolledBack { loss })) => log::warn!("loss {loss} spiked: rolled back to the last good weights"),
+            Ok(Ok(StepOutcome::RolledBack { loss })) => {
+                log::warn!("loss {loss} spiked: rolled back to the last good weights")
+            }
             Ok(Err(e)) => log::warn!("training step failed: {e}"),
             Err(_) => {
                 panicked = true;
@@ -331,7 +339,11 @@ fn prune_checkpoints(dir: &Path) {
     let Ok(entries) = std::fs::read_dir(dir) else { return };
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("sssmnet_") && n.ends_with(".safetensors")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("sssmnet_") && n.ends_with(".safetensors"))
+        })
         .collect();
     files.sort();
     while files.len() > KEEP_CHECKPOINTS {
@@ -373,7 +385,9 @@ impl StereoBackend for LiveBackend {
                 ("smoothness_weight", ParamValue::Double(v)) => online.smoothness_weight = *v,
                 ("steps_per_swap", ParamValue::Integer(v)) => online.steps_per_swap = (*v).max(1) as u64,
                 ("replay_capacity", ParamValue::Integer(v)) => online.replay_capacity = (*v).max(1) as usize,
-                ("replay_capacity_mb", ParamValue::Integer(v)) => online.replay_capacity_bytes = ((*v).max(1) as usize) << 20,
+                ("replay_capacity_mb", ParamValue::Integer(v)) => {
+                    online.replay_capacity_bytes = ((*v).max(1) as usize) << 20
+                }
                 ("batch_size", ParamValue::Integer(v)) => online.batch_size = (*v).max(1) as usize,
                 ("novelty_gate", ParamValue::Bool(b)) => online.novelty_gate = *b,
                 ("rollback_factor", ParamValue::Double(v)) => online.rollback_factor = *v,

@@ -99,12 +99,16 @@ fn stamp_of(msg: &DisparityImage) -> i64 {
 /// The DisparityImage convention stores d' = d - (cx_l - cx_r); the metrics need raw d.
 fn ground_truth_map(msg: &DisparityImage, cx_offset: f64) -> Result<DisparityMap> {
     let mono = to_mono_f32(&msg.image)?;
-    let data = mono.data.iter().map(|&v| if v.is_finite() && v > 0.0 { v + cx_offset as f32 } else { f32::NAN }).collect();
+    let data =
+        mono.data.iter().map(|&v| if v.is_finite() && v > 0.0 { v + cx_offset as f32 } else { f32::NAN }).collect();
     Ok(DisparityMap { width: mono.width as usize, height: mono.height as usize, data })
 }
 
 /// First pass: the ground truth topics, kept as messages until the geometry of their frame is known.
-fn read_ground_truth(reader: &BagReader, topics: &Topics) -> (HashMap<i64, DisparityImage>, HashMap<i64, DisparityImage>) {
+fn read_ground_truth(
+    reader: &BagReader,
+    topics: &Topics,
+) -> (HashMap<i64, DisparityImage>, HashMap<i64, DisparityImage>) {
     let (mut left, mut right) = (HashMap::new(), HashMap::new());
     for msg in reader.messages_on([&topics.ground_truth, &topics.ground_truth_right]).flatten() {
         if let Ok(d) = DisparityImage::decode(&msg.data) {
@@ -136,9 +140,15 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         input_ids.insert(t.name.clone(), id);
     }
     let out_qos = QosProfile::reliable(1);
-    let mut add = |name: &str, ty: &str, def: String, hash: Option<&str>| writer.add_topic(name, ty, &def, &out_qos, hash);
+    let mut add =
+        |name: &str, ty: &str, def: String, hash: Option<&str>| writer.add_topic(name, ty, &def, &out_qos, hash);
     let outputs = Outputs {
-        disparity: add(&opts.topics.disparity, DisparityImage::TYPE_NAME, DisparityImage::definition(), DisparityImage::TYPE_HASH)?,
+        disparity: add(
+            &opts.topics.disparity,
+            DisparityImage::TYPE_NAME,
+            DisparityImage::definition(),
+            DisparityImage::TYPE_HASH,
+        )?,
         depth: if opts.settings.output.publish_depth {
             Some(add(&opts.topics.depth, Image::TYPE_NAME, Image::definition(), Image::TYPE_HASH)?)
         } else {
@@ -298,7 +308,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         };
         for pair in pairs {
             process(pair, &mut writer, &mut frames, &mut extra_drops)?;
-            let note = frames.last().and_then(|f| f.metrics).map(|e| format!("bad-1 {:.2}%", e.noc.bad_1)).unwrap_or_default();
+            let note =
+                frames.last().and_then(|f| f.metrics).map(|e| format!("bad-1 {:.2}%", e.noc.bad_1)).unwrap_or_default();
             progress.update(frames.len() as u64, &note);
         }
     }
@@ -315,7 +326,12 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
 }
 
 /// Training for one frame: offer it to the buffer, then the protocol's steps.
-fn learn(learner: &mut OnlineLearner, inference: &mut Model, frame: &PreparedFrame, adapt_steps: usize) -> Result<(u64, f64)> {
+fn learn(
+    learner: &mut OnlineLearner,
+    inference: &mut Model,
+    frame: &PreparedFrame,
+    adapt_steps: usize,
+) -> Result<(u64, f64)> {
     let (l, r) = (frame.left.to_tensor(), frame.right.to_tensor());
     learner.observe(&l, &r, frame.stamp_ns)?;
     let n = adapt_steps.max(1);

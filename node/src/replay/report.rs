@@ -43,7 +43,15 @@ pub fn write_csv(path: &Path, frames: &[FrameRecord]) -> Result<()> {
         let m = r.metrics.map(|e| {
             format!(
                 "{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-                e.noc.bad_0_5, e.noc.bad_1, e.noc.bad_2, e.noc.bad_3, e.noc.epe, e.noc.d1, e.all.bad_1, e.all.bad_3, e.all.epe
+                e.noc.bad_0_5,
+                e.noc.bad_1,
+                e.noc.bad_2,
+                e.noc.bad_3,
+                e.noc.epe,
+                e.noc.d1,
+                e.all.bad_1,
+                e.all.bad_3,
+                e.all.epe
             )
         });
         writeln!(
@@ -66,7 +74,13 @@ pub fn write_csv(path: &Path, frames: &[FrameRecord]) -> Result<()> {
 /// A perceptual colour ramp (blue -> cyan -> yellow -> red) for t in [0, 1].
 fn ramp(t: f32) -> Rgb<u8> {
     let t = t.clamp(0.0, 1.0);
-    let stops = [(0.0, [48, 18, 59]), (0.25, [40, 150, 230]), (0.5, [60, 220, 120]), (0.75, [250, 200, 40]), (1.0, [180, 20, 10])];
+    let stops = [
+        (0.0, [48, 18, 59]),
+        (0.25, [40, 150, 230]),
+        (0.5, [60, 220, 120]),
+        (0.75, [250, 200, 40]),
+        (1.0, [180, 20, 10]),
+    ];
     for w in stops.windows(2) {
         let ((t0, c0), (t1, c1)) = (w[0], w[1]);
         if t <= t1 {

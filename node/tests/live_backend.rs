@@ -1,0 +1,393 @@
+//! The live node's frame processing (`LiveBackend`) driven directly through the `StereoBackend`
+//! trait, no DDS, with real Motorcycle pixels (Middlebury 2014, `../shared/data/motorcycle`,
+//! downscaled to 185x125 to stay light) and its rig (f = 995 px, baseline 193 mm, cx_r - cx_l =
+//! 31.1 px at 741x500, all scaled with the image):
+//! * toggling `online_learning.enabled` pauses and resumes the trainer while inference goes on;
+//! * frames whose loss is not finite (a `32FC1` input with NaN pixels: `to_rgb` passes 32FC1
+//!   samples through unclamped) are rolled back by the collapse guard, inference goes on and the
+//!   published weights stay finite;
+//! * frames arriving faster than inference are superseded (newest wins), the output queue stays
+//!   bounded, and every submitted pair is accounted for;
+//! * periodic and final checkpoints, resume from the newest, corrupt files skipped.
+//!
+//! The weights are a freshly initialised `fast` network: these tests are about the threads, the
+//! accounting and the guards, not accuracy (`node_e2e.rs` checks that).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use sssmnet::image_io::{load_rgb, RgbImage};
+use sssmnet::{checkpoint, Model, NetConfig};
+use sssmnet_msgs::builtin_interfaces::Time;
+use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::std_msgs::Header;
+use sssmnet_node::params::{ParamStore, ParamValue};
+use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
+use sssmnet_node::pipeline::settings::PipelineSettings;
+use sssmnet_node::ros::{FrameOutput, StereoBackend};
+use sssmnet_node::sync::{stamp_ns, SyncedPair};
+
+const W: usize = 185;
+const H: usize = 125;
+/// Motorcycle's rig at 741x500.
+const FULL_W: f64 = 741.0;
+const FOCAL: f64 = 995.0;
+const BASELINE: f64 = 0.193;
+const CX_OFFSET: f64 = 31.1;
+/// Generous: two shared CPU cores, a long training run beside us.
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+type Pair = SyncedPair<Image, CameraInfo>;
+
+fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/motorcycle")
+}
+
+fn to_rgb8(img: &RgbImage) -> Vec<u8> {
+    img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect()
+}
+
+/// The Motorcycle pair at W x H as rgb8 bytes (loaded once per test binary).
+fn motorcycle() -> &'static (Vec<u8>, Vec<u8>) {
+    static PAIR: OnceLock<(Vec<u8>, Vec<u8>)> = OnceLock::new();
+    PAIR.get_or_init(|| {
+        let load = |name: &str| {
+            let img = load_rgb(&data_dir().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            to_rgb8(&img.resize_area(W, H).unwrap())
+        };
+        (load("left.png"), load("right.png"))
+    })
+}
+
+fn camera_info(stamp: Time, frame: &str, right: bool) -> CameraInfo {
+    let s = W as f64 / FULL_W;
+    let f = FOCAL * s;
+    let cx = W as f64 / 2.0 + if right { CX_OFFSET * s } else { 0.0 };
+    let cy = H as f64 / 2.0;
+    let tx = if right { -f * BASELINE } else { 0.0 };
+    CameraInfo {
+        header: Header::new(stamp, frame),
+        height: H as u32,
+        width: W as u32,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [f, 0.0, cx, tx, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..Default::default()
+    }
+}
+
+fn make_pair(k: i32, left: Image, right: Image) -> Pair {
+    let stamp = Time { sec: 1000 + k, nanosec: 0 };
+    let (mut left, mut right) = (left, right);
+    left.header = Header::new(stamp, "left");
+    right.header = Header::new(stamp, "right");
+    SyncedPair {
+        left,
+        right,
+        left_info: camera_info(stamp, "left", false),
+        right_info: camera_info(stamp, "right", true),
+        stamp_ns: stamp_ns(stamp.sec, stamp.nanosec),
+        skew_ns: 0,
+    }
+}
+
+/// The real Motorcycle pair with stamp 1000 + k s.
+fn good_pair(k: i32) -> Pair {
+    let (l, r) = motorcycle();
+    let img = |px: &[u8]| Image::from_rgb8(Header::default(), W as u32, H as u32, px).unwrap();
+    make_pair(k, img(l), img(r))
+}
+
+/// The same pair as `32FC1` grey with a band of NaN rows in both views: accepted by the decoder
+/// (32FC1 is passed through unclamped), so the trainer's loss on it is not finite.
+fn nan_pair(k: i32) -> Pair {
+    let (l, r) = motorcycle();
+    let grey = |px: &[u8]| -> Image {
+        let mut v: Vec<f32> =
+            px.chunks_exact(3).map(|p| (p[0] as f32 + p[1] as f32 + p[2] as f32) / (3.0 * 255.0)).collect();
+        for row in H / 3..H / 2 {
+            v[row * W..(row + 1) * W].iter_mut().for_each(|x| *x = f32::NAN);
+        }
+        Image::from_mono_f32(Header::default(), W as u32, H as u32, &v).unwrap()
+    };
+    make_pair(k, grey(l), grey(r))
+}
+
+fn settings(online: bool) -> PipelineSettings {
+    let mut s = PipelineSettings::from_params(&ParamStore::new()).unwrap();
+    s.online_enabled = online;
+    s.device = "cpu".into();
+    s.online.steps_per_swap = 2;
+    s
+}
+
+fn model(seed: i64) -> Model {
+    Model::new(&NetConfig::preset("fast").unwrap(), tch::Device::Cpu, seed).unwrap()
+}
+
+fn diag(b: &LiveBackend, key: &str) -> String {
+    b.diagnostics()
+        .into_iter()
+        .find(|kv| kv.key == key)
+        .unwrap_or_else(|| panic!("diagnostics have no `{key}`"))
+        .value
+}
+
+fn stamp_of(o: &FrameOutput) -> i32 {
+    o.disparity.header.stamp.sec - 1000
+}
+
+/// Waits for the output of the pair with stamp 1000 + k s (earlier ones are discarded).
+fn wait_output(b: &LiveBackend, k: i32) -> FrameOutput {
+    let end = Instant::now() + TIMEOUT;
+    while Instant::now() < end {
+        while let Some(o) = b.try_next_output() {
+            if stamp_of(&o) == k {
+                return o;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("no output for frame {k} within {TIMEOUT:?}: {:?}", b.diagnostics());
+}
+
+/// Submits frame k, waits for its output and checks it is a full-size, finite disparity.
+fn round_trip(b: &LiveBackend, k: i32) -> FrameOutput {
+    b.submit(good_pair(k));
+    let o = wait_output(b, k);
+    let d = &o.disparity;
+    assert_eq!((d.image.width, d.image.height), (W as u32, H as u32));
+    assert_eq!(d.image.encoding, "32FC1");
+    let s = W as f64 / FULL_W;
+    assert!((d.f as f64 - FOCAL * s).abs() < 1e-3 && (d.t as f64 - BASELINE).abs() < 1e-6, "f {} T {}", d.f, d.t);
+    let finite = d.image.data.chunks_exact(4).all(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite());
+    assert!(finite, "frame {k}: non-finite disparity from real pixels (diagnostics {:?})", b.diagnostics());
+    o
+}
+
+#[test]
+fn toggling_online_learning_pauses_the_trainer_not_inference() {
+    let t0 = Instant::now();
+    let b = LiveBackend::start(model(0), &settings(true)).unwrap();
+    let mut k = 0;
+    // Enabled: the trainer learns from what inference hands it.
+    let end = Instant::now() + TIMEOUT;
+    while b.trainer_steps() < 2 {
+        assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+    }
+    assert_eq!(diag(&b, "online_learning_enabled"), "true");
+
+    b.on_parameter_changed("online_learning.enabled", &ParamValue::Bool(false));
+    let at_pause = b.trainer_steps();
+    assert_eq!(diag(&b, "online_learning_enabled"), "false");
+    // Inference goes on while paused; the step that was in flight may still land.
+    for _ in 0..3 {
+        round_trip(&b, k);
+        k += 1;
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let paused = b.trainer_steps();
+    assert!(paused <= at_pause + 1, "steps went on after the pause: {at_pause} -> {paused}");
+    let t_paused = Instant::now();
+    while t_paused.elapsed() < Duration::from_secs(3) {
+        round_trip(&b, k);
+        k += 1;
+    }
+    assert_eq!(b.trainer_steps(), paused, "trainer stepped while disabled");
+    assert_eq!(diag(&b, "trainer_steps"), paused.to_string());
+
+    b.on_parameter_changed("online_learning.enabled", &ParamValue::Bool(true));
+    let end = Instant::now() + TIMEOUT;
+    while b.trainer_steps() < paused + 2 {
+        assert!(Instant::now() < end, "trainer did not resume: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+    }
+    assert_eq!(diag(&b, "online_learning_enabled"), "true");
+    assert_eq!(diag(&b, "trainer_panics"), "0");
+    assert_eq!(diag(&b, "inference_errors"), "0");
+    let frames_out = b.frames_out();
+    b.shutdown();
+    println!(
+        "toggle: {k} frames, {frames_out} out, steps {at_pause} at pause, {paused} while paused, {} at the end, {:.1}s",
+        b.trainer_steps(),
+        t0.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn non_finite_frames_roll_back_and_inference_goes_on() {
+    let t0 = Instant::now();
+    let mut s = settings(true);
+    s.online.novelty_gate = false; // admit every frame, so the NaN frames reach the steps
+    let b = LiveBackend::start(model(0), &s).unwrap();
+    let mut k = 0;
+    // NaN frames first: decoded (32FC1), inferred, handed to the trainer.
+    for _ in 0..2 {
+        b.submit(nan_pair(k));
+        wait_output(&b, k);
+        k += 1;
+    }
+    let end = Instant::now() + TIMEOUT;
+    while b.rollbacks() == 0 {
+        assert!(Instant::now() < end, "no rollback on non-finite frames: {:?}", b.diagnostics());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Real frames: inference goes on with finite outputs, and the trainer keeps stepping on them
+    // (the NaN frames are still in the replay buffer: a step that draws one rolls back again).
+    let end = Instant::now() + TIMEOUT;
+    while b.trainer_steps() < 4 {
+        assert!(Instant::now() < end, "trainer stuck after rollbacks: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+    }
+    // After swaps, the weights the inference thread uses are still finite.
+    let swaps: u64 = diag(&b, "weight_swaps").parse().unwrap();
+    assert!(swaps >= 2, "{:?}", b.diagnostics());
+    for _ in 0..2 {
+        round_trip(&b, k);
+        k += 1;
+    }
+    assert_eq!(diag(&b, "trainer_rollbacks"), b.rollbacks().to_string());
+    assert_eq!(diag(&b, "trainer_panics"), "0");
+    assert_eq!(diag(&b, "inference_errors"), "0");
+    b.shutdown();
+    println!(
+        "nan: {k} frames, {} rollbacks, {} steps, {swaps} swaps, loss mean {}, {:.1}s",
+        b.rollbacks(),
+        b.trainer_steps(),
+        diag(&b, "trainer_loss_mean"),
+        t0.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn frames_faster_than_inference_are_superseded_and_memory_stays_bounded() {
+    let t0 = Instant::now();
+    let b = LiveBackend::start(model(0), &settings(false)).unwrap();
+    const N: i32 = 200;
+    let pairs: Vec<Pair> = (0..N).map(good_pair).collect();
+    for p in pairs {
+        b.submit(p);
+    }
+    let submit_s = t0.elapsed().as_secs_f64();
+    // Wait until every pair is either out or superseded (the newest is never superseded).
+    let end = Instant::now() + TIMEOUT;
+    while b.frames_out() + b.superseded() < N as u64 {
+        assert!(Instant::now() < end, "pairs unaccounted for: {:?}", b.diagnostics());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (out, sup) = (b.frames_out(), b.superseded());
+    assert_eq!(out + sup, N as u64, "frames_out {out} + superseded {sup} != submitted {N}");
+    assert!(sup >= (N as u64) * 3 / 4, "only {sup} of {N} superseded (frames_out {out})");
+    let mut drained = Vec::new();
+    while let Some(o) = b.try_next_output() {
+        drained.push(stamp_of(&o));
+    }
+    assert!(!drained.is_empty() && drained.len() <= 4, "output queue held {} outputs", drained.len());
+    assert_eq!(*drained.last().unwrap(), N - 1, "the newest pair was not the last output: {drained:?}");
+    assert!(drained.windows(2).all(|w| w[0] < w[1]), "outputs out of order: {drained:?}");
+    let unpublished: u64 = diag(&b, "dropped_outputs_unpublished").parse().unwrap();
+    assert_eq!(unpublished + drained.len() as u64, out, "{:?}", b.diagnostics());
+    assert_eq!(diag(&b, "dropped_superseded"), sup.to_string());
+    assert_eq!(diag(&b, "trainer_steps"), "0");
+    // Nothing is left behind: a new pair goes straight through.
+    round_trip(&b, N);
+    assert_eq!(b.superseded(), sup);
+    b.shutdown();
+    println!(
+        "flood: {N} submitted in {submit_s:.3}s, {out} inferred, {sup} superseded, {} queued, {:.1}s",
+        drained.len(),
+        t0.elapsed().as_secs_f64()
+    );
+}
+
+fn checkpoints_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with("sssmnet_") && n.ends_with(".safetensors"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn weights_equal(a: &Model, b: &Model) -> bool {
+    let (va, vb) = (a.vs.variables(), b.vs.variables());
+    va.len() == vb.len() && va.iter().all(|(n, t)| vb.get(n).is_some_and(|u| t.equal(u)))
+}
+
+#[test]
+fn checkpoints_periodic_final_resume_and_corrupt_skipped() {
+    let t0 = Instant::now();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("live_backend_ckpt_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = settings(true);
+    s.checkpoint_dir = dir.display().to_string();
+    s.checkpoint_interval_s = 0.5;
+    let b = LiveBackend::start(model(0), &s).unwrap();
+    let mut k = 0;
+    let end = Instant::now() + TIMEOUT;
+    while checkpoints_in(&dir).is_empty() {
+        assert!(Instant::now() < end, "no periodic checkpoint: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+    }
+    let periodic = checkpoints_in(&dir);
+    let last = diag(&b, "last_checkpoint");
+    assert!(Path::new(&last).exists(), "last_checkpoint `{last}` does not exist");
+    assert_eq!(diag(&b, "last_checkpoint_error"), "");
+    // Only at shutdown from now on (interval 0), and the final one is new.
+    b.on_parameter_changed("checkpoint.interval_s", &ParamValue::Double(0.0));
+    std::thread::sleep(Duration::from_millis(300)); // a checkpoint being written may still land
+    let before = checkpoints_in(&dir);
+    b.shutdown();
+    let after = checkpoints_in(&dir);
+    let fresh: Vec<&String> = after.iter().filter(|n| !before.contains(n)).collect();
+    assert_eq!(fresh.len(), 1, "shutdown wrote {fresh:?} (before {before:?}, after {after:?})");
+    assert!(after.len() <= 3, "not pruned: {after:?}");
+    let final_path = dir.join(fresh[0]);
+    assert_eq!(diag(&b, "last_checkpoint"), final_path.display().to_string());
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+
+    // Resume: the newest valid checkpoint, into a differently initialised model.
+    let saved = checkpoint::load(&final_path, tch::Device::Cpu).unwrap();
+    let mut resumed = model(7);
+    assert!(!weights_equal(&resumed, &saved), "seed 7 already equals the checkpoint");
+    assert_eq!(resume_from_checkpoints(&dir, &mut resumed).as_deref(), Some(final_path.as_path()));
+    assert!(weights_equal(&resumed, &saved), "resumed weights differ from the final checkpoint");
+    assert!(!weights_equal(&resumed, &model(0)), "the final checkpoint holds the initial weights: no learning");
+
+    // Corrupt files, newer than every good one, are skipped (and nothing is half loaded).
+    std::thread::sleep(Duration::from_millis(20));
+    std::fs::write(dir.join("sssmnet_9999999999999.safetensors"), b"\x00garbage, not a safetensors file\xff").unwrap();
+    let bytes = std::fs::read(&final_path).unwrap();
+    std::fs::write(dir.join("sssmnet_9999999999998.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+    let mut again = model(7);
+    assert_eq!(resume_from_checkpoints(&dir, &mut again).as_deref(), Some(final_path.as_path()));
+    assert!(weights_equal(&again, &saved));
+    // Only corrupt files: nothing is loaded and the model is untouched.
+    let only_bad = dir.join("only_bad");
+    std::fs::create_dir_all(&only_bad).unwrap();
+    std::fs::write(only_bad.join("sssmnet_1.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+    let mut untouched = model(7);
+    assert_eq!(resume_from_checkpoints(&only_bad, &mut untouched), None);
+    assert!(weights_equal(&untouched, &model(7)));
+    println!(
+        "checkpoints: periodic {periodic:?}, final {}, {k} frames, {:.1}s",
+        final_path.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
