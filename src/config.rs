@@ -19,7 +19,8 @@ pub struct FeatureConfig {
 /// Cross feature volume (section 3.1.2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VolumeConfig {
-    /// `concat`: F_LR(u,v,d) = f_L(u,v) || f_R(u-d,v), the paper's construction.
+    /// `concat`: F_LR(u,v,d) = f_L(u,v) || f_R(u-d,v), the paper's construction; `concat_corr`:
+    /// the same plus a normalised correlation channel (see `cost_volume`).
     pub mode: String,
     /// Disparity range D at input resolution: d = 0..D-1 (the paper uses 160).
     pub max_disparity: i64,
@@ -79,6 +80,11 @@ pub struct LossConfig {
     /// 0 gives exactly the paper's equation (6).
     #[serde(default)]
     pub w_volume: f64,
+    /// Steps at the start with omega_p = omega_c = 0, training on the hypothesis-level term alone:
+    /// it gets every pixel into the basin of the photometric terms, which on their own (from
+    /// scratch) settle on a constant disparity.
+    #[serde(default)]
+    pub photometric_hold: u64,
 }
 
 fn default_scales() -> Vec<i64> {
@@ -102,6 +108,7 @@ impl Default for LossConfig {
             scales: default_scales(),
             w_m_hold: 0,
             w_volume: 0.0,
+            photometric_hold: 0,
         }
     }
 }
@@ -183,7 +190,7 @@ impl NetConfig {
         Self {
             preset: "fast".into(),
             feature: FeatureConfig { conv_layers: 9, channels: 16, downsample: 8 },
-            volume: VolumeConfig { mode: "concat".into(), max_disparity: 128 },
+            volume: VolumeConfig { mode: "concat_corr".into(), max_disparity: 128 },
             regularizer: RegularizerConfig { channels: 8, down_levels: 2 },
         }
     }
@@ -214,8 +221,11 @@ impl NetConfig {
         if f.channels < 1 || self.regularizer.channels < 1 {
             return Err(Error::Config("channel counts must be positive".into()));
         }
-        if self.volume.mode != "concat" {
-            return Err(Error::Config(format!("volume.mode `{}` is not supported (only `concat`)", self.volume.mode)));
+        if !["concat", "concat_corr"].contains(&self.volume.mode.as_str()) {
+            return Err(Error::Config(format!(
+                "volume.mode `{}` is not supported (`concat` or `concat_corr`)",
+                self.volume.mode
+            )));
         }
         if self.volume.max_disparity < f.downsample * 2 {
             return Err(Error::Config(format!(
@@ -224,6 +234,11 @@ impl NetConfig {
             )));
         }
         Ok(())
+    }
+
+    /// Channels of the volume fed to the regulariser.
+    pub fn volume_channels(&self) -> i64 {
+        2 * self.feature.channels + i64::from(self.volume.mode == "concat_corr")
     }
 
     /// Disparity levels of the volume at feature resolution.

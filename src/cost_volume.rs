@@ -40,6 +40,21 @@ fn build(reference: &Tensor, target: &Tensor, disparities: i64, sign: i64) -> Te
     Tensor::stack(&slices, 2)
 }
 
+/// F_LR with one more channel, the normalised correlation <f_L(u,v), f_R(u-d,v)> / C (our option
+/// `concat_corr`): a ready-made matching score, so that a small 3D regulariser does not have to
+/// learn to compare two feature vectors from scratch before it can match at all.
+pub fn left_right_with_correlation(f_left: &Tensor, f_right: &Tensor, disparities: i64) -> Tensor {
+    let c = f_left.size()[1] as f64;
+    let slices: Vec<Tensor> = (0..disparities)
+        .map(|d| {
+            let shifted = shift_width(f_right, d);
+            let corr = (f_left * &shifted).sum_dim_intlist([1i64].as_slice(), true, tch::Kind::Float) / c;
+            Tensor::cat(&[f_left.shallow_clone(), shifted, corr], 1)
+        })
+        .collect();
+    Tensor::stack(&slices, 2)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -52,16 +67,14 @@ mod tests {
         for d in 0..disparities {
             for v in 0..h {
                 for u in 0..w {
-                    out
-                        .narrow(2, d, 1)
+                    out.narrow(2, d, 1)
                         .narrow(3, v, 1)
                         .narrow(4, u, 1)
                         .narrow(1, 0, c)
                         .copy_(&reference.narrow(2, v, 1).narrow(3, u, 1).unsqueeze(2));
                     let src = u - sign * d;
                     if (0..w).contains(&src) {
-                        out
-                            .narrow(2, d, 1)
+                        out.narrow(2, d, 1)
                             .narrow(3, v, 1)
                             .narrow(4, u, 1)
                             .narrow(1, c, c)

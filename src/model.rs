@@ -40,7 +40,7 @@ impl SsSMnet {
         Ok(Self {
             config: config.clone(),
             features: FeatureExtractor::new(&(vs / "features"), &config.feature),
-            regularizer: ResTdm::new(&(vs / "regularizer"), 2 * config.feature.channels, &config.regularizer),
+            regularizer: ResTdm::new(&(vs / "regularizer"), config.volume_channels(), &config.regularizer),
         })
     }
 
@@ -81,7 +81,11 @@ impl SsSMnet {
         let feats = self.features.forward(&both);
         let (f_left, f_right) = (feats.narrow(0, 0, b), feats.narrow(0, b, b));
         let levels = self.config.volume_disparities();
-        let volume = cost_volume::left_right(&f_left, &f_right, levels);
+        let volume = if self.config.volume.mode == "concat_corr" {
+            cost_volume::left_right_with_correlation(&f_left, &f_right, levels)
+        } else {
+            cost_volume::left_right(&f_left, &f_right, levels)
+        };
         let cost = self.regularizer.forward(&volume);
         let prob = soft_argmin::probabilities(&cost);
         let disp_levels = soft_argmin::expectation(&prob);

@@ -68,7 +68,10 @@ impl Trainer {
         self.opt.set_lr(lr);
         let (pl, pr) = self.model.net.forward_stereo(&left, &right)?;
         let w_m = self.loss.max_depth_weight(self.step);
-        let (mut loss, mut terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &self.loss, w_s, w_m);
+        let held = self.step < self.loss.photometric_hold && self.loss.w_volume > 0.0;
+        let cfg = if held { LossConfig { w_p: 0.0, w_c: 0.0, ..self.loss.clone() } } else { self.loss.clone() };
+        let (w_s, w_m) = if held { (0.0, 0.0) } else { (w_s, w_m) };
+        let (mut loss, mut terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &cfg, w_s, w_m);
         if self.loss.w_volume > 0.0 {
             // The batched pass's layout: references [left; flipped right], targets [right; flipped left].
             let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);

@@ -129,11 +129,7 @@ fn model(seed: i64) -> Model {
 }
 
 fn diag(b: &LiveBackend, key: &str) -> String {
-    b.diagnostics()
-        .into_iter()
-        .find(|kv| kv.key == key)
-        .unwrap_or_else(|| panic!("diagnostics have no `{key}`"))
-        .value
+    b.diagnostics().into_iter().find(|kv| kv.key == key).unwrap_or_else(|| panic!("diagnostics have no `{key}`")).value
 }
 
 fn stamp_of(o: &FrameOutput) -> i32 {
@@ -173,32 +169,36 @@ fn toggling_online_learning_pauses_the_trainer_not_inference() {
     let t0 = Instant::now();
     let b = LiveBackend::start(model(0), &settings(true)).unwrap();
     let mut k = 0;
-    // Enabled: the trainer learns from what inference hands it.
+    // Enabled: the trainer learns from what inference hands it. Its pace sets how long a pause
+    // must last to tell "stopped" from "slow".
     let end = Instant::now() + TIMEOUT;
-    while b.trainer_steps() < 2 {
+    let mut first_step: Option<(Instant, u64)> = None;
+    while first_step.is_none_or(|(_, n)| b.trainer_steps() < n + 2) {
         assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
         round_trip(&b, k);
         k += 1;
+        if first_step.is_none() && b.trainer_steps() > 0 {
+            first_step = Some((Instant::now(), b.trainer_steps()));
+        }
     }
+    let (t1, n1) = first_step.unwrap();
+    let step_s = t1.elapsed().as_secs_f64() / (b.trainer_steps() - n1) as f64;
     assert_eq!(diag(&b, "online_learning_enabled"), "true");
 
     b.on_parameter_changed("online_learning.enabled", &ParamValue::Bool(false));
     let at_pause = b.trainer_steps();
     assert_eq!(diag(&b, "online_learning_enabled"), "false");
-    // Inference goes on while paused; the step that was in flight may still land.
-    for _ in 0..3 {
-        round_trip(&b, k);
-        k += 1;
-    }
-    std::thread::sleep(Duration::from_millis(500));
-    let paused = b.trainer_steps();
-    assert!(paused <= at_pause + 1, "steps went on after the pause: {at_pause} -> {paused}");
+    // Inference goes on while paused, for at least 3 s and 5 steps' time; only the step that was
+    // in flight may still land.
+    let hold = Duration::from_secs_f64((5.0 * step_s).max(3.0));
     let t_paused = Instant::now();
-    while t_paused.elapsed() < Duration::from_secs(3) {
+    while t_paused.elapsed() < hold {
         round_trip(&b, k);
         k += 1;
+        std::thread::sleep(Duration::from_millis(100)); // a camera, not a flood
     }
-    assert_eq!(b.trainer_steps(), paused, "trainer stepped while disabled");
+    let paused = b.trainer_steps();
+    assert!(paused <= at_pause + 1, "trainer stepped while disabled: {at_pause} -> {paused} in {hold:?}");
     assert_eq!(diag(&b, "trainer_steps"), paused.to_string());
 
     b.on_parameter_changed("online_learning.enabled", &ParamValue::Bool(true));
@@ -207,6 +207,7 @@ fn toggling_online_learning_pauses_the_trainer_not_inference() {
         assert!(Instant::now() < end, "trainer did not resume: {:?}", b.diagnostics());
         round_trip(&b, k);
         k += 1;
+        std::thread::sleep(Duration::from_millis(100));
     }
     assert_eq!(diag(&b, "online_learning_enabled"), "true");
     assert_eq!(diag(&b, "trainer_panics"), "0");
@@ -214,54 +215,101 @@ fn toggling_online_learning_pauses_the_trainer_not_inference() {
     let frames_out = b.frames_out();
     b.shutdown();
     println!(
-        "toggle: {k} frames, {frames_out} out, steps {at_pause} at pause, {paused} while paused, {} at the end, {:.1}s",
+        "toggle: {k} frames, {frames_out} out, {step_s:.2}s/step, steps {at_pause} at pause, {paused} after \
+         {hold:.1?} paused, {} at the end, {:.1}s",
         b.trainer_steps(),
         t0.elapsed().as_secs_f64()
     );
 }
 
+/// Whether every sample of a 32FC1 image is finite, and how many are not.
+fn non_finite_count(img: &Image) -> usize {
+    img.data.chunks_exact(4).filter(|c| !f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()).count()
+}
+
 #[test]
-fn non_finite_frames_roll_back_and_inference_goes_on() {
+fn non_finite_frames_are_inferred_but_never_trained_on() {
     let t0 = Instant::now();
-    let mut s = settings(true);
-    s.online.novelty_gate = false; // admit every frame, so the NaN frames reach the steps
-    let b = LiveBackend::start(model(0), &s).unwrap();
+    let b = LiveBackend::start(model(0), &settings(true)).unwrap();
     let mut k = 0;
-    // NaN frames first: decoded (32FC1), inferred, handed to the trainer.
-    for _ in 0..2 {
+    // NaN frames first (the replay buffer is empty: the novelty gate would admit anything). They
+    // are decoded (32FC1), inferred and published, NaN where the input is.
+    for _ in 0..3 {
         b.submit(nan_pair(k));
-        wait_output(&b, k);
+        let o = wait_output(&b, k);
+        assert!(non_finite_count(&o.disparity.image) > 0, "NaN input gave a fully finite disparity");
         k += 1;
     }
-    let end = Instant::now() + TIMEOUT;
-    while b.rollbacks() == 0 {
-        assert!(Instant::now() < end, "no rollback on non-finite frames: {:?}", b.diagnostics());
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    // Real frames: inference goes on with finite outputs, and the trainer keeps stepping on them
-    // (the NaN frames are still in the replay buffer: a step that draws one rolls back again).
+    // Real frames: the trainer steps on them alone, without a single rollback (if the NaN frames
+    // reached the replay buffer, every step drawing one would roll back: with the novelty gate
+    // they all get in, as their loss never updates its statistics, and a static scene then adds
+    // a single real frame, so about 6 steps in 7 roll back for as long as the node runs).
     let end = Instant::now() + TIMEOUT;
     while b.trainer_steps() < 4 {
-        assert!(Instant::now() < end, "trainer stuck after rollbacks: {:?}", b.diagnostics());
+        assert!(Instant::now() < end, "trainer stuck: {:?}", b.diagnostics());
         round_trip(&b, k);
         k += 1;
+        std::thread::sleep(Duration::from_millis(100));
     }
-    // After swaps, the weights the inference thread uses are still finite.
-    let swaps: u64 = diag(&b, "weight_swaps").parse().unwrap();
-    assert!(swaps >= 2, "{:?}", b.diagnostics());
-    for _ in 0..2 {
-        round_trip(&b, k);
-        k += 1;
-    }
-    assert_eq!(diag(&b, "trainer_rollbacks"), b.rollbacks().to_string());
+    assert_eq!(b.rollbacks(), 0, "{:?}", b.diagnostics());
+    assert_eq!(diag(&b, "train_frames_non_finite"), "3", "{:?}", b.diagnostics());
+    assert!(diag(&b, "weight_swaps").parse::<u64>().unwrap() >= 2, "{:?}", b.diagnostics());
     assert_eq!(diag(&b, "trainer_panics"), "0");
     assert_eq!(diag(&b, "inference_errors"), "0");
+    // A NaN frame while learning is still not trained on; inference still answers it.
+    b.submit(nan_pair(k));
+    wait_output(&b, k);
+    assert_eq!(diag(&b, "train_frames_non_finite"), "4");
+    round_trip(&b, k + 1);
     b.shutdown();
     println!(
-        "nan: {k} frames, {} rollbacks, {} steps, {swaps} swaps, loss mean {}, {:.1}s",
+        "nan: {} frames, {} steps, buffer {} frames, {:.1}s",
+        k + 2,
+        b.trainer_steps(),
+        diag(&b, "replay_buffer_frames"),
+        t0.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn loss_spikes_roll_back_and_inference_goes_on() {
+    let t0 = Instant::now();
+    let mut s = settings(true);
+    s.online.max_crop = (48, 96); // random crops: the loss varies from step to step
+    let b = LiveBackend::start(model(0), &s).unwrap();
+    let mut k = 0;
+    round_trip(&b, k);
+    // The collapse guard, made as strict as the parameter allows: any loss above the running
+    // mean (once 10 steps are in) counts as a spike and restores the last good weights.
+    b.on_parameter_changed("online_learning.rollback_factor", &ParamValue::Double(1.0));
+    let end = Instant::now() + TIMEOUT;
+    while b.rollbacks() < 3 {
+        assert!(Instant::now() < end, "no rollback: {:?}", b.diagnostics());
+        k += 1;
+        round_trip(&b, k); // inference goes on, finite, with whatever weights were swapped in
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let steps = b.trainer_steps();
+    assert!(steps >= 10, "rolled back before the guard had 10 steps: {:?}", b.diagnostics());
+    assert_eq!(diag(&b, "trainer_rollbacks"), b.rollbacks().to_string());
+    assert_eq!(diag(&b, "trainer_panics"), "0");
+    assert!(diag(&b, "trainer_loss_mean").parse::<f64>().unwrap().is_finite(), "{:?}", b.diagnostics());
+    // Back to the default factor: the trainer keeps stepping.
+    b.on_parameter_changed("online_learning.rollback_factor", &ParamValue::Double(3.0));
+    let end = Instant::now() + TIMEOUT;
+    while b.trainer_steps() < steps + 3 {
+        assert!(Instant::now() < end, "trainer stuck after rollbacks: {:?}", b.diagnostics());
+        k += 1;
+        round_trip(&b, k);
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    b.shutdown();
+    println!(
+        "spikes: {} frames, {} rollbacks, {} steps, {} swaps, {:.1}s",
+        k + 1,
         b.rollbacks(),
         b.trainer_steps(),
-        diag(&b, "trainer_loss_mean"),
+        diag(&b, "weight_swaps"),
         t0.elapsed().as_secs_f64()
     );
 }

@@ -275,8 +275,11 @@ fn disparity_stamps(d: &[DisparityImage]) -> Vec<i64> {
 fn every_pair_gives_one_output_with_its_stamp() {
     let dir = scratch("frames_in_out");
     // 20 frames in several zstd chunks (rosbags' writer), like a recorded bag.
-    let (bag, _) =
-        write_bag(&dir, "in.mcap", json!({"frames": frames(&[SMALL; 20]), "chunk_size": 250_000, "compression": "zstd"}));
+    let (bag, _) = write_bag(
+        &dir,
+        "in.mcap",
+        json!({"frames": frames(&[SMALL; 20]), "chunk_size": 250_000, "compression": "zstd"}),
+    );
     let out = dir.join("out.mcap");
     let run = replay(&bag, &out, false, &[]);
     run.assert_ok();
@@ -288,6 +291,8 @@ fn every_pair_gives_one_output_with_its_stamp() {
     assert!(run.stdout.contains("frames in 20, frames out 20"), "stdout:\n{}", run.stdout);
 
     let input = read_all(&bag);
+    assert_eq!(input.keys().map(String::as_str).collect::<std::collections::BTreeSet<_>>(), INPUT_TOPICS.into());
+    assert!(input.values().all(|m| m.len() == 20), "20 messages on every input topic");
     let output = read_all(&out);
     assert_inputs_copied(&input, &output);
     let left_stamps: Vec<i64> = images(&input, LEFT_IMAGE).iter().map(|i| i.header.stamp.as_nanos()).collect();
@@ -343,7 +348,11 @@ fn assert_same_disparity(lib: &str, i: usize, py: &Value, rs: &DisparityImage, l
         assert_eq!(f32_bits(&py[key]).to_bits(), v.to_bits(), "{ctx}: {key} ({} vs {v})", f32_bits(&py[key]));
     }
     let w = &rs.valid_window;
-    assert_eq!(py["valid_window"], json!([w.x_offset, w.y_offset, w.height, w.width, w.do_rectify]), "{ctx}: valid_window");
+    assert_eq!(
+        py["valid_window"],
+        json!([w.x_offset, w.y_offset, w.height, w.width, w.do_rectify]),
+        "{ctx}: valid_window"
+    );
 }
 
 /// Both Python libraries read `out` and agree with this repository's reader on every topic's
@@ -399,7 +408,11 @@ fn output_bags_are_read_back_by_rosbags_and_mcap_ros2() {
     let input = read_all(&bag);
     // The writer's own record of the camera model agrees with what is in the bag.
     let p0 = CameraInfo::decode(&input[RIGHT_INFO][0].data).unwrap().p;
-    assert_eq!(json!(p0.to_vec()), report["right_p"][0]);
+    let written: Vec<f64> = report["right_p"][0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(written.len(), 12);
+    for (a, b) in p0.iter().zip(&written) {
+        assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "right P: bag {p0:?}, writer {written:?}");
+    }
 
     // A single .mcap file.
     let out_file = dir.join("out.mcap");
@@ -441,8 +454,11 @@ fn output_bags_are_read_back_by_rosbags_and_mcap_ros2() {
 fn truncated_bag_processes_what_is_intact_and_fails_unless_allowed() {
     let dir = scratch("truncated");
     // Chunks of about one frame, so that the intact part holds whole frames.
-    let (bag, _) =
-        write_bag(&dir, "in.mcap", json!({"frames": frames(&[SMALL; 20]), "chunk_size": 250_000, "compression": "zstd"}));
+    let (bag, _) = write_bag(
+        &dir,
+        "in.mcap",
+        json!({"frames": frames(&[SMALL; 20]), "chunk_size": 250_000, "compression": "zstd"}),
+    );
     let bytes = std::fs::read(&bag).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
@@ -480,6 +496,37 @@ fn truncated_bag_processes_what_is_intact_and_fails_unless_allowed() {
     assert_eq!(disparities(&read_all(&out2)).len() as u64, n);
 }
 
+#[test]
+fn unreadable_chunk_is_not_accepted_as_truncation() {
+    let dir = scratch("unsupported_chunk");
+    let (bag, _) = write_bag(
+        &dir,
+        "in.mcap",
+        json!({"frames": frames(&[SMALL; 20]), "chunk_size": 250_000, "compression": "zstd"}),
+    );
+    // An intact file whose middle chunk names an unknown compression (same length, so the file
+    // stays well-formed; the chunk CRC covers the uncompressed data only).
+    let mut bytes = std::fs::read(&bag).unwrap();
+    let pattern = b"\x04\x00\x00\x00zstd";
+    let at = (bytes.len() * 4 / 10..bytes.len() - pattern.len())
+        .find(|&i| &bytes[i..i + pattern.len()] == pattern)
+        .expect("a zstd chunk in the second half");
+    bytes[at + 4..at + 8].copy_from_slice(b"zsxd");
+    let odd = dir.join("odd.mcap");
+    std::fs::write(&odd, &bytes).unwrap();
+
+    for allow in [false, true] {
+        let out = dir.join(format!("out_{allow}.mcap"));
+        let run = replay(&odd, &out, false, if allow { &["--allow-truncated"] } else { &[] });
+        run.assert_no_panic();
+        assert!(!run.out.status.success(), "an unsupported chunk is not truncation (allow = {allow}):\n{}", run.stderr);
+        assert!(run.stderr.contains("unsupported") && run.stderr.contains("zsxd"), "{}", run.stderr);
+        // What could be read is still processed and the output is a complete bag.
+        let n = disparities(&read_all(&out)).len();
+        assert!(n > 0 && n < 20, "{n} frames before the unreadable chunk");
+    }
+}
+
 // ------------------------------------------------------------------------------------------------
 // 4. Bad frames: counted drops, the others processed, no panic
 
@@ -488,7 +535,12 @@ fn assert_accounting(run: &Run, frames_in: u64) {
     let s = run.summary();
     let dropped: u64 = run.drops().values().sum();
     let out = s["frames_out"].as_u64().unwrap();
-    assert_eq!(2 * frames_in, 2 * out + dropped, "each of the {} images is either output or dropped once: {s}", 2 * frames_in);
+    assert_eq!(
+        2 * frames_in,
+        2 * out + dropped,
+        "each of the {} images is either output or dropped once: {s}",
+        2 * frames_in
+    );
 }
 
 #[test]
@@ -503,8 +555,8 @@ fn unsupported_encoding_is_a_counted_drop() {
     assert!(run.stderr.contains("yuv422"), "the log names the encoding:\n{}", run.stderr);
     let s = run.summary();
     assert_eq!((s["frames_in"].as_u64(), s["frames_out"].as_u64()), (Some(5), Some(4)), "{s}");
-    let drops = run.drops();
-    assert_eq!(drops.keys().collect::<Vec<_>>(), ["unsupported_encoding"], "{s}");
+    // Both images of the pair are dropped, and counted.
+    assert_eq!(run.drops(), BTreeMap::from([("unsupported_encoding".to_string(), 2)]), "{s}");
     assert_accounting(&run, 5);
     assert!(run.stdout.contains("unsupported_encoding"), "stdout:\n{}", run.stdout);
     let disp = disparities(&read_all(&out));
@@ -522,7 +574,7 @@ fn size_mismatch_is_a_counted_drop() {
     run.assert_ok();
     let s = run.summary();
     assert_eq!((s["frames_in"].as_u64(), s["frames_out"].as_u64()), (Some(5), Some(4)), "{s}");
-    assert_eq!(run.drops().keys().collect::<Vec<_>>(), ["size_mismatch"], "{s}");
+    assert_eq!(run.drops(), BTreeMap::from([("size_mismatch".to_string(), 2)]), "{s}");
     assert_accounting(&run, 5);
     assert!(run.stdout.contains("size_mismatch"), "stdout:\n{}", run.stdout);
     let disp = disparities(&read_all(&out));
@@ -572,10 +624,10 @@ fn resolution_change_with_online_learning() {
         assert_eq!(d.image.data.len(), (4 * size[0] * size[1]) as usize);
     }
     // It did learn: one step before each frame, with a finite loss.
-    let frames: Value = serde_json::from_str(&std::fs::read_to_string(report.join("frames.json")).unwrap()).unwrap();
-    let frames = frames["frames"].as_array().unwrap();
-    assert_eq!(frames.len(), 6);
-    for (f, size) in frames.iter().zip(sizes) {
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(report.join("frames.json")).unwrap()).unwrap();
+    let records = report["frames"].as_array().unwrap();
+    assert_eq!(records.len(), 6);
+    for (f, size) in records.iter().zip(sizes) {
         assert_eq!(f["train_steps"], 1, "frame {f}");
         assert!(f["loss"].as_f64().is_some_and(f64::is_finite), "finite loss: {f}");
         assert_eq!([f["width"].as_u64().unwrap() as u32, f["height"].as_u64().unwrap() as u32], size);
@@ -657,11 +709,12 @@ fn ground_truth_metrics_and_report() {
     let run = replay(&bag, &out, false, &["--report", report.to_str().unwrap(), "--report-images", "2"]);
     run.assert_ok();
 
-    let frames_json: Value = serde_json::from_str(&std::fs::read_to_string(report.join("frames.json")).unwrap()).unwrap();
-    let frames = frames_json["frames"].as_array().unwrap();
-    assert_eq!(frames.len(), 3);
+    let frames_json: Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("frames.json")).unwrap()).unwrap();
+    let records = frames_json["frames"].as_array().unwrap();
+    assert_eq!(records.len(), 3);
     // One metric line per frame, with the frame's stamp, size and the numbers of frames.json.
-    for (i, f) in frames.iter().enumerate() {
+    for (i, f) in records.iter().enumerate() {
         assert_eq!(f["stamp_ns"].as_i64(), Some(stamp(i)));
         let noc = &f["metrics"]["noc"];
         assert!(noc["pixels"].as_u64().unwrap() > 0, "frame {i}: ground truth pixels evaluated: {f}");

@@ -82,6 +82,12 @@ pub struct Args {
     w_m: f64,
     #[arg(long, default_value_t = 1.0)]
     w_c: f64,
+    /// Steps at the start on the hypothesis-level term alone (omega_p = omega_c = 0).
+    #[arg(long, default_value_t = 0)]
+    photometric_hold: u64,
+    /// omega_p, the unary (photometric) weight.
+    #[arg(long, default_value_t = 1.0)]
+    w_p: f64,
     /// Steps with omega_m = 0 at the start.
     #[arg(long, default_value_t = 0)]
     w_m_hold: u64,
@@ -183,6 +189,8 @@ pub fn run(args: Args) -> Result<()> {
         w_s_ramp_steps: args.ws_ramp,
         w_m: args.w_m,
         w_c: args.w_c,
+        w_p: args.w_p,
+        photometric_hold: args.photometric_hold,
         w_m_hold: args.w_m_hold,
         w_volume: args.w_volume,
         scales: args.loss_scales.clone(),
@@ -300,7 +308,8 @@ fn plot_curves(out: &Path) -> Result<()> {
         bad1.push(f.get(9).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN));
     }
     let smooth: Vec<f64> = loss.chunks(25).map(|c| c.iter().sum::<f64>() / c.len() as f64).collect();
-    let bad1: Vec<f64> = bad1.chunks(25).map(|c| c.iter().copied().find(|v| v.is_finite()).unwrap_or(f64::NAN)).collect();
+    let bad1: Vec<f64> =
+        bad1.chunks(25).map(|c| c.iter().copied().find(|v| v.is_finite()).unwrap_or(f64::NAN)).collect();
     report::plot_png(&[("loss", smooth), ("bad-1", bad1)], &out.join("curves.png"))
 }
 

@@ -51,6 +51,7 @@ struct Stats {
     superseded: u64,
     dropped_outputs: u64,
     train_frames_dropped: u64,
+    train_frames_non_finite: u64,
     unsupported_encoding: u64,
     size_mismatch: u64,
     decode_errors: u64,
@@ -234,7 +235,13 @@ fn inference_loop(shared: &Shared, mut model: Model) {
                 continue;
             }
         }
-        if shared.enabled.load(Ordering::SeqCst) {
+        // A frame with non-finite pixels (32FC1 input is passed through unclamped) has no finite
+        // loss: in the replay buffer it would make every step that draws it roll back, for as long
+        // as it stays there. It is inferred and published, never trained on.
+        let trainable = || frame.left.data.iter().chain(&frame.right.data).all(|v| v.is_finite());
+        if shared.enabled.load(Ordering::SeqCst) && !trainable() {
+            lock(&shared.stats).train_frames_non_finite += 1;
+        } else if shared.enabled.load(Ordering::SeqCst) {
             let mut q = lock(&shared.train_frames);
             if q.len() >= TRAIN_QUEUE {
                 q.pop_front();
@@ -429,6 +436,7 @@ impl StereoBackend for LiveBackend {
             kv("trainer_panics", st.trainer_panics.to_string()),
             kv("weight_swaps", st.swaps.to_string()),
             kv("train_frames_dropped", st.train_frames_dropped.to_string()),
+            kv("train_frames_non_finite", st.train_frames_non_finite.to_string()),
             kv("replay_buffer_frames", st.buffer_frames.to_string()),
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
             kv("last_checkpoint", st.last_checkpoint),

@@ -201,7 +201,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
             Ok(f) => f,
             Err(e) => {
                 eprintln!("replay: frame at {} ns dropped: {e}", plain.stamp_ns);
-                sync_drops.push(e.drop_reason());
+                // Both images of the pair are lost: count each, as the synchronizer counts its drops.
+                sync_drops.extend([e.drop_reason(); 2]);
                 return Ok(());
             }
         };
@@ -268,11 +269,18 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     };
 
     let mut extra_drops: Vec<DropReason> = Vec::new();
+    // A read error that is not damage (e.g. an unsupported chunk compression): the rest of the bag
+    // is intact but unreadable, which `--allow-truncated` must not accept.
+    let mut unreadable = None;
     for item in reader.messages() {
         let msg = match item {
             Ok(m) => m,
-            Err(e) => {
+            Err(e) if e.is_damage() => {
                 damage = Some(e.to_string());
+                break;
+            }
+            Err(e) => {
+                unreadable = Some(e);
                 break;
             }
         };
@@ -319,6 +327,12 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         sync.record_drop(r, 1);
     }
     writer.finish().context("finishing the output bag")?;
+    if let Some(e) = unreadable {
+        return Err(anyhow::Error::new(e).context(format!(
+            "reading the bag (the {} frames before the error were processed and written)",
+            frames.len()
+        )));
+    }
     let drops: Vec<(DropReason, u64)> = sync.drops().iter().filter(|(_, n)| *n > 0).collect();
     let outcome = ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops, damage };
     write_reports(opts, &outcome)?;

@@ -127,7 +127,3 @@ class Camera:
                     return k
                 time.sleep(0.01)
         raise SetupError(f"no disparity came back within {timeout}s of warm-up ({k} pairs sent)")
-
-
-def cy:
-    return h / 2

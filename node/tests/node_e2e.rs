@@ -1,0 +1,441 @@
+//! The real `sssmnet node` binary, end to end, against independent Cyclone DDS peers (PyPI
+//! `cyclonedds`, `node/tests/py/e2e_*.py`) with a real stereo pair (Middlebury 2014 Motorcycle,
+//! `../shared/data/motorcycle`, downscaled; its rig f = 995 px, baseline 193 mm, cx_r - cx_l =
+//! 31.1 px at 741x500, scaled with the image):
+//! * `cyclone_camera_gets_an_accurate_disparity`: a Cyclone camera publishes the pair and its
+//!   camera_infos, a Cyclone subscriber gets `disparity` with the input stamp, the size, f and T;
+//!   the pixels equal the same weights' inference in this process (so nothing is lost or reordered
+//!   on the way) and are scored against the ground truth (bounded with trained weights, below);
+//!   SIGTERM ends the node with exit status 0.
+//! * `parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints`: a Cyclone parameter
+//!   client sets `online_learning.enabled` false in the rmw_cyclonedds request layout (the
+//!   trainer's `trainer_steps` on /diagnostics stops growing while disparities keep coming), then
+//!   true in the plain (rmw_fastrtps) layout (it grows again); invalid values are refused with a
+//!   reason; list/get answer. SIGTERM: exit status 0 and a loadable checkpoint in
+//!   `checkpoint.dir` (none before: `checkpoint.interval_s` is 0); a restart resumes from it and
+//!   skips a corrupt newer file.
+//!
+//! Weights: `$SSSMNET_E2E_WEIGHTS` if set, else `weights/fast.safetensors` (the shipped ones)
+//! when present, else a 1-step checkpoint made here with `sssmnet train` (then accuracy is not
+//! asserted, only shape, finiteness and agreement with in-process inference). With trained
+//! weights, bad-3 must beat the best constant disparity on the same ground truth (any network
+//! that sees structure does; no measured figure of the shipped weights is assumed), and
+//! `$SSSMNET_E2E_MAX_BAD3` (percent) adds an absolute bound.
+//!
+//! Isolation as in `ros_dds.rs`: each test re-executes itself inside a fresh network namespace
+//! (`unshare -rn`) whose only interface is `lo` with multicast on, plus a random ROS domain; the
+//! node child process inherits the namespace.
+
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use sssmnet::image_io::{load_pfm, load_rgb, DisparityMap, RgbImage};
+use sssmnet::{checkpoint, metrics};
+
+const CHILD_ENV: &str = "SSSMNET_E2E_IN_NETNS";
+const FULL_W: f64 = 741.0;
+const FOCAL: f64 = 995.0;
+const BASELINE: f64 = 0.193;
+const CX_OFFSET: f64 = 31.1;
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn python() -> PathBuf {
+    std::env::var_os("SSSMNET_PYTHON").map(PathBuf::from).unwrap_or_else(|| repo_root().join(".venv/bin/python"))
+}
+
+/// Re-runs `test` of this binary inside a new network namespace with a multicast-capable lo.
+fn run_in_netns(test: &str) {
+    let py = python();
+    match Command::new(&py).args(["-c", "import cyclonedds"]).output() {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => panic!(
+            "the Cyclone DDS Python peer is missing: `{} -c 'import cyclonedds'` failed: {}\n\
+             install it with `source scripts/env.sh` (PyPI cyclonedds) or set SSSMNET_PYTHON",
+            py.display(),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) => panic!("no Python for the Cyclone DDS peer at {} ({e}); run `source scripts/env.sh`", py.display()),
+    }
+    let exe = std::env::current_exe().expect("test executable path");
+    let status = Command::new("unshare")
+        .args(["-rn", "sh", "-c"])
+        .arg(
+            "ip link set lo up && ip link set lo multicast on && \
+             ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"",
+        )
+        .arg(&exe)
+        .args([test, "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ENV, "1")
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run `unshare -rn` to isolate the DDS traffic: {e}"));
+    assert!(status.success(), "{test} failed inside the network namespace ({status})");
+}
+
+fn random_domain() -> u16 {
+    let n = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().subsec_nanos() ^ std::process::id();
+    1 + (n % 200) as u16
+}
+
+fn work_dir(test: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("node_e2e_{test}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The Motorcycle pair at w x h: rgb8 files for the peer, the images as the node decodes them, and
+/// the ground truth in the node's convention (corrected for the principal-point offset).
+struct Scene {
+    w: usize,
+    h: usize,
+    scale: f64,
+    left_file: PathBuf,
+    right_file: PathBuf,
+    left: RgbImage,
+    right: RgbImage,
+    gt: DisparityMap,
+}
+
+fn scene(dir: &Path, w: usize, h: usize) -> Scene {
+    let data = repo_root().join("../shared/data/motorcycle");
+    let scale = w as f64 / FULL_W;
+    let load = |name: &str, file: &str| {
+        let img = load_rgb(&data.join(name)).unwrap_or_else(|e| panic!("{name}: {e}")).resize_area(w, h).unwrap();
+        let bytes: Vec<u8> = img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect();
+        std::fs::write(dir.join(file), &bytes).unwrap();
+        // Exactly what the node gets: the rgb8 bytes / 255.
+        let data = bytes.iter().map(|&b| b as f32 / 255.0).collect();
+        (RgbImage { width: w, height: h, data }, dir.join(file))
+    };
+    let (left, left_file) = load("left.png", "left.rgb");
+    let (right, right_file) = load("right.png", "right.rgb");
+    let mut gt = load_pfm(&data.join("disp_left.pfm")).unwrap().resize_nearest(w, h);
+    gt.data.iter_mut().for_each(|d| *d += (CX_OFFSET * scale) as f32);
+    Scene { w, h, scale, left_file, right_file, left, right, gt }
+}
+
+fn camera_args(s: &Scene, domain: u16) -> Vec<String> {
+    [
+        "--domain".to_string(),
+        domain.to_string(),
+        "--ns".into(),
+        "/stereo".into(),
+        "--left".into(),
+        s.left_file.display().to_string(),
+        "--right".into(),
+        s.right_file.display().to_string(),
+        "--width".into(),
+        s.w.to_string(),
+        "--height".into(),
+        s.h.to_string(),
+        "--focal".into(),
+        (FOCAL * s.scale).to_string(),
+        "--baseline".into(),
+        BASELINE.to_string(),
+        "--offset".into(),
+        (CX_OFFSET * s.scale).to_string(),
+    ]
+    .into()
+}
+
+/// Trained weights if there are any (true), else a 1-step checkpoint trained here (false).
+fn weights(dir: &Path) -> (PathBuf, bool) {
+    if let Some(p) = std::env::var_os("SSSMNET_E2E_WEIGHTS") {
+        return (PathBuf::from(p), true);
+    }
+    let shipped = repo_root().join("weights/fast.safetensors");
+    if shipped.exists() {
+        return (shipped, true);
+    }
+    let out = dir.join("tiny_weights");
+    let data = repo_root().join("../shared/data/motorcycle");
+    let o = Command::new(env!("CARGO_BIN_EXE_sssmnet"))
+        .args(["train", "--data"])
+        .arg(&data)
+        .args(["--steps", "1", "--crop-height", "64", "--crop-width", "128", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run sssmnet train");
+    assert!(o.status.success(), "sssmnet train failed: {}", String::from_utf8_lossy(&o.stderr));
+    (out.join("latest.safetensors"), false)
+}
+
+/// The node as a child process; killed (SIGKILL) if a test fails before it is stopped.
+struct NodeProcess {
+    child: Child,
+    log: PathBuf,
+}
+
+impl NodeProcess {
+    fn start(domain: u16, ros_args: &[String], log: PathBuf) -> Self {
+        let out = File::create(&log).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_sssmnet"))
+            .arg("node")
+            .arg("--ros-args")
+            .args(ros_args)
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .env("RUST_LOG", "warn,rustdds=error,sssmnet=info,sssmnet_node=info")
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .expect("start sssmnet node");
+        Self { child, log }
+    }
+
+    fn log(&self) -> String {
+        let mut s = String::new();
+        let _ = File::open(&self.log).and_then(|mut f| f.read_to_string(&mut s));
+        s
+    }
+
+    fn assert_running(&mut self) {
+        if let Some(status) = self.child.try_wait().unwrap() {
+            panic!("the node exited early ({status}):\n{}", self.log());
+        }
+    }
+
+    /// SIGTERM, then waits (at most `timeout`) for the exit.
+    fn terminate(&mut self, timeout: Duration) -> ExitStatus {
+        self.assert_running();
+        let kill = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().expect("run kill");
+        assert!(kill.success());
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(Instant::now() < end, "the node did not exit within {timeout:?} of SIGTERM:\n{}", self.log());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for NodeProcess {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Runs a Python peer from node/tests/py with the loopback Cyclone configuration.
+fn run_peer(script: &str, args: &[String]) -> (bool, String) {
+    let py_dir = repo_root().join("node/tests/py");
+    let t = Instant::now();
+    let out = Command::new(python())
+        .arg(py_dir.join(script))
+        .args(args)
+        .env("CYCLONEDDS_URI", format!("file://{}", py_dir.join("cyclonedds-lo.xml").display()))
+        .env("PYTHONPATH", &py_dir)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {script}: {e}"));
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    println!("[{script}] ({:.1}s) {stdout}", t.elapsed().as_secs_f64());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if !stderr.is_empty() {
+        println!("[{script}] stderr: {stderr}");
+    }
+    (out.status.success(), stdout)
+}
+
+fn checkpoints_in(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> =
+        std::fs::read_dir(dir).map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).collect()).unwrap_or_default();
+    v.retain(|p| p.extension().is_some_and(|x| x == "safetensors"));
+    v.sort();
+    v
+}
+
+/// The lowest bad-3 (percent, all pixels with ground truth) any constant disparity reaches.
+fn best_constant_bad3(gt: &DisparityMap) -> f64 {
+    let valid: Vec<f32> = gt.data.iter().copied().filter(|d| d.is_finite() && *d > 0.0).collect();
+    let top = valid.iter().copied().fold(0f32, f32::max);
+    let bad = |c: f32| valid.iter().filter(|&&g| (g - c).abs() > 3.0).count();
+    let best = (0..=(top * 4.0) as usize).map(|i| bad(i as f32 / 4.0)).min().unwrap_or(valid.len());
+    100.0 * best as f64 / valid.len().max(1) as f64
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol
+}
+
+#[test]
+fn cyclone_camera_gets_an_accurate_disparity() {
+    if std::env::var_os(CHILD_ENV).is_none() {
+        run_in_netns("cyclone_camera_gets_an_accurate_disparity");
+        return;
+    }
+    let t0 = Instant::now();
+    let dir = work_dir("accuracy");
+    let s = scene(&dir, 370, 250);
+    let (weights, trained) = weights(&dir);
+    let domain = random_domain();
+    let ros_args: Vec<String> = [
+        "-p",
+        &format!("model.weights:={}", weights.display()),
+        "-p",
+        "online_learning.enabled:=false",
+        "-p",
+        "device:=cpu",
+        "-r",
+        "__ns:=/stereo",
+    ]
+    .map(String::from)
+    .into();
+    let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
+    let frames = 2;
+    let mut args = camera_args(&s, domain);
+    args.extend(["--frames".into(), frames.to_string(), "--out".into(), dir.display().to_string()]);
+    let (ok, stdout) = run_peer("e2e_stereo.py", &args);
+    node.assert_running();
+    let status = node.terminate(Duration::from_secs(60));
+    assert!(ok, "e2e_stereo.py: {stdout}\nnode log:\n{}", node.log());
+    assert_eq!(status.code(), Some(0), "exit status after SIGTERM: {status}\n{}", node.log());
+    assert!(node.log().contains("SIGTERM"), "{}", node.log());
+
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let got = result["frames"].as_array().unwrap();
+    assert_eq!(got.len(), frames);
+
+    // The same weights, in this process, on exactly the bytes the node received.
+    let model = checkpoint::load(&weights, tch::Device::Cpu).unwrap();
+    let (raw, _) = model.predict_images(&s.left, &s.right).unwrap();
+    let offset = (CX_OFFSET * s.scale) as f32;
+    let max_search = model.config().output_max_disparity() as f32;
+    let (w, h) = (s.w as u64, s.h as u64);
+    let constant_bad3 = best_constant_bad3(&s.gt);
+    let max_bad3: Option<f64> = std::env::var("SSSMNET_E2E_MAX_BAD3").ok().map(|v| v.parse().expect("a percentage"));
+    let mut report = Vec::new();
+    for (i, fr) in got.iter().enumerate() {
+        let num = |k: &str| fr[k].as_f64().unwrap_or_else(|| panic!("frame {i}: no `{k}`: {fr}"));
+        assert_eq!(fr["stamp"], serde_json::json!([1000 + i, 123_456_789]), "frame {i} stamp");
+        assert_eq!(fr["image_stamp"], fr["stamp"], "frame {i}: image stamp");
+        assert_eq!(fr["frame_id"], "left_optical", "frame {i}: header is the left image's");
+        assert_eq!((fr["width"].as_u64(), fr["height"].as_u64()), (Some(w), Some(h)), "frame {i} size");
+        assert_eq!(fr["encoding"], "32FC1");
+        assert_eq!(
+            (fr["step"].as_u64(), fr["bytes"].as_u64(), fr["is_bigendian"].as_u64()),
+            (Some(4 * w), Some(4 * w * h), Some(0))
+        );
+        assert!(close(num("f"), FOCAL * s.scale, 1e-3), "frame {i}: f {} != {}", num("f"), FOCAL * s.scale);
+        assert!(close(num("t"), BASELINE, 1e-6), "frame {i}: T {} != {BASELINE}", num("t"));
+        assert!(close(num("min_disparity"), offset as f64, 1e-3), "min_disparity {}", num("min_disparity"));
+        assert!(
+            close(num("max_disparity"), (max_search + offset) as f64, 1e-3),
+            "max_disparity {}",
+            num("max_disparity")
+        );
+        assert!(close(num("delta_d"), 1.0 / 16.0, 1e-9));
+        let vw: Vec<u64> = fr["valid_window"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+        assert!(vw[0] + vw[2] == w && vw[1] == 0 && vw[3] == h, "valid_window {vw:?}");
+
+        let bytes = std::fs::read(dir.join(format!("disp_{i}.bin"))).unwrap();
+        let data: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        assert!(data.iter().all(|d| d.is_finite()), "frame {i}: non-finite disparity (dense output expected)");
+        let max_diff = data.iter().zip(&raw.data).map(|(d, r)| (d - (r + offset)).abs()).fold(0f32, f32::max);
+        assert!(max_diff < 1e-2, "frame {i}: the node's disparity differs from in-process inference by {max_diff} px");
+        let pred = DisparityMap { width: s.w, height: s.h, data };
+        let m = metrics::evaluate(&pred, &s.gt, None);
+        report.push((m.bad_3, m.epe));
+        if trained {
+            assert!(
+                m.bad_3 < constant_bad3,
+                "frame {i}: bad-3 {:.2} % not below a constant's {constant_bad3:.2} %",
+                m.bad_3
+            );
+            if let Some(max) = max_bad3 {
+                assert!(m.bad_3 < max, "frame {i}: bad-3 {:.2} % >= SSSMNET_E2E_MAX_BAD3 {max} %", m.bad_3);
+            }
+        }
+    }
+    println!(
+        "accuracy: weights {} (trained: {trained}), {}x{}, (bad-3 %, EPE px) per frame {report:?}, \
+         best constant bad-3 {constant_bad3:.2} %, {:.1}s",
+        weights.display(),
+        s.w,
+        s.h,
+        t0.elapsed().as_secs_f64()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints() {
+    if std::env::var_os(CHILD_ENV).is_none() {
+        run_in_netns("parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints");
+        return;
+    }
+    let t0 = Instant::now();
+    let dir = work_dir("trainer");
+    let s = scene(&dir, 185, 125);
+    let (weights, _) = weights(&dir);
+    let ckpt = dir.join("checkpoints");
+    let domain = random_domain();
+    let ros_args: Vec<String> = [
+        "-p",
+        &format!("model.weights:={}", weights.display()),
+        "-p",
+        "online_learning.enabled:=true",
+        "-p",
+        &format!("checkpoint.dir:={}", ckpt.display()),
+        "-p",
+        "checkpoint.interval_s:=0.0",
+        "-p",
+        "device:=cpu",
+        "-r",
+        "__ns:=/stereo",
+    ]
+    .map(String::from)
+    .into();
+    let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
+    let mut outcomes = Vec::new();
+    for (phase, layout) in [("pause", "cyclone"), ("resume", "plain")] {
+        let mut args = camera_args(&s, domain);
+        args.extend(["--phase", phase, "--layout", layout, "--node", "/stereo/sssmnet"].map(String::from));
+        let (ok, stdout) = run_peer("e2e_trainer.py", &args);
+        node.assert_running();
+        assert!(ok, "{phase} ({layout} layout): {stdout}\nnode log:\n{}", node.log());
+        outcomes.push(serde_json::from_str::<serde_json::Value>(stdout.trim()).expect("peer JSON"));
+    }
+    // The trainer was still paused when the resume phase started, where the pause phase left it.
+    assert_eq!(outcomes[1]["steps_start"], outcomes[0]["steps_after_hold"], "{outcomes:?}");
+    assert!(checkpoints_in(&ckpt).is_empty(), "checkpoint.interval_s 0 wrote {:?}", checkpoints_in(&ckpt));
+
+    let status = node.terminate(Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "exit status after SIGTERM: {status}\n{}", node.log());
+    let files = checkpoints_in(&ckpt);
+    assert_eq!(files.len(), 1, "checkpoints after SIGTERM: {files:?}\n{}", node.log());
+    let saved = checkpoint::load(&files[0], tch::Device::Cpu).expect("the final checkpoint loads");
+    let initial = checkpoint::load(&weights, tch::Device::Cpu).unwrap();
+    let (a, b) = (saved.vs.variables(), initial.vs.variables());
+    assert!(a.iter().any(|(n, t)| !t.equal(&b[n])), "the final checkpoint holds the initial weights");
+
+    // A restart with the same checkpoint.dir resumes from it, skipping a corrupt newer file.
+    std::thread::sleep(Duration::from_millis(20));
+    let corrupt = ckpt.join("sssmnet_9999999999999.safetensors");
+    std::fs::write(&corrupt, b"not a checkpoint").unwrap();
+    let mut again = NodeProcess::start(domain, &ros_args, dir.join("node2.log"));
+    let end = Instant::now() + Duration::from_secs(60);
+    while !again.log().contains("listening on") {
+        again.assert_running();
+        assert!(Instant::now() < end, "the restarted node never came up:\n{}", again.log());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let log = again.log();
+    assert!(log.contains(&format!("resumed from checkpoint {}", files[0].display())), "{log}");
+    assert!(log.contains(&format!("skipping checkpoint {}", corrupt.display())), "{log}");
+    let status = again.terminate(Duration::from_secs(60));
+    assert_eq!(status.code(), Some(0), "exit status after SIGTERM: {status}\n{}", again.log());
+    println!("trainer: {outcomes:?}, checkpoint {}, {:.1}s", files[0].display(), t0.elapsed().as_secs_f64());
+    let _ = std::fs::remove_dir_all(&dir);
+}
