@@ -26,6 +26,8 @@ pub struct OnlineConfig {
     pub replay_capacity_bytes: usize,
     pub novelty_gate: bool,
     pub seed: u64,
+    /// The loss of the online steps: the paper's equation (6) by default.
+    pub loss: LossConfig,
 }
 
 impl Default for OnlineConfig {
@@ -41,6 +43,7 @@ impl Default for OnlineConfig {
             replay_capacity_bytes: 512 << 20,
             novelty_gate: true,
             seed: 0,
+            loss: LossConfig::default(),
         }
     }
 }
@@ -99,7 +102,8 @@ impl OnlineLearner {
     }
 
     fn make_trainer(model: Model, config: &OnlineConfig) -> Result<Trainer> {
-        let mut t = Trainer::new(model, LossConfig::default(), OptimConfig::default())?;
+        let optim = OptimConfig { optimizer: "adam".into(), ..OptimConfig::default() };
+        let mut t = Trainer::new(model, config.loss.clone(), optim)?;
         t.learning_rate_override = Some(config.learning_rate);
         t.smoothness_override = Some(config.smoothness_weight);
         Ok(t)
@@ -113,6 +117,7 @@ impl OnlineLearner {
     pub fn reconfigure(&mut self, config: OnlineConfig) {
         self.trainer.learning_rate_override = Some(config.learning_rate);
         self.trainer.smoothness_override = Some(config.smoothness_weight);
+        self.trainer.loss = config.loss.clone();
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
         self.config = config;

@@ -63,6 +63,8 @@ pub enum Admission {
     Rejected,
     /// Larger than the whole byte budget.
     TooLarge,
+    /// Holds NaN or infinite pixels: every step drawing it would have a non-finite loss.
+    NonFinite,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -71,6 +73,7 @@ pub struct BufferCounters {
     pub rejected: u64,
     pub evicted: u64,
     pub too_large: u64,
+    pub non_finite: u64,
 }
 
 #[derive(Debug)]
@@ -129,6 +132,11 @@ impl ReplayBuffer {
 
     /// Offers a frame with the current model's loss on it (None: admit unconditionally).
     pub fn offer(&mut self, frame: ReplayFrame, loss: Option<f64>) -> Admission {
+        let finite = |t: &Tensor| t.isfinite().all().int64_value(&[]) == 1;
+        if !finite(&frame.left) || !finite(&frame.right) {
+            self.counters.non_finite += 1;
+            return Admission::NonFinite;
+        }
         if frame.bytes() > self.capacity_bytes {
             self.counters.too_large += 1;
             return Admission::TooLarge;
@@ -207,12 +215,26 @@ mod tests {
     }
 
     #[test]
+    fn non_finite_frames_are_refused() {
+        let mut b = ReplayBuffer::new(10, usize::MAX, false);
+        let f = frame(4, 4, 0);
+        let _ = f.left.get(0).get(0).get(0).get(0).fill_(f64::NAN);
+        assert_eq!(b.offer(f, None), Admission::NonFinite);
+        assert!(b.is_empty());
+        assert_eq!(b.counters.non_finite, 1);
+    }
+
+    #[test]
     fn novelty_gate_rejects_repeats_and_admits_a_new_scene() {
-        let mut b = ReplayBuffer::new(100, usize::MAX, true);
-        for i in 0..20 {
-            b.offer(frame(4, 4, i), Some(0.2 + 1e-4 * (i % 2) as f64));
+        let mut b = ReplayBuffer::new(1000, usize::MAX, true);
+        let mut rng = Rng::new(5);
+        for i in 0..200 {
+            // A static scene: the loss only jitters (uniform noise, std ~0.0058).
+            let jitter = (rng.below(1000) as f64 / 1000.0 - 0.5) * 0.02;
+            b.offer(frame(4, 4, i), Some(0.2 + jitter));
         }
-        assert!(b.counters.rejected > 10, "repeats of one scene must mostly be rejected: {:?}", b.counters);
+        // (loss - mean)^2 > var admits about 40 % of uniform noise after warm-up.
+        assert!(b.counters.rejected > b.counters.admitted, "repeats of one scene must mostly be rejected: {:?}", b.counters);
         assert_eq!(b.offer(frame(4, 4, 99), Some(0.6)), Admission::Admitted);
     }
 }

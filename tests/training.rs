@@ -12,7 +12,15 @@ fn training_on_a_real_pair_lowers_the_loss() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/motorcycle");
     let pair = sssmnet::dataset::discover(&dir).unwrap().remove(0).load(0.5).unwrap();
     let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
-    let loss = LossConfig { scales: vec![1, 2, 4], w_volume: 1.0, w_m_hold: u64::MAX, ..Default::default() };
+    // The recipe of scripts/pretrain.sh, shortened: the hypothesis-level term alone first, then
+    // the paper's terms too.
+    let loss = LossConfig {
+        scales: vec![1, 2, 4],
+        w_volume: 1.0,
+        photometric_hold: 60,
+        w_m_hold: u64::MAX,
+        ..Default::default()
+    };
     let optim = OptimConfig { optimizer: "adam".into(), ..Default::default() };
     let mut trainer = Trainer::new(model, loss, optim).unwrap();
     let mut rng = Rng::new(0);
@@ -28,8 +36,11 @@ fn training_on_a_real_pair_lowers_the_loss() {
         curve.push(report.terms.total);
     }
     let after = measure(&trainer);
-    let early: f64 = curve[..20].iter().sum::<f64>() / 20.0;
-    let late: f64 = curve[180..].iter().sum::<f64>() / 20.0;
+    // The objective changes at the end of the hold: compare the training loss within each phase.
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (hold_start, hold_end) = (mean(&curve[..20]), mean(&curve[40..60]));
+    let (full_start, full_end) = (mean(&curve[60..80]), mean(&curve[180..]));
     assert!(after < 0.9 * before, "held-out loss {before:.4} -> {after:.4}");
-    assert!(late < early, "training loss {early:.4} (first 20 steps) -> {late:.4} (last 20)");
+    assert!(hold_end < hold_start, "hypothesis-term phase: {hold_start:.4} -> {hold_end:.4}");
+    assert!(full_end < full_start, "full-loss phase: {full_start:.4} -> {full_end:.4}");
 }

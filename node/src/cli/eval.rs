@@ -8,8 +8,8 @@ use anyhow::{Context, Result};
 use serde_json::json;
 use sssmnet::dataset;
 use sssmnet::metrics::{self, Evaluation};
-use sssmnet::trainer::Rng;
-use sssmnet::{LossConfig, Model, OptimConfig, Trainer};
+use sssmnet::online::{OnlineConfig, OnlineLearner};
+use sssmnet::LossConfig;
 
 use sssmnet_node::replay::report;
 
@@ -77,22 +77,28 @@ pub fn run(args: Args) -> Result<()> {
         "pair (noc | all)", "bad.5", "bad1", "bad2", "bad3", "EPE", "D1", "bad1", "bad3", "EPE"
     );
     let mut results = Vec::new();
-    let mut rng = Rng::new(args.seed);
     for spec in &pairs {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
         let (disparity, adapt_s) = if args.adapt_steps > 0 {
-            let mut fresh = Model::new(base.config(), device, 0)?;
-            fresh.copy_weights_from(&base)?;
-            let loss = LossConfig { w_volume: args.adapt_w_volume, ..Default::default() };
-            let mut trainer = Trainer::new(fresh, loss, OptimConfig::default())?;
-            trainer.learning_rate_override = Some(args.adapt_lr);
-            trainer.smoothness_override = Some(args.adapt_smoothness);
-            let crop = (sample.left.height, sample.left.width);
-            trainer.adapt_on(&sample.left, &sample.right, args.adapt_steps, crop, &mut rng)?;
+            // The same online learner the node and `replay --adapt-steps` run, on this pair alone.
+            let config = OnlineConfig {
+                learning_rate: args.adapt_lr,
+                smoothness_weight: args.adapt_smoothness,
+                novelty_gate: false,
+                max_crop: (sample.left.height, sample.left.width),
+                loss: LossConfig { w_volume: args.adapt_w_volume, ..Default::default() },
+                seed: args.seed,
+                ..Default::default()
+            };
+            let mut learner = OnlineLearner::new(&base, config)?;
+            learner.observe(&sample.left.to_tensor(), &sample.right.to_tensor(), 0)?;
+            for _ in 0..args.adapt_steps {
+                learner.step()?;
+            }
             let adapt_s = t.elapsed().as_secs_f64();
-            (trainer.model.predict_images(&sample.left, &sample.right)?.0, adapt_s)
+            (learner.model().predict_images(&sample.left, &sample.right)?.0, adapt_s)
         } else {
             (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
         };

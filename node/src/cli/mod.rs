@@ -22,7 +22,7 @@ enum Command {
     /// Print the network as built, as one JSON object.
     Summary(summary::Args),
     /// Train self-supervised from stereo pairs (no ground truth).
-    Train(train::Args),
+    Train(Box<train::Args>),
     /// Score weights on pairs with ground truth, optionally after N self-supervised steps on each.
     Eval(eval::Args),
     /// Time inference and one training step.
@@ -40,7 +40,7 @@ enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Summary(a) => summary::run(a),
-        Command::Train(a) => train::run(a),
+        Command::Train(a) => train::run(*a),
         Command::Eval(a) => eval::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Replay(a) => replay::run(a),
