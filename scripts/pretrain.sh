@@ -7,7 +7,7 @@
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 cargo build --release -p sssmnet-node --bin sssmnet
-STEPS="${STEPS:-4000}"
+STEPS="${STEPS:-2500}"
 ./target/release/sssmnet train --resume --preset fast \
   --data ../shared/data/middlebury --data ../shared/data/motorcycle \
   --eval ../shared/data/motorcycle --out runs/pretrain_fast \

@@ -234,7 +234,11 @@ mod tests {
             b.offer(frame(4, 4, i), Some(0.2 + jitter));
         }
         // (loss - mean)^2 > var admits about 40 % of uniform noise after warm-up.
-        assert!(b.counters.rejected > b.counters.admitted, "repeats of one scene must mostly be rejected: {:?}", b.counters);
+        assert!(
+            b.counters.rejected > b.counters.admitted,
+            "repeats of one scene must mostly be rejected: {:?}",
+            b.counters
+        );
         assert_eq!(b.offer(frame(4, 4, 99), Some(0.6)), Admission::Admitted);
     }
 }

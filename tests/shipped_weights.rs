@@ -10,15 +10,16 @@ use tch::Device;
 
 /// Measured on the shipped weights: see weights/README.md (bad-3 over all pixels with ground
 /// truth, Motorcycle 741x500, no adaptation), plus margin.
-const MAX_BAD3: f64 = 60.0;
-const MAX_EPE: f64 = 10.0;
+const MAX_BAD3: f64 = 36.0;
+const MAX_EPE: f64 = 9.0;
 
 #[test]
 fn shipped_fast_weights_beat_the_measured_bound_on_motorcycle() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = checkpoint::load(&root.join("weights/fast.safetensors"), Device::Cpu).expect("shipped weights load");
     assert_eq!(model.config(), &NetConfig::fast(), "the shipped weights are the fast preset");
-    let pair = sssmnet::dataset::discover(&root.join("../shared/data/motorcycle")).unwrap().remove(0).load(1.0).unwrap();
+    let pair =
+        sssmnet::dataset::discover(&root.join("../shared/data/motorcycle")).unwrap().remove(0).load(1.0).unwrap();
     let (disparity, confidence) = model.predict_images(&pair.left, &pair.right).unwrap();
     assert!(disparity.data.iter().all(|d| d.is_finite()));
     assert!(confidence.data.iter().all(|c| (0.0..=1.0).contains(c)));

@@ -29,18 +29,22 @@ fn training_on_a_real_pair_lowers_the_loss() {
     let measure = |t: &Trainer| evals.iter().map(|(l, r)| t.evaluate_loss(l, r).unwrap().total).sum::<f64>() / 4.0;
     let before = measure(&trainer);
     let mut curve = Vec::new();
+    let mut at_hold_end = f64::NAN;
     for step in 0..200 {
+        if step == 60 {
+            at_hold_end = measure(&trainer);
+        }
         let (l, r) = random_crop(&pair.left, &pair.right, 96, 160, &mut rng);
         let report = trainer.train_step(&l, &r).unwrap();
         assert!(report.terms.total.is_finite(), "step {step}: loss {}", report.terms.total);
         curve.push(report.terms.total);
     }
     let after = measure(&trainer);
-    // The objective changes at the end of the hold: compare the training loss within each phase.
+    // The training objective changes at the end of the hold, and single random crops are noisy:
+    // the trend is asserted on the fixed held-out crops, overall and over the full-loss phase.
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let (hold_start, hold_end) = (mean(&curve[..20]), mean(&curve[40..60]));
-    let (full_start, full_end) = (mean(&curve[60..80]), mean(&curve[180..]));
     assert!(after < 0.9 * before, "held-out loss {before:.4} -> {after:.4}");
+    assert!(after < at_hold_end, "full-loss phase: held-out loss {at_hold_end:.4} -> {after:.4}");
     assert!(hold_end < hold_start, "hypothesis-term phase: {hold_start:.4} -> {hold_end:.4}");
-    assert!(full_end < full_start, "full-loss phase: {full_start:.4} -> {full_end:.4}");
 }
