@@ -30,57 +30,20 @@ use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use sssmnet::image_io::{load_pfm, load_rgb, DisparityMap, RgbImage};
 use sssmnet::{checkpoint, metrics};
+
+mod common;
+
+use common::{random_domain, repo_root, run_in_netns, run_peer};
 
 const CHILD_ENV: &str = "SSSMNET_E2E_IN_NETNS";
 const FULL_W: f64 = 741.0;
 const FOCAL: f64 = 995.0;
 const BASELINE: f64 = 0.193;
 const CX_OFFSET: f64 = 31.1;
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    std::env::var_os("SSSMNET_PYTHON").map(PathBuf::from).unwrap_or_else(|| repo_root().join(".venv/bin/python"))
-}
-
-/// Re-runs `test` of this binary inside a new network namespace with a multicast-capable lo.
-fn run_in_netns(test: &str) {
-    let py = python();
-    match Command::new(&py).args(["-c", "import cyclonedds"]).output() {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "the Cyclone DDS Python peer is missing: `{} -c 'import cyclonedds'` failed: {}\n\
-             install it with `source scripts/env.sh` (PyPI cyclonedds) or set SSSMNET_PYTHON",
-            py.display(),
-            String::from_utf8_lossy(&o.stderr)
-        ),
-        Err(e) => panic!("no Python for the Cyclone DDS peer at {} ({e}); run `source scripts/env.sh`", py.display()),
-    }
-    let exe = std::env::current_exe().expect("test executable path");
-    let status = Command::new("unshare")
-        .args(["-rn", "sh", "-c"])
-        .arg(
-            "ip link set lo up && ip link set lo multicast on && \
-             ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"",
-        )
-        .arg(&exe)
-        .args([test, "--exact", "--nocapture", "--test-threads=1"])
-        .env(CHILD_ENV, "1")
-        .status()
-        .unwrap_or_else(|e| panic!("cannot run `unshare -rn` to isolate the DDS traffic: {e}"));
-    assert!(status.success(), "{test} failed inside the network namespace ({status})");
-}
-
-fn random_domain() -> u16 {
-    let n = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().subsec_nanos() ^ std::process::id();
-    1 + (n % 200) as u16
-}
 
 fn work_dir(test: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("node_e2e_{test}_{}", std::process::id()));
@@ -227,26 +190,6 @@ impl Drop for NodeProcess {
     }
 }
 
-/// Runs a Python peer from node/tests/py with the loopback Cyclone configuration.
-fn run_peer(script: &str, args: &[String]) -> (bool, String) {
-    let py_dir = repo_root().join("node/tests/py");
-    let t = Instant::now();
-    let out = Command::new(python())
-        .arg(py_dir.join(script))
-        .args(args)
-        .env("CYCLONEDDS_URI", format!("file://{}", py_dir.join("cyclonedds-lo.xml").display()))
-        .env("PYTHONPATH", &py_dir)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {script}: {e}"));
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    println!("[{script}] ({:.1}s) {stdout}", t.elapsed().as_secs_f64());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    if !stderr.is_empty() {
-        println!("[{script}] stderr: {stderr}");
-    }
-    (out.status.success(), stdout)
-}
-
 fn checkpoints_in(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> =
         std::fs::read_dir(dir).map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).collect()).unwrap_or_default();
@@ -271,7 +214,7 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 #[test]
 fn cyclone_camera_gets_an_accurate_disparity() {
     if std::env::var_os(CHILD_ENV).is_none() {
-        run_in_netns("cyclone_camera_gets_an_accurate_disparity");
+        run_in_netns("cyclone_camera_gets_an_accurate_disparity", CHILD_ENV);
         return;
     }
     let t0 = Instant::now();
@@ -372,7 +315,7 @@ fn cyclone_camera_gets_an_accurate_disparity() {
 #[test]
 fn parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints() {
     if std::env::var_os(CHILD_ENV).is_none() {
-        run_in_netns("parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints");
+        run_in_netns("parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints", CHILD_ENV);
         return;
     }
     let t0 = Instant::now();

@@ -12,11 +12,10 @@
 //! into a blank output with the pair's stamp), not the product's pipeline.
 
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
@@ -25,6 +24,10 @@ use sssmnet_msgs::stereo_msgs::DisparityImage;
 use sssmnet_node::params::ParamValue;
 use sssmnet_node::ros::{run_node, run_node_until, FrameOutput, RosArgs, StereoBackend};
 use sssmnet_node::sync::SyncedPair;
+
+mod common;
+
+use common::{random_domain, run_in_netns, run_peer};
 
 const CHILD_ENV: &str = "SSSMNET_TEST_IN_NETNS";
 
@@ -44,51 +47,6 @@ impl StereoBackend for RecordingBackend {
     fn diagnostics(&self) -> Vec<KeyValue> {
         Vec::new()
     }
-}
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    std::env::var_os("SSSMNET_PYTHON").map(PathBuf::from).unwrap_or_else(|| repo_root().join(".venv/bin/python"))
-}
-
-/// Re-runs `test` of this binary inside a new network namespace with a multicast-capable lo.
-fn run_in_netns(test: &str) {
-    let py = python();
-    let probe = Command::new(&py).args(["-c", "import cyclonedds"]).output();
-    match probe {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "the Cyclone DDS Python peer is missing: `{} -c 'import cyclonedds'` failed: {}\n\
-             install it with `source scripts/env.sh` (PyPI cyclonedds==11.0.1) or set SSSMNET_PYTHON",
-            py.display(),
-            String::from_utf8_lossy(&o.stderr)
-        ),
-        Err(e) => panic!(
-            "no Python for the Cyclone DDS peer at {} ({e}); run `source scripts/env.sh` or set SSSMNET_PYTHON",
-            py.display()
-        ),
-    }
-    let exe = std::env::current_exe().expect("test executable path");
-    let status = Command::new("unshare")
-        .args(["-rn", "sh", "-c"])
-        .arg(
-            "ip link set lo up && ip link set lo multicast on && \
-             ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\"",
-        )
-        .arg(&exe)
-        .args([test, "--exact", "--nocapture", "--test-threads=1"])
-        .env(CHILD_ENV, "1")
-        .status()
-        .unwrap_or_else(|e| panic!("cannot run `unshare -rn` to isolate the DDS traffic: {e}"));
-    assert!(status.success(), "{test} failed inside the network namespace ({status})");
-}
-
-fn random_domain() -> u16 {
-    let n = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().subsec_nanos() ^ std::process::id();
-    1 + (n % 200) as u16
 }
 
 /// Echoes each pair as a blank output carrying the pair's stamp.
@@ -149,28 +107,10 @@ fn start_node(
 }
 
 /// Runs a Python peer from node/tests/py with the loopback Cyclone configuration.
-fn run_peer(script: &str, args: &[String]) -> (bool, String) {
-    let py_dir = repo_root().join("node/tests/py");
-    let out = Command::new(python())
-        .arg(py_dir.join(script))
-        .args(args)
-        .env("CYCLONEDDS_URI", format!("file://{}", py_dir.join("cyclonedds-lo.xml").display()))
-        .env("PYTHONPATH", &py_dir)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {script}: {e}"));
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    println!("[{script}] {stdout}");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    if !stderr.is_empty() {
-        println!("[{script}] stderr: {stderr}");
-    }
-    (out.status.success(), stdout)
-}
-
 #[test]
 fn parameter_services_both_layouts() {
     if std::env::var_os(CHILD_ENV).is_none() {
-        run_in_netns("parameter_services_both_layouts");
+        run_in_netns("parameter_services_both_layouts", CHILD_ENV);
         return;
     }
     let backend = Arc::new(RecordingBackend::default());
@@ -213,7 +153,7 @@ fn parameter_services_both_layouts() {
 #[test]
 fn topics_sync_and_diagnostics() {
     if std::env::var_os(CHILD_ENV).is_none() {
-        run_in_netns("topics_sync_and_diagnostics");
+        run_in_netns("topics_sync_and_diagnostics", CHILD_ENV);
         return;
     }
     // The real entry point this time: run_node returns on SIGTERM (this process is alone in its
