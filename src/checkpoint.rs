@@ -84,6 +84,37 @@ pub fn load_into(model: &mut Model, path: &Path) -> Result<()> {
     fill(model, path, &tensors)
 }
 
+/// Warm start of a larger network: copies every weight of the checkpoint into the model variable
+/// of the same name and shape, and returns the names of the model's variables the checkpoint does
+/// not have (left at their initialisation). A checkpoint weight the model lacks, or of another
+/// shape, is an error: this grows a network, it does not reshape one.
+pub fn load_matching(model: &mut Model, path: &Path) -> Result<Vec<String>> {
+    let tensors = read(path)?;
+    let vars = model.vs.variables();
+    for (name, src) in tensors.iter().filter(|(k, _)| *k != CONFIG_KEY) {
+        match vars.get(name) {
+            None => return Err(err(path, format!("weight `{name}` has no place in this network"))),
+            Some(v) if v.size() != src.size() => {
+                return Err(err(
+                    path,
+                    format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), v.size()),
+                ))
+            }
+            Some(_) => {}
+        }
+    }
+    let mut fresh: Vec<String> = vars.keys().filter(|k| !tensors.contains_key(*k)).cloned().collect();
+    fresh.sort();
+    tch::no_grad(|| {
+        for (name, mut var) in vars {
+            if let Some(src) = tensors.get(&name) {
+                var.copy_(&src.to_device(var.device()).to_kind(var.kind()));
+            }
+        }
+    });
+    Ok(fresh)
+}
+
 /// Lists the fields that differ, e.g. `feature.channels: checkpoint 64, expected 16`.
 pub fn describe_mismatch(stored: &NetConfig, expected: &NetConfig) -> String {
     let (a, b) = (serde_json::to_value(stored).unwrap_or_default(), serde_json::to_value(expected).unwrap_or_default());

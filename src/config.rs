@@ -35,6 +35,17 @@ pub struct RegularizerConfig {
     pub down_levels: usize,
 }
 
+/// Disparity refinement after the soft argmin (`refinement`; not in the paper).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct RefinementConfig {
+    /// Channels of the 2D refinement network; 0 disables it (the paper's network).
+    pub channels: i64,
+    /// Dilation of each residual 3x3 convolution.
+    pub dilations: Vec<i64>,
+    /// Resolution it runs at, relative to the input: 1 (full) or 2 (half, 4x cheaper).
+    pub downsample: i64,
+}
+
 /// The whole network as built.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NetConfig {
@@ -42,6 +53,9 @@ pub struct NetConfig {
     pub feature: FeatureConfig,
     pub volume: VolumeConfig,
     pub regularizer: RegularizerConfig,
+    /// Absent in checkpoints written before refinement existed: they load without one.
+    #[serde(default)]
+    pub refinement: RefinementConfig,
 }
 
 /// Loss weights of equation (6) and the unary term's lambdas (section 3.1.5, 5.1).
@@ -182,6 +196,7 @@ impl NetConfig {
             feature: FeatureConfig { conv_layers: 18, channels: 64, downsample: 2 },
             volume: VolumeConfig { mode: "concat".into(), max_disparity: 160 },
             regularizer: RegularizerConfig { channels: 32, down_levels: 4 },
+            refinement: RefinementConfig::default(),
         }
     }
 
@@ -192,6 +207,7 @@ impl NetConfig {
             feature: FeatureConfig { conv_layers: 9, channels: 16, downsample: 8 },
             volume: VolumeConfig { mode: "concat_corr".into(), max_disparity: 128 },
             regularizer: RegularizerConfig { channels: 8, down_levels: 2 },
+            refinement: RefinementConfig { channels: 16, dilations: vec![1, 2, 4, 8, 1], downsample: 1 },
         }
     }
 
@@ -232,6 +248,16 @@ impl NetConfig {
                 "volume.max_disparity {} is below twice the downsample factor {}",
                 self.volume.max_disparity, f.downsample
             )));
+        }
+        let r = &self.refinement;
+        if r.channels < 0 || (r.channels > 0 && ![1, 2].contains(&r.downsample)) {
+            return Err(Error::Config(format!(
+                "refinement needs channels >= 0 and downsample 1 or 2, got {} and {}",
+                r.channels, r.downsample
+            )));
+        }
+        if let Some(d) = r.dilations.iter().find(|&&d| d < 1) {
+            return Err(Error::Config(format!("refinement dilations must be >= 1, got {d}")));
         }
         Ok(())
     }

@@ -13,6 +13,7 @@ pub mod losses;
 pub mod metrics;
 pub mod model;
 pub mod online;
+pub mod refinement;
 pub mod regularizer;
 pub mod replay_buffer;
 pub mod soft_argmin;

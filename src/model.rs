@@ -1,5 +1,6 @@
 //! SsSMnet (section 3.1): shared feature extraction, cross feature volume, Res-TDM regularisation,
-//! soft argmin, upsampling to the input size.
+//! soft argmin, upsampling to the input size, then (our addition, `refinement`) a residual
+//! refinement at input resolution.
 //!
 //! Both directions come out of one batched pass: the right-view problem is the left-view problem on
 //! mirrored images (flip both views horizontally and swap them), so
@@ -14,6 +15,7 @@ use crate::cost_volume;
 use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
 use crate::image_io::{DisparityMap, RgbImage};
+use crate::refinement::Refinement;
 use crate::regularizer::ResTdm;
 use crate::soft_argmin;
 
@@ -32,6 +34,7 @@ pub struct SsSMnet {
     config: NetConfig,
     features: FeatureExtractor,
     regularizer: ResTdm,
+    refinement: Option<Refinement>,
 }
 
 impl SsSMnet {
@@ -41,6 +44,7 @@ impl SsSMnet {
             config: config.clone(),
             features: FeatureExtractor::new(&(vs / "features"), &config.feature),
             regularizer: ResTdm::new(&(vs / "regularizer"), config.volume_channels(), &config.regularizer),
+            refinement: Refinement::new(&(vs / "refinement"), &config.refinement),
         })
     }
 
@@ -59,6 +63,12 @@ impl SsSMnet {
 
     /// Left-view disparity for left/right images [B, 3, H, W] in [0, 1].
     pub fn forward(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
+        self.forward_refining(left, right, left.size()[0])
+    }
+
+    /// `forward`, with the refinement applied to the first `refine` items of the batch only (the
+    /// others keep the volume's estimate): inference needs the left view refined, not the right.
+    fn forward_refining(&self, left: &Tensor, right: &Tensor, refine: i64) -> Result<Prediction> {
         let (b, c, h, w) = left.size4().map_err(|e| Error::Input(format!("left image: {e}")))?;
         if c != 3 || right.size() != left.size() {
             return Err(Error::Input(format!(
@@ -99,19 +109,37 @@ impl SsSMnet {
             }
         };
         let crop = |t: Tensor| t.narrow(2, 0, h).narrow(3, 0, w);
-        Ok(Prediction {
-            disparity: crop(up(&(disp_levels * factor))),
-            confidence: crop(up(&conf)),
-            probabilities: prob,
-        })
+        let mut disparity = up(&(disp_levels * factor));
+        if let Some(r) = self.refinement.as_ref().filter(|_| refine > 0) {
+            let n = refine.min(b);
+            let refined = r.forward(&both.narrow(0, 0, n), &both.narrow(0, b, n), &disparity.narrow(0, 0, n));
+            disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
+        }
+        Ok(Prediction { disparity: crop(disparity), confidence: crop(up(&conf)), probabilities: prob })
     }
 
     /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
     pub fn forward_stereo(&self, left: &Tensor, right: &Tensor) -> Result<(Prediction, Prediction)> {
+        self.forward_stereo_refining(left, right, Views::Both)
+    }
+
+    /// `forward_stereo` with the refinement applied to the left view only (`Views::Left`) or to
+    /// none (`Views::None`).
+    fn forward_stereo_refining(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        refine: Views,
+    ) -> Result<(Prediction, Prediction)> {
         let b = left.size()[0];
         let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);
         let targets = Tensor::cat(&[right.shallow_clone(), left.flip([3])], 0);
-        let p = self.forward(&refs, &targets)?;
+        let n = match refine {
+            Views::Both => 2 * b,
+            Views::Left => b,
+            Views::None => 0,
+        };
+        let p = self.forward_refining(&refs, &targets, n)?;
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);
@@ -124,11 +152,21 @@ impl SsSMnet {
     }
 }
 
+/// Which views of a stereo pass get the refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Views {
+    Both,
+    Left,
+    None,
+}
+
 /// A network with its variables, on one device.
 #[derive(Debug)]
 pub struct Model {
     pub vs: nn::VarStore,
     pub net: SsSMnet,
+    /// Whether `predict` runs the refinement (when the network has one); training always does.
+    refine_inference: bool,
 }
 
 impl Model {
@@ -137,7 +175,13 @@ impl Model {
         tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let net = SsSMnet::new(&vs.root(), config)?;
-        Ok(Self { vs, net })
+        Ok(Self { vs, net, refine_inference: true })
+    }
+
+    /// Inference with or without the refinement: without it, the volume's estimate upsampled, at
+    /// a fraction of the CPU time (the latency/accuracy trade of `model.refinement`).
+    pub fn set_inference_refinement(&mut self, on: bool) {
+        self.refine_inference = on;
     }
 
     pub fn config(&self) -> &NetConfig {
@@ -156,7 +200,9 @@ impl Model {
     /// Left-view inference without autograd. It runs the batched two-view pass: on CPU that is
     /// faster than the left view alone (a batch of one small volume leaves oneDNN's conv3d path).
     pub fn predict(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
-        Ok(self.predict_stereo(left, right)?.0)
+        let d = self.device();
+        let views = if self.refine_inference { Views::Left } else { Views::None };
+        tch::no_grad(|| self.net.forward_stereo_refining(&left.to_device(d), &right.to_device(d), views)).map(|p| p.0)
     }
 
     /// Both views' predictions without autograd.

@@ -56,3 +56,28 @@ fn damaged_file_is_refused() {
     std::fs::write(&path, b"not a checkpoint").unwrap();
     assert!(checkpoint::load(&path, Device::Cpu).is_err());
 }
+
+#[test]
+fn warm_start_grows_a_network_that_starts_as_the_old_one() {
+    let path = tmp("warmstart");
+    let mut small_cfg = NetConfig::fast();
+    small_cfg.refinement = Default::default();
+    let small = Model::new(&small_cfg, Device::Cpu, 5).unwrap();
+    checkpoint::save(&small, &path).unwrap();
+    let mut grown = Model::new(&NetConfig::fast(), Device::Cpu, 9).unwrap();
+    let fresh = checkpoint::load_matching(&mut grown, &path).unwrap();
+    assert!(!fresh.is_empty() && fresh.iter().all(|n| n.starts_with("refinement.")), "{fresh:?}");
+    tch::manual_seed(1);
+    let l = Tensor::rand([1, 3, 64, 96], (Kind::Float, Device::Cpu));
+    let r = Tensor::rand([1, 3, 64, 96], (Kind::Float, Device::Cpu));
+    // The refinement's output layer starts at zero: the grown network predicts what the old one did.
+    let (a, b) = (small.predict(&l, &r).unwrap().disparity, grown.predict(&l, &r).unwrap().disparity);
+    assert!(a.allclose(&b, 1e-5, 1e-5, false), "max diff {}", (a - b).abs().max().double_value(&[]));
+    // Weights of another shape are refused.
+    let paper = tmp("warmstart-paper");
+    let mut p = NetConfig::paper();
+    p.feature.conv_layers = 4;
+    checkpoint::save(&Model::new(&p, Device::Cpu, 0).unwrap(), &paper).unwrap();
+    let err = checkpoint::load_matching(&mut grown, &paper).unwrap_err().to_string();
+    assert!(err.contains("shape") || err.contains("no place"), "{err}");
+}

@@ -104,6 +104,10 @@ fn gradients_reach_every_parameter() {
     let crop = |t: Tensor| t.narrow(2, 100, 64).narrow(3, 200, 128);
     let (l, r) = (crop(left.to_tensor()), crop(right.to_tensor()));
     let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+    // The refinement's output layer starts at zero (the identity), so before the first step only
+    // that layer has a gradient; give it the small values a first step would.
+    let mut out = model.vs.variables()["refinement.output.weight"].shallow_clone();
+    tch::no_grad(|| out.copy_(&(out.randn_like() * 1e-2)));
     let (pl, pr) = model.net.forward_stereo(&l, &r).unwrap();
     let (loss, _) = total_loss(&l, &r, &pl.disparity, &pr.disparity, &LossConfig::default(), 0.001, 0.001);
     loss.backward();

@@ -11,9 +11,10 @@ use tch::Device;
 fn training_on_a_real_pair_lowers_the_loss() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/motorcycle");
     let pair = sssmnet::dataset::discover(&dir).unwrap().remove(0).load(0.5).unwrap();
-    let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
-    // The recipe of scripts/pretrain.sh, shortened: the hypothesis-level term alone first, then
-    // the paper's terms too.
+    // Stage 1 of scripts/pretrain.sh, shortened: the network without its refinement (which stage 2
+    // adds), the hypothesis-level term alone first, then the paper's terms too.
+    let config = NetConfig { refinement: Default::default(), ..NetConfig::fast() };
+    let model = Model::new(&config, Device::Cpu, 0).unwrap();
     let loss = LossConfig {
         scales: vec![1, 2, 4],
         w_volume: 1.0,

@@ -29,6 +29,10 @@ pub struct Args {
     /// Start from these weights instead of a random initialisation.
     #[arg(long, conflicts_with = "from_scratch")]
     weights: Option<PathBuf>,
+    /// Build the network from --preset/--config and copy in the weights of this checkpoint that it
+    /// shares (a warm start of a grown network: new modules keep their initialisation).
+    #[arg(long, conflicts_with = "weights")]
+    init: Option<PathBuf>,
     /// Start from a random initialisation (the default when no --weights).
     #[arg(long)]
     from_scratch: bool,
@@ -180,7 +184,14 @@ pub fn run(args: Args) -> Result<()> {
     } else if let Some(w) = &args.weights {
         (common::load_model(Some(w), None, device)?, 0)
     } else {
-        (Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, args.seed as i64)?, 0)
+        let mut model =
+            Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, args.seed as i64)?;
+        if let Some(init) = &args.init {
+            let fresh = checkpoint::load_matching(&mut model, init)
+                .with_context(|| format!("warm start from {}", init.display()))?;
+            println!("warm start from {}: {} new variables ({})", init.display(), fresh.len(), fresh.join(" "));
+        }
+        (model, 0)
     };
     let loss = LossConfig {
         w_s_start: args.ws_start,
