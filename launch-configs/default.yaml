@@ -8,6 +8,7 @@
       preset: fast            # RO: fast | paper
       weights: ""             # RO: empty = shipped weights
       max_disparity: 0        # RO: 0 = preset's value
+      refinement: true        # RO: false = skip the full-resolution refinement (faster, coarser)
     device: auto              # RO: auto | cpu | cuda
     online_learning:
       enabled: true
@@ -16,6 +17,7 @@
       replay_capacity: 32     # frames, [1, 10000]
       replay_capacity_mb: 512
       smoothness_weight: 0.001  # [0, 1]
+      hypothesis_weight: 1.0  # [0, 10], 0 = the paper's loss alone
       batch_size: 1           # [1, 16]
       novelty_gate: true
       rollback_factor: 3.0    # [1, 100] x running-mean loss

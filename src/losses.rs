@@ -181,8 +181,13 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     let t = downscale(&pad(target), downsample / half);
     let width = r.size()[3];
     let shifts = d * half;
-    let mut errors = Vec::with_capacity(shifts as usize);
+    let mut errors: Vec<Tensor> = Vec::with_capacity(shifts as usize);
     for s in 0..shifts {
+        if s >= width {
+            // A shift past the whole (small) crop has nothing to match: the worst error.
+            errors.push(errors[0].ones_like());
+            continue;
+        }
         let shifted =
             if s == 0 { t.shallow_clone() } else { t.narrow(3, 0, width - s).replication_pad2d([s, 0, 0, 0]) };
         let dssim = (ssim(&r, &shifted) * -0.5 + 0.5).clamp(0.0, 1.0);
@@ -198,4 +203,20 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     let per_level = per_level.avg_pool2d([half, half], [half, half], [0, 0], false, true, None);
     let expected = (prob * per_level.detach()).sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
     expected.mean(Kind::Float)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Device;
+
+    #[test]
+    fn hypothesis_term_handles_crops_narrower_than_the_disparity_range() {
+        // 16 levels at 1/8 searched with 32 shifts at 1/4, on a crop only 24 columns wide there.
+        let opts = (Kind::Float, Device::Cpu);
+        let (reference, target) = (Tensor::rand([2, 3, 48, 96], opts), Tensor::rand([2, 3, 48, 96], opts));
+        let prob = Tensor::rand([2, 16, 6, 12], opts).softmax(1, Kind::Float);
+        let h = hypothesis_term(&reference, &target, &prob, 8).double_value(&[]);
+        assert!(h.is_finite() && h > 0.0, "{h}");
+    }
 }

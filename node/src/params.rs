@@ -332,6 +332,8 @@ fn declarations() -> Vec<Decl> {
             "Replay buffer memory bound in MiB (whichever of frames / MiB is reached first).").int_range(1, 1_048_576),
         decl("online_learning.smoothness_weight", Double(0.001),
             "Weight of the edge-aware disparity smoothness loss.").float_range(0.0, 1.0),
+        decl("online_learning.hypothesis_weight", Double(1.0),
+            "Weight of the hypothesis-level matching term added to the paper's loss (0 = the paper's loss alone); it keeps adaptation from collapsing on weakly textured scenes.").float_range(0.0, 10.0),
         decl("online_learning.batch_size", Integer(1),
             "Frames per training step (the newest frame plus replayed ones).").int_range(1, 16),
         decl("online_learning.novelty_gate", Bool(true),
@@ -341,6 +343,8 @@ fn declarations() -> Vec<Decl> {
         decl("model.preset", s("fast"), "Network preset.").read_only().choices(&["fast", "paper"]),
         decl("model.weights", s(""),
             "Path of the initial weights; empty = the weights shipped with the package.").read_only(),
+        decl("model.refinement", Bool(true),
+            "Run the full-resolution refinement at inference (more accurate; fast preset: about 2.5x the CPU time at 1242x375); false = the cost volume's estimate upsampled.").read_only(),
         decl("model.max_disparity", Integer(0),
             "Maximum disparity of the cost volume in pixels; 0 = the preset's value.").read_only().int_range(0, 1024),
         decl("device", s("auto"), "Compute device; auto = CUDA if available, else CPU.")

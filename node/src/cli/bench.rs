@@ -39,15 +39,19 @@ pub struct Args {
     /// Time a batch-1 left-view pass instead of the product's batched two-view pass.
     #[arg(long)]
     left_only: bool,
+    /// Time inference without the refinement (`model.refinement: false`).
+    #[arg(long)]
+    no_refinement: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
     common::set_threads(args.threads);
     let device = common::device(&args.device)?;
-    let model = match &args.weights {
+    let mut model = match &args.weights {
         Some(w) => common::load_model(Some(w), None, device)?,
         None => Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, 0)?,
     };
+    model.set_inference_refinement(!args.no_refinement);
     let opts = (Kind::Float, device);
     let left = Tensor::rand([1, 3, args.height, args.width], opts);
     let right = Tensor::rand([1, 3, args.height, args.width], opts);
@@ -71,6 +75,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let infer_peak = common::peak_rss_mib();
+    let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
     let mut train_ms = Vec::new();
     if args.train_runs > 0 {
@@ -90,7 +95,7 @@ pub fn run(args: Args) -> Result<()> {
         "device": format!("{device:?}"),
         "threads": tch::get_num_threads(),
         "size": [args.width, args.height],
-        "inference": {"both_views": !args.left_only, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
+        "inference": {"both_views": !args.left_only, "refinement": !args.no_refinement && model_has_refinement, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(),
                        "note": "both views, one batched forward and backward of the full image"},
         "peak_rss_mib": common::peak_rss_mib(),

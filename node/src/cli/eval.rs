@@ -9,7 +9,7 @@ use serde_json::json;
 use sssmnet::dataset;
 use sssmnet::metrics::{self, Evaluation};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
-use sssmnet::LossConfig;
+use sssmnet::{LossConfig, Model};
 
 use sssmnet_node::replay::report;
 
@@ -32,8 +32,9 @@ pub struct Args {
     /// Self-supervised steps on each pair before predicting it (100: the paper's protocol).
     #[arg(long, default_value_t = 0)]
     adapt_steps: usize,
-    /// Learning rate of the adaptation steps.
-    #[arg(long, default_value_t = 1e-4)]
+    /// Learning rate of the adaptation steps (1e-3: scripts/evaluate_middlebury.py's protocol;
+    /// 3e-3 was better on most scenes but collapsed Wood1).
+    #[arg(long, default_value_t = 1e-3)]
     adapt_lr: f64,
     /// Smoothness weight omega_s of the adaptation steps (converged-network value).
     #[arg(long, default_value_t = 0.01)]
@@ -47,9 +48,13 @@ pub struct Args {
     json: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Weight of the hypothesis-level term during adaptation (0: the paper's loss alone).
-    #[arg(long, default_value_t = 0.0)]
+    /// Weight of the hypothesis-level term during adaptation (0: the paper's loss alone; 1: the
+    /// node's default, `online_learning.hypothesis_weight`).
+    #[arg(long, default_value_t = 1.0)]
     adapt_w_volume: f64,
+    /// Score inference without the refinement (`model.refinement: false`); adaptation still trains it.
+    #[arg(long)]
+    no_refinement: bool,
     /// Write each pair's disparity, ground truth and error PNGs here.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -66,7 +71,8 @@ fn row(name: &str, e: &Evaluation) -> String {
 pub fn run(args: Args) -> Result<()> {
     common::set_threads(args.threads);
     let device = common::device(&args.device)?;
-    let base = common::load_model(args.weights.as_deref(), args.preset.as_deref(), device)?;
+    let mut base = common::load_model(args.weights.as_deref(), args.preset.as_deref(), device)?;
+    base.set_inference_refinement(!args.no_refinement);
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -98,7 +104,10 @@ pub fn run(args: Args) -> Result<()> {
                 learner.step()?;
             }
             let adapt_s = t.elapsed().as_secs_f64();
-            (learner.model().predict_images(&sample.left, &sample.right)?.0, adapt_s)
+            let mut tuned = Model::new(base.config(), base.device(), 0)?;
+            tuned.copy_weights_from(learner.model())?;
+            tuned.set_inference_refinement(!args.no_refinement);
+            (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
         } else {
             (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
         };

@@ -24,6 +24,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let device = common::device(&settings.device)?;
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
     let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
+    model.set_inference_refinement(settings.refinement);
     let max_disp = store.get_i64("model.max_disparity")?;
     anyhow::ensure!(
         max_disp == 0 || max_disp == model.config().volume.max_disparity,

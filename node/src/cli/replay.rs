@@ -69,7 +69,8 @@ pub fn run(args: Args) -> Result<()> {
     };
     let device = common::device(&settings.device)?;
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
-    let model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
+    let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
+    model.set_inference_refinement(settings.refinement);
     let opts = ReplayOptions {
         bag: args.bag,
         out: args.out,

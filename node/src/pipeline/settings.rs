@@ -14,6 +14,8 @@ pub struct PipelineSettings {
     pub preset: String,
     /// Empty: the shipped weights of the preset.
     pub weights: String,
+    /// Run the refinement at inference (`model.refinement`).
+    pub refinement: bool,
     pub device: String,
     pub checkpoint_dir: String,
     pub checkpoint_interval_s: f64,
@@ -33,6 +35,13 @@ impl PipelineSettings {
             novelty_gate: p.get_bool("online_learning.novelty_gate")?,
             ..OnlineConfig::default()
         };
+        let online = OnlineConfig {
+            loss: sssmnet::LossConfig {
+                w_volume: p.get_f64("online_learning.hypothesis_weight")?,
+                ..online.loss.clone()
+            },
+            ..online
+        };
         Ok(Self {
             online_enabled: p.get_bool("online_learning.enabled")?,
             online,
@@ -43,6 +52,7 @@ impl PipelineSettings {
             },
             preset: p.get_str("model.preset")?.to_string(),
             weights: p.get_str("model.weights")?.to_string(),
+            refinement: p.get_bool("model.refinement")?,
             device: p.get_str("device")?.to_string(),
             checkpoint_dir: p.get_str("checkpoint.dir")?.to_string(),
             checkpoint_interval_s: p.get_f64("checkpoint.interval_s")?,

@@ -118,6 +118,9 @@ def main():
         for c in clients.values():
             c.wait_matched()
         wait_until(lambda: events.get_matched_publications(), MATCH_TIMEOUT_S, "/parameter_events writer")
+        # Matching seen from this side does not mean the node's reply writer has matched our reader
+        # yet (discovery is asynchronous on each side); a reply sent before that is lost.
+        time.sleep(1.0)
 
         # list_parameters, recursive (what `ros2 param list` sends)
         r = clients["list_parameters"].call(prefixes=[], depth=0)
