@@ -90,29 +90,7 @@ pub fn load_into(model: &mut Model, path: &Path) -> Result<()> {
 /// shape, is an error: this grows a network, it does not reshape one.
 pub fn load_matching(model: &mut Model, path: &Path) -> Result<Vec<String>> {
     let tensors = read(path)?;
-    let vars = model.vs.variables();
-    for (name, src) in tensors.iter().filter(|(k, _)| *k != CONFIG_KEY) {
-        match vars.get(name) {
-            None => return Err(err(path, format!("weight `{name}` has no place in this network"))),
-            Some(v) if v.size() != src.size() => {
-                return Err(err(
-                    path,
-                    format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), v.size()),
-                ))
-            }
-            Some(_) => {}
-        }
-    }
-    let mut fresh: Vec<String> = vars.keys().filter(|k| !tensors.contains_key(*k)).cloned().collect();
-    fresh.sort();
-    tch::no_grad(|| {
-        for (name, mut var) in vars {
-            if let Some(src) = tensors.get(&name) {
-                var.copy_(&src.to_device(var.device()).to_kind(var.kind()));
-            }
-        }
-    });
-    Ok(fresh)
+    copy_weights(model, path, &tensors, Missing::Keep)
 }
 
 /// Lists the fields that differ, e.g. `feature.channels: checkpoint 64, expected 16`.
@@ -144,24 +122,50 @@ fn diff_json(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: &m
 }
 
 fn fill(model: &mut Model, path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
+    copy_weights(model, path, tensors, Missing::Refuse).map(|_| ())
+}
+
+/// What to do with a model variable the checkpoint lacks.
+#[derive(Clone, Copy, PartialEq)]
+enum Missing {
+    Refuse,
+    /// Leave it at its initialisation (and report its name).
+    Keep,
+}
+
+/// Copies the checkpoint's weights into the model's variables of the same name. Every checkpoint
+/// weight must fit a variable; the model's variables it lacks are refused or kept (`missing`) and
+/// returned, sorted. Validated in full first, then copied: a bad file never leaves a half-loaded model.
+fn copy_weights(
+    model: &mut Model,
+    path: &Path,
+    tensors: &HashMap<String, Tensor>,
+    missing: Missing,
+) -> Result<Vec<String>> {
     let vars = model.vs.variables();
-    for (name, var) in &vars {
-        let src = tensors.get(name).ok_or_else(|| err(path, format!("missing weight `{name}`")))?;
-        if src.size() != var.size() {
-            return Err(err(
-                path,
-                format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), var.size()),
-            ));
+    let mut fresh: Vec<String> = vars.keys().filter(|k| !tensors.contains_key(*k)).cloned().collect();
+    fresh.sort();
+    if let (Missing::Refuse, Some(name)) = (missing, fresh.first()) {
+        return Err(err(path, format!("missing weight `{name}`")));
+    }
+    for (name, src) in tensors.iter().filter(|(k, _)| *k != CONFIG_KEY) {
+        match vars.get(name) {
+            None => return Err(err(path, format!("unexpected weight `{name}`: no place in this network"))),
+            Some(v) if v.size() != src.size() => {
+                return Err(err(
+                    path,
+                    format!("weight `{name}` has shape {:?}, the network needs {:?}", src.size(), v.size()),
+                ))
+            }
+            Some(_) => {}
         }
     }
-    if let Some(extra) = tensors.keys().find(|k| *k != CONFIG_KEY && !vars.contains_key(*k)) {
-        return Err(err(path, format!("unexpected weight `{extra}`")));
-    }
-    // Validated in full first, then copied: a bad file never leaves a half-loaded model.
     tch::no_grad(|| {
         for (name, mut var) in vars {
-            var.copy_(&tensors[&name].to_device(var.device()).to_kind(var.kind()));
+            if let Some(src) = tensors.get(&name) {
+                var.copy_(&src.to_device(var.device()).to_kind(var.kind()));
+            }
         }
     });
-    Ok(())
+    Ok(fresh)
 }

@@ -91,7 +91,7 @@ pub struct LossTerms {
 }
 
 /// Area downscale by `s` of an image, or of a disparity map (whose values shrink with it).
-fn downscale(t: &Tensor, s: i64) -> Tensor {
+pub(crate) fn downscale(t: &Tensor, s: i64) -> Tensor {
     if s == 1 {
         t.shallow_clone()
     } else {
@@ -181,13 +181,10 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     let t = downscale(&pad(target), downsample / half);
     let width = r.size()[3];
     let shifts = d * half;
-    let mut errors: Vec<Tensor> = Vec::with_capacity(shifts as usize);
-    for s in 0..shifts {
-        if s >= width {
-            // A shift past the whole (small) crop has nothing to match: the worst error.
-            errors.push(errors[0].ones_like());
-            continue;
-        }
+    // A shift past the whole (small) crop has nothing to match: padded below as the worst error.
+    let matched = shifts.min(width);
+    let mut errors = Vec::with_capacity(matched as usize);
+    for s in 0..matched {
         let shifted =
             if s == 0 { t.shallow_clone() } else { t.narrow(3, 0, width - s).replication_pad2d([s, 0, 0, 0]) };
         let dssim = (ssim(&r, &shifted) * -0.5 + 0.5).clamp(0.0, 1.0);
@@ -197,8 +194,8 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     // [B, shifts, H2, W2] -> best sub-level shift of each level -> pooled to the volume resolution.
     let e = Tensor::cat(&errors, 1);
     let (b, _, h2, w2) = e.size4().expect("4-d");
-    // Shifts outside the searched range count as the worst match.
-    let centred = e.pad([0, 0, 0, 0, half / 2, half - half / 2], "constant", Some(1.0));
+    // Shifts outside the searched range (or the crop) count as the worst match.
+    let centred = e.pad([0, 0, 0, 0, half / 2, half - half / 2 + shifts - matched], "constant", Some(1.0));
     let per_level = centred.narrow(1, 0, d * half).view([b, d, half, h2, w2]).amin([2i64].as_slice(), false);
     let per_level = per_level.avg_pool2d([half, half], [half, half], [0, 0], false, true, None);
     let expected = (prob * per_level.detach()).sum_dim_intlist([1i64].as_slice(), false, Kind::Float);

@@ -11,6 +11,7 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use crate::config::RefinementConfig;
+use crate::losses::downscale;
 use crate::warp::{warp, Lookup};
 
 /// Disparities enter the network divided by this, to be of the order of the other inputs.
@@ -51,15 +52,8 @@ impl Refinement {
     pub fn forward(&self, reference: &Tensor, target: &Tensor, disparity: &Tensor) -> Tensor {
         let s = self.downsample;
         let (h, w) = (disparity.size()[2], disparity.size()[3]);
-        let pool = |t: &Tensor| {
-            if s == 1 {
-                t.shallow_clone()
-            } else {
-                t.avg_pool2d([s, s], [s, s], [0, 0], false, true, None)
-            }
-        };
-        let (reference, target) = (pool(reference), pool(target));
-        let d = pool(disparity) / s as f64;
+        let (reference, target) = (downscale(reference, s), downscale(target, s));
+        let d = downscale(disparity, s) / s as f64;
         // The errors are observations, not a path for gradients into the coarse estimate.
         let base = d.detach();
         let mut inputs = vec![reference.shallow_clone()];

@@ -1,6 +1,7 @@
 //! The node's parameters read into the pipeline's configuration structs.
 
 use sssmnet::online::OnlineConfig;
+use sssmnet::LossConfig;
 
 use super::convert::OutputOptions;
 use crate::params::{ParamError, ParamStore};
@@ -33,14 +34,11 @@ impl PipelineSettings {
             replay_capacity: p.get_i64("online_learning.replay_capacity")?.max(1) as usize,
             replay_capacity_bytes: mb << 20,
             novelty_gate: p.get_bool("online_learning.novelty_gate")?,
-            ..OnlineConfig::default()
-        };
-        let online = OnlineConfig {
-            loss: sssmnet::LossConfig {
+            loss: LossConfig {
                 w_volume: p.get_f64("online_learning.hypothesis_weight")?,
-                ..online.loss.clone()
+                ..OnlineConfig::default().loss
             },
-            ..online
+            ..OnlineConfig::default()
         };
         Ok(Self {
             online_enabled: p.get_bool("online_learning.enabled")?,

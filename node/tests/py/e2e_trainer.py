@@ -29,7 +29,6 @@ from cyclonedds.domain import DomainParticipant
 import rcl_interfaces_idl as rcl
 from e2e_common import Camera, SetupError, add_camera_args
 from param_client import ServiceClient
-from param_client import SetupError as ParamSetupError
 from rcl_interfaces_idl import Time
 
 FRAME_PERIOD_S = 0.4
@@ -194,7 +193,7 @@ def main():
         seen["disparities"] = s.disparities
         seen["trainer_panics"] = s.diag.get("trainer_panics")
         check(s.diag.get("trainer_panics") == "0", f"trainer panics: {s.diag}")
-    except (SetupError, ParamSetupError) as e:
+    except SetupError as e:
         print(json.dumps({**seen, "setup_error": str(e)}))
         return 2
     print(json.dumps({**seen, "failures": failures}))

@@ -23,6 +23,7 @@ from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
 import rcl_interfaces_idl as rcl
+from e2e_common import SetupError, wait_until
 
 # rmw_qos_profile_services_default; /parameter_events as rclcpp subscribes it.
 SERVICE_QOS = Qos(
@@ -37,19 +38,6 @@ EVENTS_QOS = Qos(
 )
 MATCH_TIMEOUT_S = 20.0
 REPLY_TIMEOUT_S = 10.0
-
-
-class SetupError(Exception):
-    pass
-
-
-def wait_until(pred, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise SetupError(f"timed out after {timeout}s waiting for {what}")
 
 
 class ServiceClient:
