@@ -54,7 +54,7 @@ impl SsSMnet {
 
     /// Per-image standardisation: the network sees zero-mean, unit-variance inputs whatever the
     /// exposure, while the loss keeps working on the [0, 1] images.
-    fn normalize(image: &Tensor) -> Tensor {
+    pub fn normalize(image: &Tensor) -> Tensor {
         let dims = [1i64, 2, 3];
         let mean = image.mean_dim(dims.as_slice(), true, Kind::Float);
         let std = image.std_dim(dims.as_slice(), false, true);

@@ -9,13 +9,9 @@ use sssmnet::losses::unary_term;
 use sssmnet::metrics::non_occluded;
 use sssmnet::refinement::Refinement;
 use sssmnet::warp::{warp, Lookup};
-use sssmnet::LossConfig;
+use sssmnet::{LossConfig, SsSMnet};
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
-
-fn standardise(t: &Tensor) -> Tensor {
-    (t - t.mean(Kind::Float)) / (t.std(true) + 1e-3)
-}
 
 #[test]
 fn refinement_trained_on_the_photometric_loss_approaches_the_ground_truth() {
@@ -42,7 +38,8 @@ fn refinement_trained_on_the_photometric_loss_approaches_the_ground_truth() {
     let refinement = Refinement::new(&vs.root(), &cfg).unwrap();
     let mut opt = nn::Adam::default().build(&vs, 1e-3).unwrap();
     let (l, r) = (s.left.to_tensor(), s.right.to_tensor());
-    let (ln, rn) = (standardise(&l), standardise(&r));
+    // Standardised as the network feeds them to its refinement.
+    let (ln, rn) = (SsSMnet::normalize(&l), SsSMnet::normalize(&r));
     let loss_cfg = LossConfig::default();
     let before = epe(&coarse);
     for _ in 0..100 {
