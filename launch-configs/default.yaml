@@ -18,6 +18,7 @@
       replay_capacity_mb: 512
       smoothness_weight: 0.001  # [0, 1]
       hypothesis_weight: 1.0  # [0, 10], 0 = the paper's loss alone
+      max_depth_weight: 0.0   # [0, 0.01], the paper's omega_m (0.001 in pretraining)
       batch_size: 1           # [1, 16]
       novelty_gate: true
       rollback_factor: 3.0    # [1, 100] x running-mean loss

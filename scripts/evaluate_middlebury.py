@@ -35,10 +35,11 @@ def main():
     ap.add_argument('--out', default=os.path.join(ROOT, 'runs', 'middlebury_eval'))
     ap.add_argument('--adapt-lr', default='1e-3')
     ap.add_argument('--adapt-w-volume', default='1')
+    ap.add_argument('--adapt-w-max-depth', default='0')
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     scenes = a.scenes or sorted(d for d in os.listdir(DATA) if os.path.isdir(os.path.join(DATA, d)))
-    extra = ['--adapt-lr', a.adapt_lr, '--adapt-w-volume', a.adapt_w_volume]
+    extra = ['--adapt-lr', a.adapt_lr, '--adapt-w-volume', a.adapt_w_volume, '--adapt-w-max-depth', a.adapt_w_max_depth]
     sgbm = json.loads(subprocess.run([sys.executable, os.path.join(ROOT, 'scripts', 'dev', 'sgbm.py'), 'eval',
                                       *[os.path.join(DATA, s) for s in scenes], '--scale', SCALE,
                                       '--out', os.path.join(a.out, 'sgbm')],

@@ -28,7 +28,11 @@ pub struct OnlineConfig {
     pub seed: u64,
     /// The loss of the online steps: the paper's equation (6) plus the hypothesis-level term
     /// (`w_volume` 1), which keeps weakly textured scenes from collapsing during adaptation
-    /// (Middlebury Wood2: bad-1 50.2 % with the paper's loss alone, 26.6 % with it).
+    /// (Middlebury Wood2: bad-1 50.2 % with the paper's loss alone, 26.6 % with it), and without
+    /// the maximum-depth heuristic (`w_m` 0): per pixel of disparity it outweighs the photometric
+    /// error wherever the images are ambiguous along the epipolar line, and 100 steps on one scene
+    /// pulled such regions to zero disparity (Wood2's plank floor: bad-1 46.7 % with it, 13.5 %
+    /// without; Bowling1 44.2 % and 27.2 %).
     pub loss: LossConfig,
 }
 
@@ -45,7 +49,7 @@ impl Default for OnlineConfig {
             replay_capacity_bytes: 512 << 20,
             novelty_gate: true,
             seed: 0,
-            loss: LossConfig { w_volume: 1.0, ..LossConfig::default() },
+            loss: LossConfig { w_volume: 1.0, w_m: 0.0, ..LossConfig::default() },
         }
     }
 }

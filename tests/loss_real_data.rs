@@ -117,3 +117,27 @@ fn gradients_reach_every_parameter() {
         assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0, "zero gradient for {name}");
     }
 }
+
+#[test]
+fn the_max_depth_heuristic_at_the_papers_weight_prefers_a_flattened_floor() {
+    // Wood2's floor is a plank whose grain runs along the epipolar lines: shifting it matches almost
+    // as well as the truth, so per pixel of disparity omega_m = 0.001 outweighs the photometric
+    // evidence, and online adaptation with it drove the floor to zero disparity. Without the
+    // heuristic the truth is the lower loss. (Why `OnlineConfig` uses w_m = 0.)
+    let specs = sssmnet::dataset::discover(&data().join("middlebury/Wood2")).unwrap();
+    let s = specs.iter().find(|p| p.gt_left.is_some()).unwrap().load(0.6667).unwrap();
+    let (l, r) = (s.left.to_tensor(), s.right.to_tensor());
+    let (dl, _) = disparity_tensor(s.gt_left.as_ref().unwrap());
+    let (dr, _) = disparity_tensor(s.gt_right.as_ref().unwrap());
+    let h = s.left.height as i64;
+    let floor_start = h * 62 / 100;
+    let keep = Tensor::ones_like(&dl);
+    let _ = keep.narrow(2, floor_start, h - floor_start).fill_(0.0);
+    let (flat_l, flat_r) = (&dl * &keep, &dr * &keep);
+    let cfg = LossConfig::default();
+    let total = |a: &Tensor, b: &Tensor, w_m: f64| total_loss(&l, &r, a, b, &cfg, 0.001, w_m).1.total;
+    let (truth, flat) = (total(&dl, &dr, 0.001), total(&flat_l, &flat_r, 0.001));
+    assert!(flat < truth, "with omega_m 0.001: flattened {flat:.4}, truth {truth:.4}");
+    let (truth, flat) = (total(&dl, &dr, 0.0), total(&flat_l, &flat_r, 0.0));
+    assert!(truth < flat, "without it: truth {truth:.4}, flattened {flat:.4}");
+}

@@ -334,6 +334,8 @@ fn declarations() -> Vec<Decl> {
             "Weight of the edge-aware disparity smoothness loss.").float_range(0.0, 1.0),
         decl("online_learning.hypothesis_weight", Double(1.0),
             "Weight of the hypothesis-level matching term added to the paper's loss (0 = the paper's loss alone); it keeps adaptation from collapsing on weakly textured scenes.").float_range(0.0, 10.0),
+        decl("online_learning.max_depth_weight", Double(0.0),
+            "Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.").float_range(0.0, 0.01),
         decl("online_learning.batch_size", Integer(1),
             "Frames per training step (the newest frame plus replayed ones).").int_range(1, 16),
         decl("online_learning.novelty_gate", Bool(true),

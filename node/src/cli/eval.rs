@@ -52,6 +52,11 @@ pub struct Args {
     /// node's default, `online_learning.hypothesis_weight`).
     #[arg(long, default_value_t = 1.0)]
     adapt_w_volume: f64,
+    /// Weight omega_m of the maximum-depth heuristic (equation 10) during adaptation (0: the
+    /// node's default, `online_learning.max_depth_weight`; the paper's 0.001 flattens scenes
+    /// that are ambiguous along the epipolar line).
+    #[arg(long, default_value_t = 0.0)]
+    adapt_w_max_depth: f64,
     /// Score inference without the refinement (`model.refinement: false`); adaptation still trains it.
     #[arg(long)]
     no_refinement: bool,
@@ -94,7 +99,7 @@ pub fn run(args: Args) -> Result<()> {
                 smoothness_weight: args.adapt_smoothness,
                 novelty_gate: false,
                 max_crop: (sample.left.height, sample.left.width),
-                loss: LossConfig { w_volume: args.adapt_w_volume, ..Default::default() },
+                loss: LossConfig { w_volume: args.adapt_w_volume, w_m: args.adapt_w_max_depth, ..Default::default() },
                 seed: args.seed,
                 ..Default::default()
             };

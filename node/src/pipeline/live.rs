@@ -391,6 +391,7 @@ impl StereoBackend for LiveBackend {
                 ("learning_rate", ParamValue::Double(v)) => online.learning_rate = *v,
                 ("smoothness_weight", ParamValue::Double(v)) => online.smoothness_weight = *v,
                 ("hypothesis_weight", ParamValue::Double(v)) => online.loss.w_volume = *v,
+                ("max_depth_weight", ParamValue::Double(v)) => online.loss.w_m = *v,
                 ("steps_per_swap", ParamValue::Integer(v)) => online.steps_per_swap = (*v).max(1) as u64,
                 ("replay_capacity", ParamValue::Integer(v)) => online.replay_capacity = (*v).max(1) as usize,
                 ("replay_capacity_mb", ParamValue::Integer(v)) => {

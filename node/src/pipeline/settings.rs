@@ -36,6 +36,7 @@ impl PipelineSettings {
             novelty_gate: p.get_bool("online_learning.novelty_gate")?,
             loss: LossConfig {
                 w_volume: p.get_f64("online_learning.hypothesis_weight")?,
+                w_m: p.get_f64("online_learning.max_depth_weight")?,
                 ..OnlineConfig::default().loss
             },
             ..OnlineConfig::default()
