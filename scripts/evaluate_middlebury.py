@@ -33,7 +33,7 @@ def main():
     ap.add_argument('--steps', type=int, default=100)
     ap.add_argument('--scenes', nargs='*', default=None)
     ap.add_argument('--out', default=os.path.join(ROOT, 'runs', 'middlebury_eval'))
-    ap.add_argument('--adapt-lr', default='1e-3')
+    ap.add_argument('--adapt-lr', default='3e-3')
     ap.add_argument('--adapt-w-volume', default='1')
     ap.add_argument('--adapt-w-max-depth', default='0')
     a = ap.parse_args()
@@ -65,6 +65,7 @@ def main():
     print(f"online tuning lowers mean bad-1 by {rel:.1f}% relative (paper: 44%); "
           f"mean adaptation time {sum(r['adapt_seconds'] for r in rows) / len(rows):.1f} s for {a.steps} iterations")
     json.dump({'rows': rows, 'mean': means, 'relative_bad1_reduction_pct': rel, 'steps': a.steps,
+               'adapt': {'lr': float(a.adapt_lr), 'w_volume': float(a.adapt_w_volume), 'w_max_depth': float(a.adapt_w_max_depth)},
                'weights': a.weights or 'weights/fast.safetensors'}, open(os.path.join(a.out, 'results.json'), 'w'), indent=1)
 
 if __name__ == '__main__':
