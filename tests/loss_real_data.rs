@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use sssmnet::dataset::PairSpec;
+use sssmnet::dataset::{PairSpec, StereoSample};
 use sssmnet::image_io::{DisparityMap, RgbImage};
 use sssmnet::losses::{loop_consistency_term, smoothness_term, total_loss, unary_term};
 use sssmnet::metrics::non_occluded;
@@ -16,10 +16,15 @@ fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
 }
 
-fn art() -> (RgbImage, RgbImage, DisparityMap, DisparityMap) {
-    let specs = sssmnet::dataset::discover(&data().join("middlebury/Art")).expect("Art scene");
+/// A Middlebury scene's pair with ground truth (views 1-5), resized by `scale`.
+fn middlebury(scene: &str, scale: f64) -> StereoSample {
+    let specs = sssmnet::dataset::discover(&data().join("middlebury").join(scene)).expect("scene folder");
     let spec: &PairSpec = specs.iter().find(|p| p.gt_left.is_some()).expect("pair 1-5 has ground truth");
-    let s = spec.load(1.0).unwrap();
+    spec.load(scale).unwrap()
+}
+
+fn art() -> (RgbImage, RgbImage, DisparityMap, DisparityMap) {
+    let s = middlebury("Art", 1.0);
     (s.left, s.right, s.gt_left.unwrap(), s.gt_right.unwrap())
 }
 
@@ -124,8 +129,7 @@ fn the_max_depth_heuristic_at_the_papers_weight_prefers_a_flattened_floor() {
     // as well as the truth, so per pixel of disparity omega_m = 0.001 outweighs the photometric
     // evidence, and online adaptation with it drove the floor to zero disparity. Without the
     // heuristic the truth is the lower loss. (Why `OnlineConfig` uses w_m = 0.)
-    let specs = sssmnet::dataset::discover(&data().join("middlebury/Wood2")).unwrap();
-    let s = specs.iter().find(|p| p.gt_left.is_some()).unwrap().load(0.6667).unwrap();
+    let s = middlebury("Wood2", 0.6667);
     let (l, r) = (s.left.to_tensor(), s.right.to_tensor());
     let (dl, _) = disparity_tensor(s.gt_left.as_ref().unwrap());
     let (dr, _) = disparity_tensor(s.gt_right.as_ref().unwrap());

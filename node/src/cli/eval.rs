@@ -99,7 +99,11 @@ pub fn run(args: Args) -> Result<()> {
                 smoothness_weight: args.adapt_smoothness,
                 novelty_gate: false,
                 max_crop: (sample.left.height, sample.left.width),
-                loss: LossConfig { w_volume: args.adapt_w_volume, w_m: args.adapt_w_max_depth, ..Default::default() },
+                loss: LossConfig {
+                    w_volume: args.adapt_w_volume,
+                    w_m: args.adapt_w_max_depth,
+                    ..OnlineConfig::default().loss
+                },
                 seed: args.seed,
                 ..Default::default()
             };
