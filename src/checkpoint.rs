@@ -169,3 +169,16 @@ fn copy_weights(
     });
     Ok(fresh)
 }
+
+/// Saves any named tensors (an optimiser's state, say) atomically, as `save` does weights.
+pub fn save_tensors(named: &[(String, Tensor)], path: &Path) -> Result<()> {
+    let tmp = tmp_path(path);
+    Tensor::write_safetensors(named, &tmp).map_err(|e| err(&tmp, e.to_string()))?;
+    File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| Error::Io { path: tmp.clone(), source: e })?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
+}
+
+/// Reads the named tensors of a file written by `save_tensors`.
+pub fn load_tensors(path: &Path) -> Result<HashMap<String, Tensor>> {
+    read(path)
+}

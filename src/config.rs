@@ -16,12 +16,20 @@ pub struct FeatureConfig {
     pub downsample: i64,
 }
 
+/// How the cross feature volume is built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VolumeMode {
+    /// F_LR(u,v,d) = f_L(u,v) || f_R(u-d,v), the paper's construction.
+    Concat,
+    /// The same plus a normalised correlation channel (see `cost_volume`).
+    ConcatCorr,
+}
+
 /// Cross feature volume (section 3.1.2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VolumeConfig {
-    /// `concat`: F_LR(u,v,d) = f_L(u,v) || f_R(u-d,v), the paper's construction; `concat_corr`:
-    /// the same plus a normalised correlation channel (see `cost_volume`).
-    pub mode: String,
+    pub mode: VolumeMode,
     /// Disparity range D at input resolution: d = 0..D-1 (the paper uses 160).
     pub max_disparity: i64,
 }
@@ -46,6 +54,20 @@ pub struct RefinementConfig {
     pub downsample: i64,
 }
 
+/// A coarse-to-fine residual stage after the volume (`stage`; not in the paper).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageConfig {
+    /// Resolution relative to the input: a power of two, finer than the volume's and than the
+    /// previous stage's.
+    pub downsample: i64,
+    /// Channels of the stage's 2D convolutions.
+    pub channels: i64,
+    /// Dilation of each residual 3x3 convolution.
+    pub dilations: Vec<i64>,
+    /// The local cost volume spans offsets -radius..=radius pixels (at the stage's resolution).
+    pub radius: i64,
+}
+
 /// The whole network as built.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NetConfig {
@@ -56,6 +78,10 @@ pub struct NetConfig {
     /// Absent in checkpoints written before refinement existed: they load without one.
     #[serde(default)]
     pub refinement: RefinementConfig,
+    /// Coarse-to-fine stages between the volume and the refinement, coarsest first; empty in the
+    /// paper's network (and in checkpoints written before stages existed).
+    #[serde(default)]
+    pub stages: Vec<StageConfig>,
 }
 
 /// Loss weights of equation (6) and the unary term's lambdas (section 3.1.5, 5.1).
@@ -99,6 +125,10 @@ pub struct LossConfig {
     /// scratch) settle on a constant disparity.
     #[serde(default)]
     pub photometric_hold: u64,
+    /// Weight of the proxy term (`losses::proxy_term`, not in the paper): L1 to the semi-global
+    /// matcher's confident disparities. 0 gives the photometric loss alone.
+    #[serde(default)]
+    pub w_proxy: f64,
 }
 
 fn default_scales() -> Vec<i64> {
@@ -123,6 +153,7 @@ impl Default for LossConfig {
             w_m_hold: 0,
             w_volume: 0.0,
             photometric_hold: 0,
+            w_proxy: 0.0,
         }
     }
 }
@@ -156,13 +187,30 @@ pub struct OptimConfig {
     pub learning_rate_after: f64,
     /// Gradient norm clip; 0 disables. Guards the first steps from scratch.
     pub clip_grad_norm: f64,
-    /// `rmsprop` (the paper's) or `adam`.
-    #[serde(default = "default_optimizer")]
-    pub optimizer: String,
+    #[serde(default)]
+    pub optimizer: Optimizer,
 }
 
-fn default_optimizer() -> String {
-    "rmsprop".into()
+/// The optimiser of training (`optimizer`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Optimizer {
+    /// The paper's (section 5.1).
+    #[default]
+    Rmsprop,
+    Adam,
+}
+
+impl std::str::FromStr for Optimizer {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "rmsprop" => Ok(Self::Rmsprop),
+            "adam" => Ok(Self::Adam),
+            other => Err(Error::Config(format!("unknown optimizer `{other}` (rmsprop or adam)"))),
+        }
+    }
 }
 
 impl Default for OptimConfig {
@@ -172,7 +220,7 @@ impl Default for OptimConfig {
             decay_step: 5000,
             learning_rate_after: 1e-4,
             clip_grad_norm: 10.0,
-            optimizer: default_optimizer(),
+            optimizer: Optimizer::default(),
         }
     }
 }
@@ -194,9 +242,10 @@ impl NetConfig {
         Self {
             preset: "paper".into(),
             feature: FeatureConfig { conv_layers: 18, channels: 64, downsample: 2 },
-            volume: VolumeConfig { mode: "concat".into(), max_disparity: 160 },
+            volume: VolumeConfig { mode: VolumeMode::Concat, max_disparity: 160 },
             regularizer: RegularizerConfig { channels: 32, down_levels: 4 },
             refinement: RefinementConfig::default(),
+            stages: Vec::new(),
         }
     }
 
@@ -205,9 +254,30 @@ impl NetConfig {
         Self {
             preset: "fast".into(),
             feature: FeatureConfig { conv_layers: 9, channels: 16, downsample: 8 },
-            volume: VolumeConfig { mode: "concat_corr".into(), max_disparity: 128 },
+            volume: VolumeConfig { mode: VolumeMode::ConcatCorr, max_disparity: 128 },
             regularizer: RegularizerConfig { channels: 8, down_levels: 2 },
             refinement: RefinementConfig { channels: 16, dilations: vec![1, 2, 4, 8, 1], downsample: 1 },
+            stages: Vec::new(),
+        }
+    }
+
+    /// Coarse-to-fine for two CPU cores: 3D convolutions only on a 1/16 volume, then residual
+    /// stages at 1/8, 1/4 and 1/2 from local cost volumes (2D convolutions), upsampled to the
+    /// input. Its time and accuracy: BENCHMARKS.md.
+    pub fn realtime() -> Self {
+        let stage = |downsample, channels, dilations: &[i64]| StageConfig {
+            downsample,
+            channels,
+            dilations: dilations.to_vec(),
+            radius: 2,
+        };
+        Self {
+            preset: "realtime".into(),
+            feature: FeatureConfig { conv_layers: 8, channels: 16, downsample: 16 },
+            volume: VolumeConfig { mode: VolumeMode::ConcatCorr, max_disparity: 128 },
+            regularizer: RegularizerConfig { channels: 16, down_levels: 1 },
+            refinement: RefinementConfig::default(),
+            stages: vec![stage(8, 16, &[1, 2]), stage(4, 16, &[1, 2, 4]), stage(2, 8, &[1, 2, 1])],
         }
     }
 
@@ -215,15 +285,16 @@ impl NetConfig {
         match name {
             "paper" => Ok(Self::paper()),
             "fast" => Ok(Self::fast()),
-            other => Err(Error::Config(format!("unknown preset `{other}` (expected `paper` or `fast`)"))),
+            "realtime" => Ok(Self::realtime()),
+            other => Err(Error::Config(format!("unknown preset `{other}` (expected `paper`, `fast` or `realtime`)"))),
         }
     }
 
     /// Checks the constraints the modules rely on.
     pub fn validate(&self) -> Result<()> {
         let f = &self.feature;
-        if ![1, 2, 4, 8].contains(&f.downsample) {
-            return Err(Error::Config(format!("feature.downsample must be 1, 2, 4 or 8, got {}", f.downsample)));
+        if ![1, 2, 4, 8, 16].contains(&f.downsample) {
+            return Err(Error::Config(format!("feature.downsample must be 1, 2, 4, 8 or 16, got {}", f.downsample)));
         }
         let down_convs = f.downsample.trailing_zeros() as usize;
         if f.conv_layers < down_convs + 1 {
@@ -236,12 +307,6 @@ impl NetConfig {
         }
         if f.channels < 1 || self.regularizer.channels < 1 {
             return Err(Error::Config("channel counts must be positive".into()));
-        }
-        if !["concat", "concat_corr"].contains(&self.volume.mode.as_str()) {
-            return Err(Error::Config(format!(
-                "volume.mode `{}` is not supported (`concat` or `concat_corr`)",
-                self.volume.mode
-            )));
         }
         if self.volume.max_disparity < f.downsample * 2 {
             return Err(Error::Config(format!(
@@ -259,12 +324,23 @@ impl NetConfig {
         if let Some(d) = r.dilations.iter().find(|&&d| d < 1) {
             return Err(Error::Config(format!("refinement dilations must be >= 1, got {d}")));
         }
+        let mut coarser = f.downsample;
+        for (i, st) in self.stages.iter().enumerate() {
+            let finer = st.downsample >= 1 && st.downsample < coarser && (st.downsample as u64).is_power_of_two();
+            if !finer || st.channels < 1 || st.radius < 0 || st.dilations.iter().any(|&d| d < 1) {
+                return Err(Error::Config(format!(
+                    "stage {i}: downsample must be a power of two below {coarser}, channels >= 1, radius >= 0 and \
+                     dilations >= 1; got {st:?}"
+                )));
+            }
+            coarser = st.downsample;
+        }
         Ok(())
     }
 
     /// Channels of the volume fed to the regulariser.
     pub fn volume_channels(&self) -> i64 {
-        2 * self.feature.channels + i64::from(self.volume.mode == "concat_corr")
+        2 * self.feature.channels + i64::from(self.volume.mode == VolumeMode::ConcatCorr)
     }
 
     /// Disparity levels of the volume at feature resolution.
@@ -301,7 +377,7 @@ mod tests {
 
     #[test]
     fn presets_validate() {
-        for p in ["paper", "fast"] {
+        for p in ["paper", "fast", "realtime"] {
             NetConfig::preset(p).unwrap().validate().unwrap();
         }
         assert!(NetConfig::preset("huge").is_err());

@@ -84,9 +84,17 @@ impl FeatureExtractor {
     }
 
     pub fn forward(&self, image: &Tensor) -> Tensor {
+        self.forward_pyramid(image).pop().expect("at least the final features")
+    }
+
+    /// The outputs of the stride-2 stem, finest first (1/2, 1/4, ...: the features of the
+    /// coarse-to-fine stages), then the final features at 1/downsample.
+    pub fn forward_pyramid(&self, image: &Tensor) -> Vec<Tensor> {
+        let mut levels = Vec::with_capacity(self.stem.len() + 1);
         let mut x = image.shallow_clone();
         for u in &self.stem {
             x = u.forward(&x);
+            levels.push(x.shallow_clone());
         }
         for g in &self.groups {
             x = g.forward(&x);
@@ -94,6 +102,7 @@ impl FeatureExtractor {
         for u in &self.plain {
             x = u.forward(&x);
         }
-        self.last.forward(&x)
+        levels.push(self.last.forward(&x));
+        levels
     }
 }

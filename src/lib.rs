@@ -10,13 +10,17 @@ pub mod error;
 pub mod features;
 pub mod image_io;
 pub mod losses;
+pub mod matcher;
 pub mod metrics;
 pub mod model;
 pub mod online;
+pub mod optimizer;
+pub mod proxy;
 pub mod refinement;
 pub mod regularizer;
 pub mod replay_buffer;
 pub mod soft_argmin;
+pub mod stage;
 pub mod trainer;
 pub mod warp;
 

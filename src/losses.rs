@@ -78,6 +78,15 @@ pub fn max_depth_term(disparity: &Tensor) -> Tensor {
     disparity.abs().mean(Kind::Float)
 }
 
+/// Proxy term (MAD++, Poggi et al., TPAMI 2021; not in the paper): mean |d - d_proxy| over the
+/// pixels where the classical matcher gave a confident disparity `proxy` [B, 1, H, W] (NaN
+/// elsewhere). The photometric terms carry the pixels it leaves empty (occlusions, no texture).
+pub fn proxy_term(disparity: &Tensor, proxy: &Tensor) -> Tensor {
+    let mask = proxy.isfinite().to_kind(Kind::Float);
+    let target = proxy.nan_to_num(0.0, 0.0, 0.0);
+    masked_mean(&(disparity - target).abs(), &mask)
+}
+
 /// The loss terms of one evaluation, summed over both views, as scalars for logging.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LossTerms {
@@ -88,6 +97,8 @@ pub struct LossTerms {
     pub max_depth: f64,
     /// The hypothesis-level term (0 when its weight is 0).
     pub hypothesis: f64,
+    /// The proxy term (0 without labels or when its weight is 0).
+    pub proxy: f64,
 }
 
 /// Area downscale by `s` of an image, or of a disparity map (whose values shrink with it).
@@ -134,6 +145,7 @@ pub fn total_loss(
         consistency: consistency.double_value(&[]),
         max_depth: max_depth.double_value(&[]),
         hypothesis: 0.0,
+        proxy: 0.0,
     };
     (total, terms)
 }

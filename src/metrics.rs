@@ -120,9 +120,59 @@ pub fn mean(items: &[Metrics]) -> Metrics {
     }
 }
 
+/// Quality of sparse labels (NaN = no label): how many of the evaluated pixels carry one, and how
+/// accurate those are. Unlike [`evaluate`], a missing label is not counted as an error.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LabelQuality {
+    /// Percent of the evaluated pixels (finite ground truth, inside `mask`) that carry a label.
+    pub density: f64,
+    /// bad-0.5 and bad-1 (percent) over the labelled ones.
+    pub bad_0_5: f64,
+    pub bad_1: f64,
+    pub epe: f64,
+    /// Pixels evaluated (the density's denominator).
+    pub pixels: usize,
+}
+
+pub fn label_quality(labels: &DisparityMap, gt: &DisparityMap, mask: Option<&[bool]>) -> LabelQuality {
+    let (mut count, mut kept, mut bad_half, mut bad_one, mut epe) = (0usize, 0usize, 0usize, 0usize, 0f64);
+    let same_size = labels.width == gt.width && labels.height == gt.height;
+    for (i, &g) in gt.data.iter().enumerate() {
+        if !g.is_finite() || g <= 0.0 || mask.is_some_and(|m| !m[i]) {
+            continue;
+        }
+        count += 1;
+        let p = if same_size { labels.data[i] } else { f32::NAN };
+        if !p.is_finite() {
+            continue;
+        }
+        kept += 1;
+        let e = (p - g).abs() as f64;
+        epe += e;
+        bad_half += usize::from(e > 0.5);
+        bad_one += usize::from(e > 1.0);
+    }
+    let pct = |n: usize, of: usize| if of == 0 { f64::NAN } else { 100.0 * n as f64 / of as f64 };
+    LabelQuality {
+        density: pct(kept, count),
+        bad_0_5: pct(bad_half, kept),
+        bad_1: pct(bad_one, kept),
+        epe: if kept == 0 { f64::NAN } else { epe / kept as f64 },
+        pixels: count,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn label_quality_counts_missing_labels_as_sparsity_not_error() {
+        let gt = map(5, vec![10.0, 10.0, 10.0, 10.0, f32::NAN]);
+        let labels = map(5, vec![10.2, 11.5, f32::NAN, f32::NAN, 3.0]);
+        let q = label_quality(&labels, &gt, None);
+        assert_eq!((q.pixels, q.density, q.bad_1), (4, 50.0, 50.0));
+    }
 
     fn map(w: usize, data: Vec<f32>) -> DisparityMap {
         DisparityMap { width: w, height: data.len() / w, data }

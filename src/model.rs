@@ -10,7 +10,7 @@
 use tch::nn;
 use tch::{Device, Kind, Tensor};
 
-use crate::config::NetConfig;
+use crate::config::{NetConfig, VolumeMode};
 use crate::cost_volume;
 use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
@@ -18,6 +18,7 @@ use crate::image_io::{DisparityMap, RgbImage};
 use crate::refinement::Refinement;
 use crate::regularizer::ResTdm;
 use crate::soft_argmin;
+use crate::stage::ResidualStage;
 
 /// Disparity in pixels and confidence in [0, 1], both [B, 1, H, W] at the input size.
 #[derive(Debug)]
@@ -27,6 +28,10 @@ pub struct Prediction {
     /// softmax(-c) over the volume's disparity levels, [B, D, H', W'] at feature resolution
     /// (padded size); used by the hypothesis-level loss.
     pub probabilities: Tensor,
+    /// The coarser estimates before the last coarse-to-fine stage, coarsest first, upsampled to
+    /// the input size [B, 1, H, W] (pixels): deep supervision for the proxy term. Empty without
+    /// stages, and for views the stages did not run on.
+    pub intermediate: Vec<Tensor>,
 }
 
 #[derive(Debug)]
@@ -34,7 +39,18 @@ pub struct SsSMnet {
     config: NetConfig,
     features: FeatureExtractor,
     regularizer: ResTdm,
+    stages: Vec<ResidualStage>,
     refinement: Option<Refinement>,
+}
+
+/// Bilinear resize of a disparity map [B, 1, h, w] to (height, width); values are in input pixels
+/// and stay so.
+fn upsample_to(t: &Tensor, height: i64, width: i64) -> Tensor {
+    if t.size()[2] == height && t.size()[3] == width {
+        t.shallow_clone()
+    } else {
+        t.upsample_bilinear2d([height, width], false, None, None)
+    }
 }
 
 impl SsSMnet {
@@ -44,6 +60,12 @@ impl SsSMnet {
             config: config.clone(),
             features: FeatureExtractor::new(&(vs / "features"), &config.feature),
             regularizer: ResTdm::new(&(vs / "regularizer"), config.volume_channels(), &config.regularizer),
+            stages: config
+                .stages
+                .iter()
+                .enumerate()
+                .map(|(i, st)| ResidualStage::new(&(vs / "stages" / i), config.feature.channels, st))
+                .collect(),
             refinement: Refinement::new(&(vs / "refinement"), &config.refinement),
         })
     }
@@ -88,10 +110,11 @@ impl SsSMnet {
             }
         };
         let both = Tensor::cat(&[pad(&Self::normalize(left)), pad(&Self::normalize(right))], 0);
-        let feats = self.features.forward(&both);
+        let pyramid = self.features.forward_pyramid(&both);
+        let feats = pyramid.last().expect("final features");
         let (f_left, f_right) = (feats.narrow(0, 0, b), feats.narrow(0, b, b));
         let levels = self.config.volume_disparities();
-        let volume = if self.config.volume.mode == "concat_corr" {
+        let volume = if self.config.volume.mode == VolumeMode::ConcatCorr {
             cost_volume::left_right_with_correlation(&f_left, &f_right, levels)
         } else {
             cost_volume::left_right(&f_left, &f_right, levels)
@@ -101,21 +124,32 @@ impl SsSMnet {
         let disp_levels = soft_argmin::expectation(&prob);
         let conf = soft_argmin::confidence(&prob, &disp_levels);
         let factor = self.config.feature.downsample as f64;
-        let up = |t: &Tensor| {
-            if factor == 1.0 {
-                t.shallow_clone()
-            } else {
-                t.upsample_bilinear2d([hp, wp], false, None, None)
-            }
-        };
         let crop = |t: Tensor| t.narrow(2, 0, h).narrow(3, 0, w);
-        let mut disparity = up(&(disp_levels * factor));
-        if let Some(r) = self.refinement.as_ref().filter(|_| refine > 0) {
-            let n = refine.min(b);
+        let coarse = disp_levels * factor;
+        let n = refine.clamp(0, b);
+        let mut intermediate = Vec::new();
+        let mut disparity = upsample_to(&coarse, hp, wp);
+        if !self.stages.is_empty() && n > 0 {
+            // Stage features: the stem's output at the stage's resolution (1/2 is level 0).
+            let mut estimate = coarse.narrow(0, 0, n);
+            for stage in &self.stages {
+                intermediate.push(crop(upsample_to(&estimate, hp, wp)));
+                let level = &pyramid[stage.downsample().trailing_zeros() as usize - 1];
+                estimate = stage.forward(&level.narrow(0, 0, n), &level.narrow(0, b, n), &estimate);
+            }
+            let refined = upsample_to(&estimate, hp, wp);
+            disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
+        }
+        if let Some(r) = self.refinement.as_ref().filter(|_| n > 0) {
             let refined = r.forward(&both.narrow(0, 0, n), &both.narrow(0, b, n), &disparity.narrow(0, 0, n));
             disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
         }
-        Ok(Prediction { disparity: crop(disparity), confidence: crop(up(&conf)), probabilities: prob })
+        Ok(Prediction {
+            disparity: crop(disparity),
+            confidence: crop(upsample_to(&conf, hp, wp)),
+            probabilities: prob,
+            intermediate,
+        })
     }
 
     /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
@@ -145,9 +179,15 @@ impl SsSMnet {
         let (cl, cr) = split(&p.confidence);
         // Probabilities stay in the mirrored layout of the batched pass: [left; flipped right].
         let (pl, pr) = (p.probabilities.narrow(0, 0, b), p.probabilities.narrow(0, b, b));
+        // The stages ran on the first `n` items: both views, or the left one only.
+        let (il, ir) = if n == 2 * b {
+            p.intermediate.iter().map(split).unzip()
+        } else {
+            (p.intermediate.iter().map(|t| t.narrow(0, 0, b.min(t.size()[0]))).collect(), Vec::new())
+        };
         Ok((
-            Prediction { disparity: dl, confidence: cl, probabilities: pl },
-            Prediction { disparity: dr, confidence: cr, probabilities: pr },
+            Prediction { disparity: dl, confidence: cl, probabilities: pl, intermediate: il },
+            Prediction { disparity: dr, confidence: cr, probabilities: pr, intermediate: ir },
         ))
     }
 }

@@ -5,9 +5,11 @@
 
 use tch::Tensor;
 
-use crate::config::{LossConfig, OptimConfig};
+use crate::config::{LossConfig, OptimConfig, Optimizer};
 use crate::error::Result;
+use crate::matcher::SgmConfig;
 use crate::model::Model;
+use crate::proxy::ProxyLabels;
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::trainer::{Rng, StepReport, Trainer};
 
@@ -34,7 +36,14 @@ pub struct OnlineConfig {
     /// pulled such regions to zero disparity (Wood2's plank floor: bad-1 46.7 % with it, 13.5 %
     /// without; Bowling1 44.2 % and 27.2 %).
     pub loss: LossConfig,
+    /// The matcher that labels admitted frames for the proxy term (`loss.w_proxy` > 0); its
+    /// disparity range is capped at the network's.
+    pub matcher: SgmConfig,
 }
+
+/// Frames smaller than this (either side) are refused: the loss's 3x3 windows and reflection
+/// padding need a few pixels each way, and the matcher's census window 9x7.
+pub const MIN_FRAME_SIDE: i64 = 16;
 
 impl Default for OnlineConfig {
     fn default() -> Self {
@@ -50,6 +59,7 @@ impl Default for OnlineConfig {
             novelty_gate: true,
             seed: 0,
             loss: LossConfig { w_volume: 1.0, w_m: 0.0, ..LossConfig::default() },
+            matcher: SgmConfig::default(),
         }
     }
 }
@@ -76,6 +86,10 @@ pub struct OnlineCounters {
     pub swaps: u64,
     pub last_loss: f64,
     pub loss_mean: f64,
+    /// Frames the matcher failed to label (trained photometrically only).
+    pub label_errors: u64,
+    /// Label density of the last labelled frame (fraction of left-view pixels).
+    pub last_label_density: f64,
 }
 
 pub struct OnlineLearner {
@@ -108,7 +122,7 @@ impl OnlineLearner {
     }
 
     fn make_trainer(model: Model, config: &OnlineConfig) -> Result<Trainer> {
-        let optim = OptimConfig { optimizer: "adam".into(), ..OptimConfig::default() };
+        let optim = OptimConfig { optimizer: Optimizer::Adam, ..OptimConfig::default() };
         let mut t = Trainer::new(model, config.loss.clone(), optim)?;
         t.learning_rate_override = Some(config.learning_rate);
         t.smoothness_override = Some(config.smoothness_weight);
@@ -134,20 +148,49 @@ impl OnlineLearner {
         &self.trainer.model
     }
 
-    /// Offers a frame ([1, 3, H, W] in [0, 1]) to the replay buffer, gated by the current loss on it.
+    /// Offers a frame ([1, 3, H, W] in [0, 1]) to the replay buffer, gated by the current loss on
+    /// it; an admitted frame is labelled by the matcher when the loss has a proxy term.
     pub fn observe(&mut self, left: &Tensor, right: &Tensor, stamp_ns: i64) -> Result<Admission> {
+        let size = left.size();
+        if size.len() != 4 || size[2] < MIN_FRAME_SIDE || size[3] < MIN_FRAME_SIDE {
+            self.buffer.counters.too_small += 1;
+            return Ok(Admission::TooSmall);
+        }
         let cpu = tch::Device::Cpu;
-        let frame = ReplayFrame { left: left.to_device(cpu).detach(), right: right.to_device(cpu).detach(), stamp_ns };
+        let frame = ReplayFrame {
+            left: left.to_device(cpu).detach(),
+            right: right.to_device(cpu).detach(),
+            stamp_ns,
+            proxy: None,
+        };
         let loss = if self.config.novelty_gate { Some(self.trainer.evaluate_loss(left, right)?.total) } else { None };
-        Ok(self.buffer.offer(frame, loss))
+        let want_labels = self.config.loss.w_proxy > 0.0;
+        let mut matcher = self.config.matcher.clone();
+        matcher.levels = matcher.levels.min(self.trainer.model.config().output_max_disparity() as usize + 1);
+        let counters = &mut self.counters;
+        Ok(self.buffer.offer(frame, loss, |f| {
+            if !want_labels {
+                return None;
+            }
+            match ProxyLabels::compute(&f.left, &f.right, &matcher) {
+                Ok(p) => {
+                    counters.last_label_density = p.density();
+                    Some(p)
+                }
+                Err(_) => {
+                    counters.label_errors += 1;
+                    None
+                }
+            }
+        }))
     }
 
     /// One training step on a mini-batch from the buffer.
     pub fn step(&mut self) -> Result<StepOutcome> {
-        let Some((left, right)) = self.batch() else {
+        let Some((left, right, proxy)) = self.batch() else {
             return Ok(StepOutcome::Idle);
         };
-        let result = self.trainer.train_step(&left, &right);
+        let result = self.trainer.train_step(&left, &right, proxy.as_ref());
         let loss = match &result {
             Ok(StepReport { terms, .. }) => terms.total,
             Err(_) => f64::NAN,
@@ -181,8 +224,9 @@ impl OnlineLearner {
         Ok(())
     }
 
-    /// Crops of one common size from `batch_size` drawn frames.
-    fn batch(&mut self) -> Option<(Tensor, Tensor)> {
+    /// Crops of one common size from `batch_size` drawn frames, with their labels when any of them
+    /// has some (frames admitted while the proxy term was off contribute none).
+    fn batch(&mut self) -> Option<(Tensor, Tensor, Option<ProxyLabels>)> {
         let n = self.config.batch_size.max(1);
         let mut picks = Vec::with_capacity(n);
         for _ in 0..n {
@@ -190,15 +234,21 @@ impl OnlineLearner {
         }
         let h = picks.iter().map(|f| f.size().0).min()?.min(self.config.max_crop.0 as i64);
         let w = picks.iter().map(|f| f.size().1).min()?.min(self.config.max_crop.1 as i64);
+        let labelled = picks.iter().any(|f| f.proxy.is_some());
         let mut ls = Vec::with_capacity(n);
         let mut rs = Vec::with_capacity(n);
+        let mut ps = Vec::with_capacity(n);
         for f in picks {
             let (fh, fw) = f.size();
             let y = self.rng.below((fh - h + 1) as usize) as i64;
             let x = self.rng.below((fw - w + 1) as usize) as i64;
             ls.push(f.left.narrow(2, y, h).narrow(3, x, w));
             rs.push(f.right.narrow(2, y, h).narrow(3, x, w));
+            if labelled {
+                ps.push(f.proxy.as_ref().map_or_else(|| ProxyLabels::none(1, h, w), |p| p.crop(y, x, h, w)));
+            }
         }
-        Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0)))
+        let proxy = labelled.then(|| ProxyLabels::cat(&ps));
+        Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0), proxy))
     }
 }

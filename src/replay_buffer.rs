@@ -7,19 +7,22 @@ use std::collections::VecDeque;
 
 use tch::Tensor;
 
+use crate::proxy::ProxyLabels;
 use crate::trainer::Rng;
 
-/// One stored stereo pair, [1, 3, H, W] float tensors on the CPU.
+/// One stored stereo pair, [1, 3, H, W] float tensors on the CPU, with the matcher's labels when
+/// the loss has a proxy term (computed once, at admission).
 #[derive(Debug)]
 pub struct ReplayFrame {
     pub left: Tensor,
     pub right: Tensor,
     pub stamp_ns: i64,
+    pub proxy: Option<ProxyLabels>,
 }
 
 impl ReplayFrame {
     pub fn bytes(&self) -> usize {
-        (self.left.numel() + self.right.numel()) * 4
+        (self.left.numel() + self.right.numel()) * 4 + self.proxy.as_ref().map_or(0, ProxyLabels::bytes)
     }
 
     pub fn size(&self) -> (i64, i64) {
@@ -65,6 +68,8 @@ pub enum Admission {
     TooLarge,
     /// Holds NaN or infinite pixels: every step drawing it would have a non-finite loss.
     NonFinite,
+    /// Smaller than the loss's windows (SSIM, second derivatives) can evaluate.
+    TooSmall,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -74,6 +79,7 @@ pub struct BufferCounters {
     pub evicted: u64,
     pub too_large: u64,
     pub non_finite: u64,
+    pub too_small: u64,
 }
 
 #[derive(Debug)]
@@ -130,8 +136,14 @@ impl ReplayBuffer {
         self.novelty_gate = on;
     }
 
-    /// Offers a frame with the current model's loss on it (None: admit unconditionally).
-    pub fn offer(&mut self, frame: ReplayFrame, loss: Option<f64>) -> Admission {
+    /// Offers a frame with the current model's loss on it (None: admit unconditionally). `label`
+    /// runs only for a frame that is admitted, and its labels count against the byte budget.
+    pub fn offer(
+        &mut self,
+        mut frame: ReplayFrame,
+        loss: Option<f64>,
+        label: impl FnOnce(&ReplayFrame) -> Option<ProxyLabels>,
+    ) -> Admission {
         let finite = |t: &Tensor| t.isfinite().all().int64_value(&[]) == 1;
         if !finite(&frame.left) || !finite(&frame.right) {
             self.counters.non_finite += 1;
@@ -154,6 +166,11 @@ impl ReplayBuffer {
         if !novel {
             self.counters.rejected += 1;
             return Admission::Rejected;
+        }
+        frame.proxy = label(&frame);
+        if frame.bytes() > self.capacity_bytes {
+            self.counters.too_large += 1;
+            return Admission::TooLarge;
         }
         self.bytes += frame.bytes();
         self.frames.push_back(frame);
@@ -196,7 +213,7 @@ mod tests {
 
     fn frame(h: i64, w: i64, stamp: i64) -> ReplayFrame {
         let t = Tensor::zeros([1, 3, h, w], (Kind::Float, Device::Cpu));
-        ReplayFrame { left: t.shallow_clone(), right: t, stamp_ns: stamp }
+        ReplayFrame { left: t.shallow_clone(), right: t, stamp_ns: stamp, proxy: None }
     }
 
     #[test]
@@ -204,14 +221,14 @@ mod tests {
         let one = frame(10, 10, 0).bytes();
         let mut b = ReplayBuffer::new(3, 10 * one, false);
         for i in 0..10 {
-            assert_eq!(b.offer(frame(10, 10, i), None), Admission::Admitted);
+            assert_eq!(b.offer(frame(10, 10, i), None, |_| None), Admission::Admitted);
         }
         assert_eq!(b.len(), 3);
         assert_eq!(b.newest().unwrap().stamp_ns, 9);
         b.set_capacity(10, 2 * one);
         assert_eq!(b.len(), 2);
         assert!(b.bytes() <= 2 * one);
-        assert_eq!(b.offer(frame(100, 100, 11), None), Admission::TooLarge);
+        assert_eq!(b.offer(frame(100, 100, 11), None, |_| None), Admission::TooLarge);
     }
 
     #[test]
@@ -219,7 +236,7 @@ mod tests {
         let mut b = ReplayBuffer::new(10, usize::MAX, false);
         let f = frame(4, 4, 0);
         let _ = f.left.get(0).get(0).get(0).get(0).fill_(f64::NAN);
-        assert_eq!(b.offer(f, None), Admission::NonFinite);
+        assert_eq!(b.offer(f, None, |_| None), Admission::NonFinite);
         assert!(b.is_empty());
         assert_eq!(b.counters.non_finite, 1);
     }
@@ -231,7 +248,7 @@ mod tests {
         for i in 0..200 {
             // A static scene: the loss only jitters (uniform noise, std ~0.0058).
             let jitter = (rng.below(1000) as f64 / 1000.0 - 0.5) * 0.02;
-            b.offer(frame(4, 4, i), Some(0.2 + jitter));
+            b.offer(frame(4, 4, i), Some(0.2 + jitter), |_| None);
         }
         // (loss - mean)^2 > var admits about 40 % of uniform noise after warm-up.
         assert!(
@@ -239,6 +256,6 @@ mod tests {
             "repeats of one scene must mostly be rejected: {:?}",
             b.counters
         );
-        assert_eq!(b.offer(frame(4, 4, 99), Some(0.6)), Admission::Admitted);
+        assert_eq!(b.offer(frame(4, 4, 99), Some(0.6), |_| None), Admission::Admitted);
     }
 }

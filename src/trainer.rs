@@ -1,18 +1,19 @@
 //! Self-supervised training: RMSProp on the loss of equation (6) with the paper's schedules
 //! (learning rate 1e-3 then 1e-4 after 5000 iterations; omega_s held small from scratch, then raised).
 
-use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Tensor};
 
 use crate::config::{LossConfig, OptimConfig};
 use crate::error::{Error, Result};
 use crate::image_io::RgbImage;
-use crate::losses::{hypothesis_term, total_loss, LossTerms};
+use crate::losses::{hypothesis_term, proxy_term, total_loss, LossTerms};
 use crate::model::Model;
+use crate::optimizer::Optim;
+use crate::proxy::ProxyLabels;
 
 pub struct Trainer {
     pub model: Model,
-    opt: nn::Optimizer,
+    opt: Optim,
     pub loss: LossConfig,
     pub optim: OptimConfig,
     /// Steps taken (drives the schedules).
@@ -32,14 +33,17 @@ pub struct StepReport {
 
 impl Trainer {
     pub fn new(model: Model, loss: LossConfig, optim: OptimConfig) -> Result<Self> {
-        let opt = match optim.optimizer.as_str() {
-            "rmsprop" => {
-                nn::RmsProp { alpha: 0.9, eps: 1e-7, ..Default::default() }.build(&model.vs, optim.learning_rate)?
-            }
-            "adam" => nn::Adam::default().build(&model.vs, optim.learning_rate)?,
-            other => return Err(Error::Config(format!("unknown optimizer `{other}` (rmsprop or adam)"))),
-        };
+        let opt = Optim::new(&model.vs, optim.optimizer, optim.learning_rate);
         Ok(Self { model, opt, loss, optim, step: 0, learning_rate_override: None, smoothness_override: None })
+    }
+
+    /// The optimiser's moments, for a checkpoint that a later session resumes from.
+    pub fn optimizer_state(&self) -> Vec<(String, Tensor)> {
+        self.opt.state()
+    }
+
+    pub fn load_optimizer_state(&mut self, state: &std::collections::HashMap<String, Tensor>) -> Result<()> {
+        self.opt.load_state(state)
     }
 
     pub fn learning_rate(&self) -> f64 {
@@ -59,13 +63,14 @@ impl Trainer {
         })
     }
 
-    /// One optimisation step on left/right batches [B, 3, H, W] in [0, 1]. A non-finite loss is
-    /// reported as an error and no update is applied.
-    pub fn train_step(&mut self, left: &Tensor, right: &Tensor) -> Result<StepReport> {
+    /// One optimisation step on left/right batches [B, 3, H, W] in [0, 1], with the matcher's
+    /// labels of the same crops when the loss has a proxy term. A non-finite loss is reported as an
+    /// error and no update is applied.
+    pub fn train_step(&mut self, left: &Tensor, right: &Tensor, proxy: Option<&ProxyLabels>) -> Result<StepReport> {
         let device = self.model.device();
         let (left, right) = (left.to_device(device), right.to_device(device));
         let (lr, w_s) = (self.learning_rate(), self.smoothness_weight());
-        self.opt.set_lr(lr);
+        self.opt.learning_rate = lr;
         let (pl, pr) = self.model.net.forward_stereo(&left, &right)?;
         let w_m = self.loss.max_depth_weight(self.step);
         let held = self.step < self.loss.photometric_hold && self.loss.w_volume > 0.0;
@@ -81,6 +86,21 @@ impl Trainer {
             terms.hypothesis = h.double_value(&[]);
             terms.total += self.loss.w_volume * terms.hypothesis;
             loss += h * self.loss.w_volume;
+        }
+        if let Some(p) = proxy.filter(|_| self.loss.w_proxy > 0.0) {
+            let p = p.to_device(device);
+            let mut t = proxy_term(&pl.disparity, &p.left) + proxy_term(&pr.disparity, &p.right);
+            // Deep supervision of the coarse-to-fine stages' inputs, halving towards the coarsest
+            // (AnyNet's weighting), so that every stage starts from an estimate worth refining.
+            for (views, labels) in [(&pl.intermediate, &p.left), (&pr.intermediate, &p.right)] {
+                let k = views.len() as i32;
+                for (i, d) in views.iter().enumerate() {
+                    t += proxy_term(d, labels) * 0.5f64.powi(k - i as i32);
+                }
+            }
+            terms.proxy = t.double_value(&[]);
+            terms.total += self.loss.w_proxy * terms.proxy;
+            loss += t * self.loss.w_proxy;
         }
         if !terms.total.is_finite() {
             return Err(Error::Input(format!("non-finite loss at step {}", self.step)));
@@ -106,6 +126,11 @@ impl Rng {
         Self(seed)
     }
 
+    /// The whole state: `Rng::new(r.state())` continues exactly where `r` is.
+    pub fn state(&self) -> u64 {
+        self.0
+    }
+
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
@@ -124,13 +149,21 @@ impl Rng {
     }
 }
 
-/// The same random crop of both views as [1, 3, h, w] tensors (the whole image where it is smaller).
-pub fn random_crop(left: &RgbImage, right: &RgbImage, h: usize, w: usize, rng: &mut Rng) -> (Tensor, Tensor) {
+/// The same random crop of both views as [1, 3, h, w] tensors (the whole image where it is
+/// smaller), and of their proxy labels when given.
+pub fn random_crop(
+    left: &RgbImage,
+    right: &RgbImage,
+    proxy: Option<&ProxyLabels>,
+    h: usize,
+    w: usize,
+    rng: &mut Rng,
+) -> (Tensor, Tensor, Option<ProxyLabels>) {
     let (ch, cw) = (h.min(left.height), w.min(left.width));
     let y = rng.below(left.height - ch + 1) as i64;
     let x = rng.below(left.width - cw + 1) as i64;
     let crop = |img: &RgbImage| img.to_tensor().narrow(2, y, ch as i64).narrow(3, x, cw as i64).contiguous();
-    (crop(left), crop(right))
+    (crop(left), crop(right), proxy.map(|p| p.crop(y, x, ch as i64, cw as i64)))
 }
 
 /// The device for `auto`, `cpu`, `cuda` or `cuda:N`.
@@ -159,14 +192,15 @@ impl Trainer {
         &mut self,
         left: &RgbImage,
         right: &RgbImage,
+        proxy: Option<&ProxyLabels>,
         steps: usize,
         max_crop: (usize, usize),
         rng: &mut Rng,
     ) -> Result<Vec<StepReport>> {
         let mut reports = Vec::with_capacity(steps);
         for _ in 0..steps {
-            let (l, r) = random_crop(left, right, max_crop.0, max_crop.1, rng);
-            reports.push(self.train_step(&l, &r)?);
+            let (l, r, p) = random_crop(left, right, proxy, max_crop.0, max_crop.1, rng);
+            reports.push(self.train_step(&l, &r, p.as_ref())?);
         }
         Ok(reports)
     }

@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 
 use sssmnet::dataset::{PairSpec, StereoSample};
 use sssmnet::image_io::{DisparityMap, RgbImage};
-use sssmnet::losses::{loop_consistency_term, smoothness_term, total_loss, unary_term};
+use sssmnet::losses::{loop_consistency_term, proxy_term, smoothness_term, total_loss, unary_term};
+use sssmnet::matcher::SgmConfig;
 use sssmnet::metrics::non_occluded;
+use sssmnet::proxy::ProxyLabels;
 use sssmnet::warp::{warp, Lookup};
 use sssmnet::{LossConfig, Model, NetConfig};
 use tch::{Device, Kind, Tensor};
@@ -120,6 +122,41 @@ fn gradients_reach_every_parameter() {
         let g = var.grad();
         assert!(g.defined(), "no gradient for {name}");
         assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0, "zero gradient for {name}");
+    }
+}
+
+#[test]
+fn the_proxy_term_is_lowest_at_the_matchers_labels_and_near_the_truth() {
+    let s = middlebury("Art", 0.6667);
+    let labels = ProxyLabels::from_images(&s.left, &s.right, &SgmConfig::default()).unwrap();
+    let at = |d: &Tensor| proxy_term(d, &labels.left).double_value(&[]);
+    let exact = labels.left.nan_to_num(0.0, 0.0, 0.0);
+    assert!(at(&exact) < 1e-6, "{}", at(&exact));
+    assert!(at(&(&exact + 1.0)) > 0.99, "1 px off everywhere: {}", at(&(&exact + 1.0)));
+    // The labels agree with the ground truth: where both exist, the term prefers the truth to the
+    // truth shifted.
+    let (gt, known) = disparity_tensor(s.gt_left.as_ref().unwrap());
+    let checked = labels.left.where_self(&known.to_kind(Kind::Bool), &Tensor::from(f32::NAN));
+    let at_checked = |d: &Tensor| proxy_term(d, &checked).double_value(&[]);
+    let (truth, shifted) = (at_checked(&gt), at_checked(&(&gt + 2.0)));
+    assert!(truth < 1.5 && truth < 0.6 * shifted, "truth {truth:.3} vs truth + 2 px {shifted:.3}");
+}
+
+#[test]
+fn gradients_reach_every_parameter_through_the_proxy_term() {
+    let s = middlebury("Art", 0.6667);
+    let labels = ProxyLabels::from_images(&s.left, &s.right, &SgmConfig::default()).unwrap().crop(60, 120, 64, 128);
+    let crop = |t: Tensor| t.narrow(2, 60, 64).narrow(3, 120, 128);
+    let (l, r) = (crop(s.left.to_tensor()), crop(s.right.to_tensor()));
+    let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+    // As above: the refinement's zero-initialised output layer gets the values of a first step.
+    let mut out = model.vs.variables()["refinement.output.weight"].shallow_clone();
+    tch::no_grad(|| out.copy_(&(out.randn_like() * 1e-2)));
+    let (pl, pr) = model.net.forward_stereo(&l, &r).unwrap();
+    (proxy_term(&pl.disparity, &labels.left) + proxy_term(&pr.disparity, &labels.right)).backward();
+    for (name, var) in model.vs.variables() {
+        let g = var.grad();
+        assert!(g.defined() && g.abs().sum(Kind::Float).double_value(&[]) > 0.0, "no gradient for {name}");
     }
 }
 

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use sssmnet::config::{LossConfig, OptimConfig};
+use sssmnet::config::{LossConfig, OptimConfig, Optimizer};
 use sssmnet::trainer::{random_crop, Rng};
 use sssmnet::{Model, NetConfig, Trainer};
 use tch::Device;
@@ -22,11 +22,12 @@ fn training_on_a_real_pair_lowers_the_loss() {
         w_m_hold: u64::MAX,
         ..Default::default()
     };
-    let optim = OptimConfig { optimizer: "adam".into(), ..Default::default() };
+    let optim = OptimConfig { optimizer: Optimizer::Adam, ..Default::default() };
     let mut trainer = Trainer::new(model, loss, optim).unwrap();
     let mut rng = Rng::new(0);
     // Fixed evaluation crops, measured before and after.
-    let evals: Vec<_> = (0..4).map(|_| random_crop(&pair.left, &pair.right, 96, 160, &mut rng)).collect();
+    let evals: Vec<_> =
+        (0..4).map(|_| random_crop(&pair.left, &pair.right, None, 96, 160, &mut rng)).map(|(l, r, _)| (l, r)).collect();
     let measure = |t: &Trainer| evals.iter().map(|(l, r)| t.evaluate_loss(l, r).unwrap().total).sum::<f64>() / 4.0;
     let before = measure(&trainer);
     let mut curve = Vec::new();
@@ -35,8 +36,8 @@ fn training_on_a_real_pair_lowers_the_loss() {
         if step == 60 {
             at_hold_end = measure(&trainer);
         }
-        let (l, r) = random_crop(&pair.left, &pair.right, 96, 160, &mut rng);
-        let report = trainer.train_step(&l, &r).unwrap();
+        let (l, r, _) = random_crop(&pair.left, &pair.right, None, 96, 160, &mut rng);
+        let report = trainer.train_step(&l, &r, None).unwrap();
         assert!(report.terms.total.is_finite(), "step {step}: loss {}", report.terms.total);
         curve.push(report.terms.total);
     }

@@ -4,6 +4,9 @@
     sgbm.py bench                      time SGBM at 1242x375 (KITTI size) and 741x500 on Motorcycle
     sgbm.py eval DIR.. [--scale S]     bad-0.5/1/2/3, EPE over non-occluded pixels (Middlebury
                                        convention), JSON on stdout; disparity PNGs with --out
+    sgbm.py labels DIR.. [--scale S]   SGBM's own confident pixels (its left-right check, uniqueness
+                                       and speckle filter, no hole filling): density over the
+                                       non-occluded pixels and bad-0.5/1 on the kept ones
 
 Dev-only: the product does not use OpenCV. Metrics follow src/metrics.rs exactly.
 """
@@ -11,12 +14,12 @@ import argparse, json, os, sys, time
 import numpy as np
 import cv2
 
-def sgbm(left, right, num_disp):
+def sgbm(left, right, num_disp, uniqueness=10):
     num_disp = int(np.ceil(num_disp / 16.0) * 16)
     block = 5
     m = cv2.StereoSGBM_create(minDisparity=0, numDisparities=num_disp, blockSize=block,
                               P1=8 * 3 * block * block, P2=32 * 3 * block * block,
-                              disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100,
+                              disp12MaxDiff=1, uniquenessRatio=uniqueness, speckleWindowSize=100,
                               speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     d = m.compute(left, right).astype(np.float32) / 16.0
     return d
@@ -81,6 +84,15 @@ def metrics(pred, gt, mask):
     out['pixels'] = int(sel.sum())
     return out
 
+def label_metrics(pred, gt, mask):
+    """Sparse labels, as src/metrics.rs `label_quality`: a missing label is sparsity, not error."""
+    sel = np.isfinite(gt) & (gt > 0) & mask
+    g, p = gt[sel], pred[sel]
+    kept = np.isfinite(p) & (p >= 0)
+    e = np.abs(p[kept] - g[kept])
+    return {'density': float(100 * kept.mean()), 'bad_0_5': float(100 * (e > 0.5).mean()),
+            'bad_1': float(100 * (e > 1.0).mean()), 'pixels': int(sel.sum())}
+
 def scenes(paths):
     for p in paths:
         if os.path.exists(os.path.join(p, 'view1.png')):
@@ -96,7 +108,8 @@ def scenes(paths):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument('cmd', choices=['bench', 'eval'])
+    ap.add_argument('cmd', choices=['bench', 'eval', 'labels'])
+    ap.add_argument('--uniqueness', type=int, default=10)
     ap.add_argument('paths', nargs='*')
     ap.add_argument('--scale', type=float, default=1.0)
     ap.add_argument('--num-disp', type=int, default=128)
@@ -130,16 +143,18 @@ def main():
             gl = resize_gt(gl, W, H)
             gr = resize_gt(gr, W, H) if gr is not None else None
         t = time.perf_counter()
-        d = fill_holes(sgbm(l, r, a.num_disp))
+        raw = sgbm(l, r, a.num_disp, a.uniqueness)
+        d = raw if a.cmd == 'labels' else fill_holes(raw)
         ms = 1e3 * (time.perf_counter() - t)
         mask = noc_mask(gl, gr) if gr is not None else np.ones_like(gl, bool)
-        m = metrics(d, gl, mask)
+        m = label_metrics(d, gl, mask) if a.cmd == 'labels' else metrics(d, gl, mask)
         m.update(name=name, ms=ms)
         rows.append(m)
         if a.out:
             os.makedirs(a.out, exist_ok=True)
             cv2.imwrite(os.path.join(a.out, f'{name}_sgbm.png'), np.clip(d * 255 / max(1, np.nanmax(gl)), 0, 255).astype(np.uint8))
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in ('bad_0_5', 'bad_1', 'bad_2', 'bad_3', 'epe', 'ms')}
+    keys = ('density', 'bad_0_5', 'bad_1', 'ms') if a.cmd == 'labels' else ('bad_0_5', 'bad_1', 'bad_2', 'bad_3', 'epe', 'ms')
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in keys}
     print(json.dumps({'pairs': rows, 'mean': mean}, indent=1))
 
 if __name__ == '__main__':

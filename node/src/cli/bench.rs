@@ -82,7 +82,7 @@ pub fn run(args: Args) -> Result<()> {
         let mut trainer = Trainer::new(model, LossConfig::default(), OptimConfig::default())?;
         for i in 0..args.train_runs + 1 {
             let t = Instant::now();
-            trainer.train_step(&left, &right)?;
+            trainer.train_step(&left, &right, None)?;
             sync();
             if i >= 1 {
                 train_ms.push(t.elapsed().as_secs_f64() * 1e3);

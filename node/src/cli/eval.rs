@@ -57,6 +57,15 @@ pub struct Args {
     /// that are ambiguous along the epipolar line).
     #[arg(long, default_value_t = 0.0)]
     adapt_w_max_depth: f64,
+    /// Weight of the proxy term during adaptation: L1 to the semi-global matcher's confident
+    /// disparities of the pair (0: the photometric loss alone; default: the node's
+    /// `online_learning.proxy_weight`).
+    #[arg(long, default_value_t = OnlineConfig::default().loss.w_proxy)]
+    adapt_w_proxy: f64,
+    /// Weight of the photometric terms (omega_p, omega_c) during adaptation (0 with a proxy weight:
+    /// the proxy term and smoothness alone).
+    #[arg(long, default_value_t = 1.0)]
+    adapt_w_photometric: f64,
     /// Score inference without the refinement (`model.refinement: false`); adaptation still trains it.
     #[arg(long)]
     no_refinement: bool,
@@ -102,6 +111,9 @@ pub fn run(args: Args) -> Result<()> {
                 loss: LossConfig {
                     w_volume: args.adapt_w_volume,
                     w_m: args.adapt_w_max_depth,
+                    w_proxy: args.adapt_w_proxy,
+                    w_p: args.adapt_w_photometric,
+                    w_c: args.adapt_w_photometric,
                     ..OnlineConfig::default().loss
                 },
                 seed: args.seed,

@@ -3,6 +3,7 @@
 mod bench;
 mod common;
 mod eval;
+mod label;
 pub mod node;
 mod replay;
 mod summary;
@@ -25,6 +26,8 @@ enum Command {
     Train(Box<train::Args>),
     /// Score weights on pairs with ground truth, optionally after N self-supervised steps on each.
     Eval(eval::Args),
+    /// Score the semi-global matcher's proxy labels on pairs with ground truth.
+    Label(label::Args),
     /// Time inference and one training step.
     Bench(bench::Args),
     /// The live ROS 2 node (`sssmnet node --ros-args -p name:=value ...`); handled before parsing.
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Summary(a) => summary::run(a),
         Command::Train(a) => train::run(*a),
         Command::Eval(a) => eval::run(a),
+        Command::Label(a) => label::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Node { args } => node::run(args),

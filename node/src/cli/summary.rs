@@ -9,7 +9,7 @@ use tch::Device;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// `paper` or `fast`.
+    /// `paper`, `fast` or `realtime`.
     #[arg(long, default_value = "fast")]
     preset: String,
     /// Describe the network stored in these weights instead of a preset.
@@ -34,6 +34,8 @@ pub fn run(args: Args) -> Result<()> {
             "output_max_disparity": c.output_max_disparity(),
         },
         "regularizer": {"channels": c.regularizer.channels, "down_levels": c.regularizer.down_levels},
+        "stages": c.stages,
+        "refinement": c.refinement,
         "input_size_multiple": c.size_multiple(),
         "parameters": model.parameter_count(),
     });

@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use sssmnet::dataset::{self, StereoSample};
+use sssmnet::matcher::SgmConfig;
 use sssmnet::metrics;
+use sssmnet::proxy::ProxyLabels;
 use sssmnet::trainer::{random_crop, Rng};
 use sssmnet::{checkpoint, LossConfig, Model, OptimConfig, Trainer};
 use tch::Tensor;
@@ -69,7 +71,7 @@ pub struct Args {
     lr: f64,
     /// `rmsprop` (the paper's) or `adam`.
     #[arg(long, default_value = "rmsprop")]
-    optimizer: String,
+    optimizer: sssmnet::config::Optimizer,
     #[arg(long, default_value_t = 1e-4)]
     lr_after: f64,
     #[arg(long, default_value_t = 5000)]
@@ -98,6 +100,10 @@ pub struct Args {
     /// Weight of the hypothesis-level unary term (0: the paper's loss alone).
     #[arg(long, default_value_t = 0.0)]
     w_volume: f64,
+    /// Weight of the proxy term: L1 to the semi-global matcher's confident disparities, computed
+    /// once per training pair at load (0: no labels, the photometric loss alone).
+    #[arg(long, default_value_t = 0.0)]
+    w_proxy: f64,
     /// Pyramid factors of the photometric terms (e.g. 1 2 4 8); the paper uses 1.
     #[arg(long, num_args = 1.., default_values_t = vec![1])]
     loss_scales: Vec<i64>,
@@ -112,7 +118,13 @@ pub struct Args {
     log_every: u64,
 }
 
-fn load_all(paths: &[PathBuf], scales: &[f64]) -> Result<Vec<StereoSample>> {
+/// A training pair and, when the loss has a proxy term, the matcher's labels of it.
+struct TrainingPair {
+    sample: StereoSample,
+    proxy: Option<ProxyLabels>,
+}
+
+fn load_all(paths: &[PathBuf], scales: &[f64], matcher: Option<&SgmConfig>) -> Result<Vec<TrainingPair>> {
     let mut out = Vec::new();
     for p in paths {
         for spec in dataset::discover(p)? {
@@ -121,7 +133,14 @@ fn load_all(paths: &[PathBuf], scales: &[f64]) -> Result<Vec<StereoSample>> {
                 // Training never sees ground truth.
                 sample.gt_left = None;
                 sample.gt_right = None;
-                out.push(sample);
+                let proxy = match matcher {
+                    Some(m) => Some(
+                        ProxyLabels::from_images(&sample.left, &sample.right, m)
+                            .with_context(|| format!("labelling {}", spec.name))?,
+                    ),
+                    None => None,
+                };
+                out.push(TrainingPair { sample, proxy });
             }
         }
     }
@@ -151,23 +170,28 @@ fn evaluate(model: &Model, samples: &[StereoSample]) -> Result<(f64, f64, f64)> 
     Ok((m.bad_1, m.bad_3, m.epe))
 }
 
-fn batch(samples: &[StereoSample], args: &Args, rng: &mut Rng) -> (Tensor, Tensor) {
+fn batch(pairs: &[TrainingPair], args: &Args, rng: &mut Rng) -> (Tensor, Tensor, Option<ProxyLabels>) {
     let mut ls = Vec::new();
     let mut rs = Vec::new();
+    let mut ps = Vec::new();
     // Crops of one batch must share a size: use the smallest sample's extent when it is smaller.
-    let picks: Vec<&StereoSample> = (0..args.batch).map(|_| &samples[rng.below(samples.len())]).collect();
-    let h = picks.iter().map(|s| s.left.height).min().unwrap_or(0).min(args.crop_height);
-    let w = picks.iter().map(|s| s.left.width).min().unwrap_or(0).min(args.crop_width);
-    for s in picks {
-        let (mut l, mut r) = random_crop(&s.left, &s.right, h, w, rng);
+    let picks: Vec<&TrainingPair> = (0..args.batch).map(|_| &pairs[rng.below(pairs.len())]).collect();
+    let h = picks.iter().map(|p| p.sample.left.height).min().unwrap_or(0).min(args.crop_height);
+    let w = picks.iter().map(|p| p.sample.left.width).min().unwrap_or(0).min(args.crop_width);
+    for pick in picks {
+        let s = &pick.sample;
+        let (mut l, mut r, mut p) = random_crop(&s.left, &s.right, pick.proxy.as_ref(), h, w, rng);
         if args.vflip && rng.coin() {
             l = l.flip([2]);
             r = r.flip([2]);
+            p = p.map(|p| ProxyLabels { left: p.left.flip([2]), right: p.right.flip([2]) });
         }
         ls.push(l);
         rs.push(r);
+        ps.extend(p);
     }
-    (Tensor::cat(&ls, 0), Tensor::cat(&rs, 0))
+    let proxy = (!ps.is_empty()).then(|| ProxyLabels::cat(&ps));
+    (Tensor::cat(&ls, 0), Tensor::cat(&rs, 0), proxy)
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -176,8 +200,13 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let latest = args.out.join("latest.safetensors");
     let state_path = args.out.join("state.json");
-    let (model, start_step) = if args.resume && latest.exists() {
+    let resumed = if args.resume && latest.exists() {
         let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state_path)?)?;
+        Some(state)
+    } else {
+        None
+    };
+    let (model, start_step) = if let Some(state) = &resumed {
         let step = state["step"].as_u64().context("state.json has no step")?;
         println!("resuming from {} at step {step}", latest.display());
         (checkpoint::load(&latest, device)?, step)
@@ -204,6 +233,7 @@ pub fn run(args: Args) -> Result<()> {
         photometric_hold: args.photometric_hold,
         w_m_hold: args.w_m_hold,
         w_volume: args.w_volume,
+        w_proxy: args.w_proxy,
         scales: args.loss_scales.clone(),
         ..Default::default()
     };
@@ -211,13 +241,24 @@ pub fn run(args: Args) -> Result<()> {
         learning_rate: args.lr,
         learning_rate_after: args.lr_after,
         decay_step: args.decay_step,
-        optimizer: args.optimizer.clone(),
+        optimizer: args.optimizer,
         ..Default::default()
     };
     let mut trainer = Trainer::new(model, loss, optim)?;
     trainer.step = start_step;
+    let optimizer_path = args.out.join("optimizer.safetensors");
+    // Older runs saved no optimiser state and derived the generator from the step.
+    let mut rng = match resumed.as_ref().and_then(|s| s["rng"].as_u64()) {
+        Some(state) => {
+            trainer.load_optimizer_state(&checkpoint::load_tensors(&optimizer_path)?)?;
+            Rng::new(state)
+        }
+        None => Rng::new(args.seed.wrapping_add(start_step.wrapping_mul(7919))),
+    };
 
-    let samples = load_all(&args.data, &args.scale)?;
+    let matcher =
+        SgmConfig { levels: trainer.model.config().output_max_disparity() as usize + 1, ..SgmConfig::default() };
+    let samples = load_all(&args.data, &args.scale, (args.w_proxy > 0.0).then_some(&matcher))?;
     let eval = load_eval(&args.eval, args.eval_scale)?;
     println!(
         "training {} ({} parameters) on {} pairs, crop {}x{}, batch {}, {} steps, device {device:?}",
@@ -234,14 +275,16 @@ pub fn run(args: Args) -> Result<()> {
     let mut log =
         std::fs::OpenOptions::new().create(true).append(!new_log).write(true).truncate(new_log).open(&log_path)?;
     if new_log {
-        writeln!(log, "step,total,unary,smoothness,consistency,max_depth,lr,w_s,seconds,eval_bad1,eval_bad3,eval_epe")?;
+        writeln!(
+            log,
+            "step,total,unary,smoothness,consistency,max_depth,lr,w_s,seconds,eval_bad1,eval_bad3,eval_epe,proxy"
+        )?;
     }
-    let mut rng = Rng::new(args.seed.wrapping_add(start_step.wrapping_mul(7919)));
     let t0 = Instant::now();
     let mut window = Vec::new();
     while trainer.step < args.steps {
-        let (l, r) = batch(&samples, &args, &mut rng);
-        let report = match trainer.train_step(&l, &r) {
+        let (l, r, p) = batch(&samples, &args, &mut rng);
+        let report = match trainer.train_step(&l, &r, p.as_ref()) {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("step {}: {e}; skipped", trainer.step);
@@ -261,7 +304,7 @@ pub fn run(args: Args) -> Result<()> {
         });
         writeln!(
             log,
-            "{step},{:.6},{:.6},{:.6},{:.6},{:.4},{:.2e},{:.2e},{:.1},{b1},{b3},{epe}",
+            "{step},{:.6},{:.6},{:.6},{:.6},{:.4},{:.2e},{:.2e},{:.1},{b1},{b3},{epe},{:.4}",
             t.total,
             t.unary,
             t.smoothness,
@@ -269,7 +312,8 @@ pub fn run(args: Args) -> Result<()> {
             t.max_depth,
             report.learning_rate,
             report.smoothness_weight,
-            t0.elapsed().as_secs_f64()
+            t0.elapsed().as_secs_f64(),
+            t.proxy
         )?;
         if step % args.log_every == 0 || evaluation.is_some() {
             let done = (step - start_step) as f64;
@@ -280,13 +324,14 @@ pub fn run(args: Args) -> Result<()> {
             let ev =
                 evaluation.map_or(String::new(), |(a, b, c)| format!("  eval bad1 {a:.2}% bad3 {b:.2}% epe {c:.3}"));
             println!(
-                "[{step}/{}] loss {mean:.4} (unary {:.4} smooth {:.3} loop {:.4} mdh {:.2} hyp {:.4}) lr {:.1e} w_s {:.1e}  {rate:.2}s/step eta {}{ev}",
+                "[{step}/{}] loss {mean:.4} (unary {:.4} smooth {:.3} loop {:.4} mdh {:.2} hyp {:.4} proxy {:.3}) lr {:.1e} w_s {:.1e}  {rate:.2}s/step eta {}{ev}",
                 args.steps,
                 t.unary,
                 t.smoothness,
                 t.consistency,
                 t.max_depth,
                 t.hypothesis,
+                t.proxy,
                 report.learning_rate,
                 report.smoothness_weight,
                 fmt_duration(eta)
@@ -294,16 +339,19 @@ pub fn run(args: Args) -> Result<()> {
             log.flush()?;
         }
         if step % args.checkpoint_every == 0 || step == args.steps {
-            save(&trainer, &args.out, step, &latest, &state_path)?;
+            save(&trainer, &rng, &args.out, step, &latest, &state_path)?;
         }
     }
     Ok(())
 }
 
-fn save(trainer: &Trainer, out: &Path, step: u64, latest: &Path, state: &Path) -> Result<()> {
+/// Everything a later session needs to continue the run exactly: weights, optimiser moments,
+/// step and the generator's state (state.json is written last: it names a complete set).
+fn save(trainer: &Trainer, rng: &Rng, out: &Path, step: u64, latest: &Path, state: &Path) -> Result<()> {
     checkpoint::save(&trainer.model, &out.join(format!("step{step:06}.safetensors")))?;
     checkpoint::save(&trainer.model, latest)?;
-    std::fs::write(state, serde_json::json!({"step": step}).to_string())?;
+    checkpoint::save_tensors(&trainer.optimizer_state(), &out.join("optimizer.safetensors"))?;
+    std::fs::write(state, serde_json::json!({"step": step, "rng": rng.state()}).to_string())?;
     plot_curves(out)
 }
 

@@ -1,0 +1,106 @@
+//! Census transform (Zabih and Woodfill, ECCV 1994) and its matching cost: each pixel becomes the
+//! bit string of "neighbour darker than centre" over a 9x7 window, and the cost of matching two
+//! pixels is the Hamming distance of their strings. It depends only on the order of intensities, so
+//! an exposure or gain difference between the cameras changes nothing.
+
+use std::thread;
+
+/// Window of the transform: 9 wide, 7 high; 62 neighbours fit one `u64`.
+pub const WINDOW: (usize, usize) = (9, 7);
+
+/// Largest Hamming distance the window can give.
+pub const MAX_COST: u8 = (WINDOW.0 * WINDOW.1 - 1) as u8;
+
+/// Luminance (ITU-R BT.601) of interleaved RGB.
+pub fn luminance(rgb: &[f32]) -> Vec<f32> {
+    rgb.chunks_exact(3).map(|p| 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]).collect()
+}
+
+/// The census string of every pixel of a `width` x `height` grey image; the window is clamped at the
+/// borders (replicated edge pixels).
+pub fn transform(grey: &[f32], width: usize, height: usize, threads: usize) -> Vec<u64> {
+    let (hw, hh) = ((WINDOW.0 / 2) as isize, (WINDOW.1 / 2) as isize);
+    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+    let columns: Vec<[usize; WINDOW.0]> =
+        (0..width).map(|x| std::array::from_fn(|i| clamp(x as isize + i as isize - hw, width))).collect();
+    let mut out = vec![0u64; width * height];
+    let rows_per = height.div_ceil(threads.max(1)).max(1);
+    thread::scope(|s| {
+        for (chunk_index, chunk) in out.chunks_mut(rows_per * width).enumerate() {
+            let columns = &columns;
+            s.spawn(move || {
+                for (i, row_out) in chunk.chunks_mut(width).enumerate() {
+                    let y = chunk_index * rows_per + i;
+                    let rows: [&[f32]; WINDOW.1] = std::array::from_fn(|j| {
+                        let r = clamp(y as isize + j as isize - hh, height);
+                        &grey[r * width..(r + 1) * width]
+                    });
+                    for (x, bits_out) in row_out.iter_mut().enumerate() {
+                        let centre = grey[y * width + x];
+                        let mut bits = 0u64;
+                        for (j, row) in rows.iter().enumerate() {
+                            for (k, &c) in columns[x].iter().enumerate() {
+                                if j as isize != hh || k as isize != hw {
+                                    bits = (bits << 1) | u64::from(row[c] < centre);
+                                }
+                            }
+                        }
+                        *bits_out = bits;
+                    }
+                }
+            });
+        }
+    });
+    out
+}
+
+/// Matching cost C(u, v, d) = Hamming(census_L(u, v), census_R(u - d, v)) for d in 0..`levels`, laid
+/// out [v][u][d]. Where u - d falls outside the right image the cost is `MAX_COST`, so no
+/// disparity there is preferred over a real match.
+pub fn cost_volume(left: &[u64], right: &[u64], width: usize, height: usize, levels: usize, threads: usize) -> Vec<u8> {
+    let mut cost = vec![MAX_COST; width * height * levels];
+    let rows_per = height.div_ceil(threads.max(1)).max(1);
+    thread::scope(|s| {
+        for (chunk_index, chunk) in cost.chunks_mut(rows_per * width * levels).enumerate() {
+            s.spawn(move || {
+                for (i, pixel) in chunk.chunks_exact_mut(levels).enumerate() {
+                    let index = chunk_index * rows_per * width + i;
+                    let (row, u) = (index - index % width, index % width);
+                    let c = left[index];
+                    for (d, out) in pixel.iter_mut().enumerate().take(u + 1) {
+                        *out = (c ^ right[row + u - d]).count_ones() as u8;
+                    }
+                }
+            });
+        }
+    });
+    cost
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn census_ignores_a_gain_and_an_offset() {
+        let (w, h) = (16, 12);
+        let grey: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 101) as f32 / 101.0).collect();
+        let brighter: Vec<f32> = grey.iter().map(|g| 0.5 * g + 0.2).collect();
+        assert_eq!(transform(&grey, w, h, 2), transform(&brighter, w, h, 1));
+    }
+
+    #[test]
+    fn cost_is_zero_at_the_true_shift() {
+        let (w, h, shift) = (40, 10, 3);
+        let left: Vec<f32> = (0..w * h).map(|i| ((i * 104_729) % 251) as f32).collect();
+        // right(u) = left(u + shift): the left pixel u is seen at u - shift.
+        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + shift).min(w - 1)]).collect();
+        let (cl, cr) = (transform(&left, w, h, 1), transform(&right, w, h, 2));
+        let cost = cost_volume(&cl, &cr, w, h, 8, 2);
+        let (v, u) = (5, 20);
+        let at = |d: usize| cost[(v * w + u) * 8 + d];
+        assert_eq!(at(shift), 0);
+        assert!((0..8).filter(|&d| d != shift).all(|d| at(d) > 0));
+        assert_eq!(cost[(v * w + 1) * 8 + 5], MAX_COST, "u - d < 0 has no match");
+    }
+}

@@ -1,0 +1,76 @@
+//! A coarse-to-fine residual stage (not in the paper; HITNet, Tankovich et al. 2021; AnyNet, Wang
+//! et al. 2019; StereoNet, Khamis et al. 2018). The volume's estimate is coarse; each stage takes
+//! the previous estimate up to its own resolution and corrects it from a local cost volume: the
+//! correlation of the reference features with the target features warped by the estimate plus a
+//! few pixels either way, <f_ref(u), f_tgt(u - d(u) - k)> for k = -r..r. Only 2D convolutions, on
+//! 2r + 1 matching channels instead of a full volume, so a stage at 1/2 resolution costs a small
+//! fraction of a 3D regulariser there. The output layer starts at zero: a new stage begins as the
+//! identity (a bilinear upsampling of the estimate).
+
+use tch::nn::{self, Module};
+use tch::{Kind, Tensor};
+
+use crate::config::StageConfig;
+use crate::warp::{warp, Lookup};
+
+/// Disparities enter the convolutions divided by this, to be of the order of the other inputs.
+const DISPARITY_SCALE: f64 = 16.0;
+
+#[derive(Debug)]
+pub struct ResidualStage {
+    downsample: i64,
+    radius: i64,
+    input: nn::Conv2D,
+    blocks: Vec<nn::Conv2D>,
+    output: nn::Conv2D,
+}
+
+impl ResidualStage {
+    /// `features`: channels of the reference/target features at this stage's resolution.
+    pub fn new(vs: &nn::Path, features: i64, cfg: &StageConfig) -> Self {
+        let c = cfg.channels;
+        let conv = |vs: nn::Path, cin: i64, dilation: i64| {
+            nn::conv2d(vs, cin, c, 3, nn::ConvConfig { padding: dilation, dilation, ..Default::default() })
+        };
+        // Inputs: reference features, one correlation per offset, disparity.
+        let input = conv(vs / "input", features + 2 * cfg.radius + 1 + 1, 1);
+        let blocks = cfg.dilations.iter().enumerate().map(|(i, &d)| conv(vs / "block" / i, c, d)).collect();
+        let zero = nn::ConvConfig { padding: 1, ws_init: nn::Init::Const(0.0), ..Default::default() };
+        let output = nn::conv2d(vs / "output", c, 1, 3, zero);
+        Self { downsample: cfg.downsample, radius: cfg.radius, input, blocks, output }
+    }
+
+    pub fn downsample(&self) -> i64 {
+        self.downsample
+    }
+
+    /// The local cost volume: [B, 2r + 1, H, W] correlations (mean over channels) around `d`
+    /// (pixels at the features' resolution, u - d lookup).
+    pub fn local_volume(reference: &Tensor, target: &Tensor, d: &Tensor, radius: i64) -> Tensor {
+        let slices: Vec<Tensor> = (-radius..=radius)
+            .map(|k| {
+                let (warped, _) = warp(target, &(d + k as f64), Lookup::Left);
+                (reference * warped).mean_dim([1i64].as_slice(), true, Kind::Float)
+            })
+            .collect();
+        Tensor::cat(&slices, 1)
+    }
+
+    /// Refined disparity [B, 1, H, W] in input pixels at this stage's resolution (the size of
+    /// `reference`/`target` [B, C, H, W]) from a coarser estimate `coarse` [B, 1, h, w], also in
+    /// input pixels.
+    pub fn forward(&self, reference: &Tensor, target: &Tensor, coarse: &Tensor) -> Tensor {
+        let (h, w) = (reference.size()[2], reference.size()[3]);
+        let s = self.downsample as f64;
+        let d = coarse.upsample_bilinear2d([h, w], false, None, None) / s;
+        // The matching scores are observations of where to move, not a path for gradients into
+        // the estimate they were sampled around; the estimate itself is refined through the sum.
+        let volume = Self::local_volume(reference, target, &d.detach(), self.radius);
+        let x = Tensor::cat(&[reference.shallow_clone(), volume, &d / DISPARITY_SCALE], 1);
+        let mut x = self.input.forward(&x).leaky_relu();
+        for block in &self.blocks {
+            x = (block.forward(&x) + &x).leaky_relu();
+        }
+        (d + self.output.forward(&x)).relu() * s
+    }
+}

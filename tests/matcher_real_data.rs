@@ -1,0 +1,78 @@
+//! The semi-global matcher on real Middlebury data, scored against ground truth (which only
+//! scores here): its confident labels are accurate, its left-right check rejects occluded pixels,
+//! and a known constant shift is recovered.
+
+use std::path::Path;
+
+use sssmnet::dataset::StereoSample;
+use sssmnet::image_io::RgbImage;
+use sssmnet::matcher::{match_pair, SgmConfig};
+use sssmnet::metrics::{label_quality, non_occluded};
+
+/// A Middlebury scene's pair 1-5 with ground truth at the evaluation size (third size).
+fn middlebury(scene: &str) -> StereoSample {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/middlebury").join(scene);
+    let specs = sssmnet::dataset::discover(&dir).expect("scene folder");
+    specs.iter().find(|p| p.gt_left.is_some()).expect("pair 1-5 has ground truth").load(0.6667).unwrap()
+}
+
+#[test]
+fn confident_labels_are_accurate_and_dense_on_a_real_scene() {
+    let s = middlebury("Art");
+    let (gl, gr) = (s.gt_left.as_ref().unwrap(), s.gt_right.as_ref().unwrap());
+    let p = match_pair(&s.left, &s.right, &SgmConfig::default()).unwrap();
+    let noc = non_occluded(gl, gr);
+    // Measured: 84.8 % of the non-occluded pixels labelled, 6.25 % of those off by more than 1 px
+    // (OpenCV SGBM-3way with its own left-right check: about 72 % at 12.5 % on the dev scenes).
+    let q = label_quality(&p.left, gl, Some(&noc));
+    assert!(q.density > 78.0 && q.bad_1 < 9.0, "left view, non-occluded: {q:?}");
+    // The right view's labels come from the same aggregated cost (measured 67.7 % at 9.8 %).
+    let qr = label_quality(&p.right, gr, None);
+    assert!(qr.density > 60.0 && qr.bad_1 < 13.0, "right view, all pixels: {qr:?}");
+}
+
+#[test]
+fn the_left_right_check_rejects_most_occluded_pixels() {
+    let s = middlebury("Art");
+    let (gl, gr) = (s.gt_left.as_ref().unwrap(), s.gt_right.as_ref().unwrap());
+    let p = match_pair(&s.left, &s.right, &SgmConfig::default()).unwrap();
+    // Pixels with ground truth that fail the ground truth's own left-right check: seen by the left
+    // camera only. Measured: 11.5 % of them keep a label (and those are mostly wrong).
+    let occluded: Vec<bool> = non_occluded(gl, gr).iter().zip(&gl.data).map(|(&n, g)| !n && g.is_finite()).collect();
+    let q = label_quality(&p.left, gl, Some(&occluded));
+    assert!(q.pixels > 10_000, "Art has large occlusions: {q:?}");
+    assert!(q.density < 20.0, "occluded pixels kept: {q:?}");
+    let without_check =
+        match_pair(&s.left, &s.right, &SgmConfig { lr_max_diff: f32::MAX, ..SgmConfig::default() }).unwrap();
+    let loose = label_quality(&without_check.left, gl, Some(&occluded));
+    assert!(loose.density > 2.0 * q.density, "the check is what rejects them: {loose:?} vs {q:?}");
+}
+
+/// Columns `x0..x0 + width` of an image.
+fn columns(img: &RgbImage, x0: usize, width: usize) -> RgbImage {
+    let w = img.width;
+    let data =
+        (0..img.height).flat_map(|v| img.data[(v * w + x0) * 3..(v * w + x0 + width) * 3].iter().copied()).collect();
+    RgbImage { width, height: img.height, data }
+}
+
+#[test]
+fn a_constant_shift_is_recovered() {
+    // left(u) = I(u), right(u) = I(u + k): every left pixel u >= k is seen at u - k, so d = k.
+    let image = middlebury("Books").left;
+    let k = 7;
+    let width = image.width - k;
+    let (left, right) = (columns(&image, 0, width), columns(&image, k, width));
+    let p = match_pair(&left, &right, &SgmConfig::default()).unwrap();
+    let inside: Vec<f32> =
+        (0..left.height).flat_map(|v| p.left.data[v * width + k..(v + 1) * width].to_vec()).collect();
+    let kept: Vec<f32> = inside.iter().copied().filter(|d| d.is_finite()).collect();
+    let exact = kept.iter().filter(|d| (*d - k as f32).abs() < 0.1).count();
+    let rounded = kept.iter().filter(|d| d.round() == k as f32).count();
+    let mean = kept.iter().map(|d| (*d - k as f32).abs()).sum::<f32>() / kept.len() as f32;
+    // Measured: 99.8 % labelled, 99.97 % of those at k after rounding, mean |d - k| 0.065 px (the
+    // parabola's sub-pixel bias), 79 % within 0.1 px.
+    assert!(kept.len() as f64 > 0.99 * inside.len() as f64, "labelled {} of {}", kept.len(), inside.len());
+    assert!(rounded as f64 > 0.999 * kept.len() as f64, "{rounded} of {} round to {k}", kept.len());
+    assert!(mean < 0.1 && exact as f64 > 0.7 * kept.len() as f64, "mean |d - k| {mean}, {exact} within 0.1 px");
+}
