@@ -1,43 +1,75 @@
-# sssmnet node parameters at their defaults (ROS 2 --params-file layout).
+# sssmnet node parameters at their defaults (ROS 2 --params-file layout). Generated from the
+# declarations (node/src/params/declarations.rs): sssmnet node --dump-params > launch-configs/default.yaml
 #   ros2 run ... sssmnet --ros-args --params-file launch-configs/default.yaml
-# Read-only parameters (marked RO) are taken at start-up only; the others can be changed with
+# Read-only parameters (RO) are taken at start-up only; the others can be changed with
 # `ros2 param set /stereo/sssmnet <name> <value>`.
 /**:
   ros__parameters:
     model:
-      preset: fast            # RO: fast | paper
-      weights: ""             # RO: empty = shipped weights
-      max_disparity: 0        # RO: 0 = preset's value
-      refinement: true        # RO: false = skip the full-resolution refinement (faster, coarser)
-    device: auto              # RO: auto | cpu | cuda
+      # Network preset.
+      preset: "fast"  # RO; fast | paper
+      # Path of the initial weights; empty = the weights shipped with the package.
+      weights: ""  # RO
+      # Maximum disparity of the cost volume in pixels; 0 = the preset's value.
+      max_disparity: 0  # RO; [0, 1024]
+      # Run the full-resolution refinement at inference (more accurate, slower); false = the cost volume's estimate upsampled.
+      refinement: true  # RO
+    # Compute device; auto = CUDA if available, else CPU.
+    device: "auto"  # RO; auto | cpu | cuda
     online_learning:
+      # Keep adapting the network to the incoming images (self-supervised); false = inference only.
       enabled: true
-      learning_rate: 1.0e-4   # [0, 1e-2]
-      steps_per_swap: 10      # [1, 10000]
-      replay_capacity: 32     # frames, [1, 10000]
-      replay_capacity_mb: 512
-      smoothness_weight: 0.001  # [0, 1]
-      hypothesis_weight: 1.0  # [0, 10], 0 = the paper's loss alone
-      max_depth_weight: 0.0   # [0, 0.01], the paper's omega_m (0.001 in pretraining)
-      batch_size: 1           # [1, 16]
+      # Optimiser learning rate for online adaptation.
+      learning_rate: 0.0001  # [0.0, 0.01]
+      # Training steps between publishing updated weights to the inference model.
+      steps_per_swap: 10  # [1, 10000]
+      # Replay buffer size in frames.
+      replay_capacity: 32  # [1, 10000]
+      # Replay buffer memory bound in MiB (whichever of frames / MiB is reached first).
+      replay_capacity_mb: 512  # [1, 1048576]
+      # Weight omega_s of the edge-aware disparity smoothness loss on the live stream.
+      smoothness_weight: 0.001  # [0.0, 1.0]
+      # Weight of the hypothesis-level matching term added to the paper's loss (0 = the paper's loss alone); it keeps adaptation from collapsing on weakly textured scenes.
+      hypothesis_weight: 1.0  # [0.0, 10.0]
+      # Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.
+      max_depth_weight: 0.0  # [0.0, 0.01]
+      # Frames per training step (the newest frame plus replayed ones).
+      batch_size: 1  # [1, 16]
+      # Store a frame in the replay buffer only if its loss is unusual versus the running statistics.
       novelty_gate: true
-      rollback_factor: 3.0    # [1, 100] x running-mean loss
-    approximate_sync: false   # RO
-    approximate_sync_tolerance_seconds: 0.0  # RO
-    queue_size: 5             # RO
-    image_transport: raw      # RO
+      # Restore the last good weights when the loss exceeds this multiple of its running mean.
+      rollback_factor: 3.0  # [1.0, 100.0]
+    # Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.
+    approximate_sync: false  # RO
+    # With approximate_sync: maximum stamp difference; 0 = pair nearest stamps (like ApproximateTime).
+    approximate_sync_tolerance_seconds: 0.0  # RO; [0.0, 10.0]
+    # Per-input synchronizer queue length.
+    queue_size: 5  # RO; [1, 1000]
+    # Image transport of the input images (stereo_image_proc compatible); only raw is supported.
+    image_transport: "raw"  # RO; raw
+    # Publish a REP-118 depth image (32FC1, metres) on `depth`.
     publish_depth: true
+    # Publish a per-pixel confidence image (32FC1, [0,1]) on `confidence`.
     publish_confidence: false
-    confidence_threshold: 0.0  # [0, 1], 0 = dense
+    # Set disparity to invalid where confidence is below this; 0 = dense output.
+    confidence_threshold: 0.0  # [0.0, 1.0]
     checkpoint:
-      dir: ""                 # empty = no checkpoints
-      interval_s: 300.0       # [0, 86400], 0 = only at shutdown
+      # Directory for adapted-weight checkpoints; empty disables checkpointing.
+      dir: ""
+      # Seconds between checkpoints; 0 = only at shutdown.
+      interval_s: 300.0  # [0.0, 86400.0]
+    # Use /clock as the node clock (bag replay with --clock).
     use_sim_time: false
     qos:
       subscription:
-        reliability: best_effort  # RO: best_effort | reliable
-        depth: 5                  # RO
+        # Reliability of the image and camera_info subscriptions (SensorDataQoS default).
+        reliability: "best_effort"  # RO; best_effort | reliable
+        # History depth of the subscriptions.
+        depth: 5  # RO; [1, 1000]
       publisher:
-        reliability: reliable     # RO
-        depth: 1                  # RO
-        durability: volatile      # RO: volatile | transient_local
+        # Reliability of the output publishers.
+        reliability: "reliable"  # RO; best_effort | reliable
+        # History depth of the output publishers.
+        depth: 1  # RO; [1, 1000]
+        # Durability of the output publishers.
+        durability: "volatile"  # RO; volatile | transient_local

@@ -32,12 +32,13 @@ pub struct Args {
     /// Self-supervised steps on each pair before predicting it (100: the paper's protocol).
     #[arg(long, default_value_t = 0)]
     adapt_steps: usize,
-    /// Learning rate of the adaptation steps (scripts/evaluate_middlebury.py's protocol: mean
-    /// bad-1 30.70 % at 3e-3, 32.33 % at 1e-3).
+    /// Learning rate of the adaptation steps (the per-scene protocol's; results of 3e-3 and 1e-3
+    /// in README.md).
     #[arg(long, default_value_t = 3e-3)]
     adapt_lr: f64,
-    /// Smoothness weight omega_s of the adaptation steps (converged-network value).
-    #[arg(long, default_value_t = 0.01)]
+    /// Smoothness weight omega_s of the adaptation steps (the per-scene protocol's, as in
+    /// `OnlineConfig::default()`; the node's stream uses `online_learning.smoothness_weight`).
+    #[arg(long, default_value_t = OnlineConfig::default().smoothness_weight)]
     adapt_smoothness: f64,
     #[arg(long, default_value = "auto")]
     device: String,
@@ -50,12 +51,12 @@ pub struct Args {
     seed: u64,
     /// Weight of the hypothesis-level term during adaptation (0: the paper's loss alone; 1: the
     /// node's default, `online_learning.hypothesis_weight`).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = OnlineConfig::default().loss.w_volume)]
     adapt_w_volume: f64,
     /// Weight omega_m of the maximum-depth heuristic (equation 10) during adaptation (0: the
     /// node's default, `online_learning.max_depth_weight`; the paper's 0.001 flattens scenes
     /// that are ambiguous along the epipolar line).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = OnlineConfig::default().loss.w_m)]
     adapt_w_max_depth: f64,
     /// Score inference without the refinement (`model.refinement: false`); adaptation still trains it.
     #[arg(long)]

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
-use sssmnet_node::params::ParamStore;
+use sssmnet_node::params::{self, ParamStore};
 use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
 use sssmnet_node::pipeline::settings::PipelineSettings;
 use sssmnet_node::ros::{run_node, RosArgs, StereoBackend};
@@ -12,6 +12,11 @@ use sssmnet_node::ros::{run_node, RosArgs, StereoBackend};
 use super::common;
 
 pub fn run(argv: Vec<String>) -> Result<()> {
+    // The parameter file at the defaults (launch-configs/default.yaml is this output).
+    if argv.first().map(String::as_str) == Some("--dump-params") {
+        print!("{}", params::defaults_yaml());
+        return Ok(());
+    }
     let args = RosArgs::parse(argv).context("parsing the node's arguments")?;
     let level = args.log_levels.iter().rev().find(|l| !l.contains(":=")).cloned().unwrap_or_else(|| "info".into());
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level)).init();
@@ -25,7 +30,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
     let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
     model.set_inference_refinement(settings.refinement);
-    let max_disp = store.get_i64("model.max_disparity")?;
+    let max_disp = settings.max_disparity;
     anyhow::ensure!(
         max_disp == 0 || max_disp == model.config().volume.max_disparity,
         "model.max_disparity = {max_disp} does not match the weights' {} (0 = the weights' value)",

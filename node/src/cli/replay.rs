@@ -62,11 +62,9 @@ pub fn run(args: Args) -> Result<()> {
     let settings = PipelineSettings::from_params(&params)?;
     let sync = match args.approximate_sync {
         Some(t) => SyncPolicy::from_params(true, t),
-        None => SyncPolicy::from_params(
-            params.get_bool("approximate_sync")?,
-            params.get_f64("approximate_sync_tolerance_seconds")?,
-        ),
+        None => settings.sync_policy(),
     };
+    let queue_size = settings.queue_size;
     let device = common::device(&settings.device)?;
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
     let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
@@ -77,7 +75,7 @@ pub fn run(args: Args) -> Result<()> {
         topics: Topics::under(&args.namespace),
         settings,
         sync,
-        queue_size: params.get_i64("queue_size")?.max(1) as usize,
+        queue_size,
         adapt_steps: args.adapt_steps,
         allow_truncated: args.allow_truncated,
         report_dir: args.report,

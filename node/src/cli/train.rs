@@ -65,41 +65,41 @@ pub struct Args {
     eval_scale: f64,
     #[arg(long, default_value_t = 250)]
     eval_every: u64,
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = OptimConfig::default().learning_rate)]
     lr: f64,
     /// `rmsprop` (the paper's) or `adam`.
-    #[arg(long, default_value = "rmsprop")]
+    #[arg(long, default_value_t = OptimConfig::default().optimizer)]
     optimizer: String,
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = OptimConfig::default().learning_rate_after)]
     lr_after: f64,
-    #[arg(long, default_value_t = 5000)]
+    #[arg(long, default_value_t = OptimConfig::default().decay_step)]
     decay_step: u64,
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = LossConfig::default().w_s_start)]
     ws_start: f64,
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = LossConfig::default().w_s_end)]
     ws_end: f64,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = LossConfig::default().w_s_hold)]
     ws_hold: u64,
-    #[arg(long, default_value_t = 4000)]
+    #[arg(long, default_value_t = LossConfig::default().w_s_ramp_steps)]
     ws_ramp: u64,
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = LossConfig::default().w_m)]
     w_m: f64,
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = LossConfig::default().w_c)]
     w_c: f64,
     /// Steps at the start on the hypothesis-level term alone (omega_p = omega_c = 0).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = LossConfig::default().photometric_hold)]
     photometric_hold: u64,
     /// omega_p, the unary (photometric) weight.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = LossConfig::default().w_p)]
     w_p: f64,
     /// Steps with omega_m = 0 at the start.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = LossConfig::default().w_m_hold)]
     w_m_hold: u64,
     /// Weight of the hypothesis-level unary term (0: the paper's loss alone).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = LossConfig::default().w_volume)]
     w_volume: f64,
     /// Pyramid factors of the photometric terms (e.g. 1 2 4 8); the paper uses 1.
-    #[arg(long, num_args = 1.., default_values_t = vec![1])]
+    #[arg(long, num_args = 1.., default_values_t = LossConfig::default().scales)]
     loss_scales: Vec<i64>,
     #[arg(long, default_value_t = 0)]
     seed: u64,

@@ -19,12 +19,11 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
+use sssmnet::online::{OnlineLearner, StepOutcome};
 use sssmnet::{checkpoint, Model};
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
-use super::convert::OutputOptions;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::settings::PipelineSettings;
 use crate::params::ParamValue;
@@ -77,11 +76,9 @@ struct Shared {
     train_cv: Condvar,
     enabled: AtomicBool,
     shutdown: AtomicBool,
-    online: Mutex<OnlineConfig>,
+    /// The parameters as last applied; `online_version` counts changes of `online`.
+    settings: Mutex<PipelineSettings>,
     online_version: AtomicU64,
-    output: Mutex<OutputOptions>,
-    checkpoint_dir: Mutex<String>,
-    checkpoint_interval_s: Mutex<f64>,
     stats: Mutex<Stats>,
 }
 
@@ -124,11 +121,8 @@ impl LiveBackend {
             train_cv: Condvar::new(),
             enabled: AtomicBool::new(settings.online_enabled),
             shutdown: AtomicBool::new(false),
-            online: Mutex::new(settings.online.clone()),
+            settings: Mutex::new(settings.clone()),
             online_version: AtomicU64::new(0),
-            output: Mutex::new(settings.output),
-            checkpoint_dir: Mutex::new(settings.checkpoint_dir.clone()),
-            checkpoint_interval_s: Mutex::new(settings.checkpoint_interval_s),
             stats: Mutex::new(Stats { last_loss: f64::NAN, loss_mean: f64::NAN, ..Default::default() }),
         });
         let learner = OnlineLearner::new(&model, settings.online.clone())?;
@@ -210,7 +204,7 @@ fn inference_loop(shared: &Shared, mut model: Model) {
                 continue;
             }
         };
-        let options = *lock(&shared.output);
+        let options = lock(&shared.settings).output;
         match infer(&model, &frame, &options) {
             Ok(result) => {
                 let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -266,7 +260,7 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let v = shared.online_version.load(Ordering::SeqCst);
         if v != version {
             version = v;
-            learner.reconfigure(lock(&shared.online).clone());
+            learner.reconfigure(lock(&shared.settings).online.clone());
         }
         let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
         for f in frames {
@@ -320,8 +314,10 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
 }
 
 fn maybe_checkpoint(shared: &Shared, learner: &OnlineLearner, last: &mut Instant, force: bool) {
-    let dir = lock(&shared.checkpoint_dir).clone();
-    let interval = *lock(&shared.checkpoint_interval_s);
+    let (dir, interval) = {
+        let s = lock(&shared.settings);
+        (s.checkpoint_dir.clone(), s.checkpoint_interval_s)
+    };
     let due = interval > 0.0 && last.elapsed().as_secs_f64() >= interval;
     if dir.is_empty() || !(due || force) || learner.counters.steps == 0 {
         return;
@@ -380,38 +376,15 @@ impl StereoBackend for LiveBackend {
 
     fn on_parameter_changed(&self, name: &str, value: &ParamValue) {
         let s = &self.shared;
-        if let Some(knob) = name.strip_prefix("online_learning.") {
-            if let ("enabled", ParamValue::Bool(b)) = (knob, value) {
-                s.enabled.store(*b, Ordering::SeqCst);
-                s.train_cv.notify_all();
-                return;
-            }
-            let mut online = lock(&s.online);
-            match (knob, value) {
-                ("learning_rate", ParamValue::Double(v)) => online.learning_rate = *v,
-                ("smoothness_weight", ParamValue::Double(v)) => online.smoothness_weight = *v,
-                ("hypothesis_weight", ParamValue::Double(v)) => online.loss.w_volume = *v,
-                ("max_depth_weight", ParamValue::Double(v)) => online.loss.w_m = *v,
-                ("steps_per_swap", ParamValue::Integer(v)) => online.steps_per_swap = (*v).max(1) as u64,
-                ("replay_capacity", ParamValue::Integer(v)) => online.replay_capacity = (*v).max(1) as usize,
-                ("replay_capacity_mb", ParamValue::Integer(v)) => {
-                    online.replay_capacity_bytes = ((*v).max(1) as usize) << 20
-                }
-                ("batch_size", ParamValue::Integer(v)) => online.batch_size = (*v).max(1) as usize,
-                ("novelty_gate", ParamValue::Bool(b)) => online.novelty_gate = *b,
-                ("rollback_factor", ParamValue::Double(v)) => online.rollback_factor = *v,
-                _ => return,
-            }
-            s.online_version.fetch_add(1, Ordering::SeqCst);
+        let mut settings = lock(&s.settings);
+        if !settings.apply(name, value) {
             return;
         }
-        match (name, value) {
-            ("publish_depth", ParamValue::Bool(b)) => lock(&s.output).publish_depth = *b,
-            ("publish_confidence", ParamValue::Bool(b)) => lock(&s.output).publish_confidence = *b,
-            ("confidence_threshold", ParamValue::Double(v)) => lock(&s.output).confidence_threshold = *v,
-            ("checkpoint.dir", ParamValue::String(d)) => *lock(&s.checkpoint_dir) = d.clone(),
-            ("checkpoint.interval_s", ParamValue::Double(v)) => *lock(&s.checkpoint_interval_s) = *v,
-            _ => {}
+        if name == "online_learning.enabled" {
+            s.enabled.store(settings.online_enabled, Ordering::SeqCst);
+            s.train_cv.notify_all();
+        } else if name.starts_with("online_learning.") {
+            s.online_version.fetch_add(1, Ordering::SeqCst);
         }
     }
 

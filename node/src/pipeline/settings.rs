@@ -1,10 +1,21 @@
-//! The node's parameters read into the pipeline's configuration structs.
+//! The pipeline's typed configuration. Its `Default` is where the defaults of the node's
+//! parameters live (the declaration table reads them from here), and [`PipelineSettings::apply`]
+//! is the one setter, used at start-up ([`PipelineSettings::from_params`]) and on every change.
 
 use sssmnet::online::OnlineConfig;
-use sssmnet::LossConfig;
 
 use super::convert::OutputOptions;
-use crate::params::{ParamError, ParamStore};
+use crate::params::{declaration, ParamError, ParamStore, ParamValue};
+use crate::sync::SyncPolicy;
+
+/// omega_s of the node's online learning on a live stream (`online_learning.smoothness_weight`).
+///
+/// `OnlineConfig::default()` has 0.01, the value of the per-scene protocol (`sssmnet eval
+/// --adapt-smoothness`, `scripts/evaluate_middlebury.py`: 100 steps on one scene, as the README's
+/// Middlebury table reports). The stream keeps the paper's omega_s for training that has not
+/// converged on the scene (section 5.1: <= 0.001). The two are separate uses; which value is best
+/// for each has not been measured side by side.
+pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
 
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -17,44 +28,80 @@ pub struct PipelineSettings {
     pub weights: String,
     /// Run the refinement at inference (`model.refinement`).
     pub refinement: bool,
+    /// 0: the preset's; otherwise it must match the weights'.
+    pub max_disparity: i64,
     pub device: String,
+    pub approximate_sync: bool,
+    pub approximate_sync_tolerance_seconds: f64,
+    /// Per-input synchronizer queue length.
+    pub queue_size: usize,
     pub checkpoint_dir: String,
     pub checkpoint_interval_s: f64,
 }
 
+impl Default for PipelineSettings {
+    fn default() -> Self {
+        Self {
+            online_enabled: true,
+            online: OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..OnlineConfig::default() },
+            output: OutputOptions { publish_depth: true, publish_confidence: false, confidence_threshold: 0.0 },
+            preset: "fast".into(),
+            weights: String::new(),
+            refinement: true,
+            max_disparity: 0,
+            device: "auto".into(),
+            approximate_sync: false,
+            approximate_sync_tolerance_seconds: 0.0,
+            queue_size: 5,
+            checkpoint_dir: String::new(),
+            checkpoint_interval_s: 300.0,
+        }
+    }
+}
+
 impl PipelineSettings {
+    /// The defaults with every parameter of the store applied.
     pub fn from_params(p: &ParamStore) -> Result<Self, ParamError> {
-        let mb = p.get_i64("online_learning.replay_capacity_mb")?.max(1) as usize;
-        let online = OnlineConfig {
-            learning_rate: p.get_f64("online_learning.learning_rate")?,
-            smoothness_weight: p.get_f64("online_learning.smoothness_weight")?,
-            steps_per_swap: p.get_i64("online_learning.steps_per_swap")?.max(1) as u64,
-            batch_size: p.get_i64("online_learning.batch_size")?.max(1) as usize,
-            rollback_factor: p.get_f64("online_learning.rollback_factor")?,
-            replay_capacity: p.get_i64("online_learning.replay_capacity")?.max(1) as usize,
-            replay_capacity_bytes: mb << 20,
-            novelty_gate: p.get_bool("online_learning.novelty_gate")?,
-            loss: LossConfig {
-                w_volume: p.get_f64("online_learning.hypothesis_weight")?,
-                w_m: p.get_f64("online_learning.max_depth_weight")?,
-                ..OnlineConfig::default().loss
-            },
-            ..OnlineConfig::default()
-        };
-        Ok(Self {
-            online_enabled: p.get_bool("online_learning.enabled")?,
-            online,
-            output: OutputOptions {
-                publish_depth: p.get_bool("publish_depth")?,
-                publish_confidence: p.get_bool("publish_confidence")?,
-                confidence_threshold: p.get_f64("confidence_threshold")?,
-            },
-            preset: p.get_str("model.preset")?.to_string(),
-            weights: p.get_str("model.weights")?.to_string(),
-            refinement: p.get_bool("model.refinement")?,
-            device: p.get_str("device")?.to_string(),
-            checkpoint_dir: p.get_str("checkpoint.dir")?.to_string(),
-            checkpoint_interval_s: p.get_f64("checkpoint.interval_s")?,
-        })
+        let mut settings = Self::default();
+        for name in p.names() {
+            let value = p.get(name).ok_or_else(|| ParamError::Undeclared(name.to_string()))?;
+            settings.apply(name, value);
+        }
+        Ok(settings)
+    }
+
+    /// Sets the field of parameter `name`; false when the parameter is not one of the pipeline's
+    /// (QoS, clock) or the value is not of its type.
+    pub fn apply(&mut self, name: &str, value: &ParamValue) -> bool {
+        declaration(name).is_some_and(|d| d.slot.write(self, value))
+    }
+
+    /// The synchronizer policy stereo_image_proc would pick from these parameters.
+    pub fn sync_policy(&self) -> SyncPolicy {
+        SyncPolicy::from_params(self.approximate_sync, self.approximate_sync_tolerance_seconds)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn apply_sets_each_declared_field_and_from_params_round_trips() {
+        let mut s = PipelineSettings::default();
+        assert!(s.apply("online_learning.replay_capacity_mb", &ParamValue::Integer(3)));
+        assert_eq!(s.online.replay_capacity_bytes, 3 << 20);
+        assert!(s.apply("online_learning.hypothesis_weight", &ParamValue::Double(0.5)));
+        assert_eq!(s.online.loss.w_volume, 0.5);
+        assert!(!s.apply("qos.publisher.depth", &ParamValue::Integer(2)));
+        assert!(!s.apply("nope", &ParamValue::Integer(2)));
+        assert_eq!(PipelineSettings::from_params(&ParamStore::new()).unwrap(), PipelineSettings::default());
+    }
+
+    #[test]
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness() {
+        let s = PipelineSettings::default();
+        let core = OnlineConfig::default();
+        assert_eq!(s.online, OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..core });
     }
 }

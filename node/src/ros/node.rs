@@ -33,7 +33,8 @@ use super::param_services::{parameter_event, ParamServices};
 use super::qos;
 use super::ratelimit::LogLimiter;
 use crate::params::{ParamStore, ParamValue};
-use crate::sync::{stamp_ns, DropReason, StereoSynchronizer, SyncPolicy};
+use crate::pipeline::settings::PipelineSettings;
+use crate::sync::{stamp_ns, DropReason, StereoSynchronizer};
 
 /// Relative topic names (stereo_image_proc's), remappable with `-r`.
 pub const LEFT_IMAGE: &str = "left/image_rect";
@@ -131,11 +132,8 @@ pub async fn run_node_until(
     let param_events = node.create_publisher::<raw::ParameterEvent>(&context.get_parameter_events_topic(), None)?;
     let services = ParamServices::new(&dp, &fqn, &(&qos::services()).into())?;
 
-    let policy = SyncPolicy::from_params(
-        store.get_bool("approximate_sync")?,
-        store.get_f64("approximate_sync_tolerance_seconds")?,
-    );
-    let queue_size = usize::try_from(store.get_i64("queue_size")?).unwrap_or(5);
+    let settings = PipelineSettings::from_params(&store)?;
+    let (policy, queue_size) = (settings.sync_policy(), settings.queue_size);
     let mut rt = Runtime {
         fqn: fqn.clone(),
         node_name: args.node_name.clone(),

@@ -1,0 +1,213 @@
+//! The declaration table: every parameter the node declares, each in one row with its description,
+//! range or choices, read-only flag, and where its value lives. A parameter of the pipeline names
+//! its field of [`PipelineSettings`]: its default is that field in `PipelineSettings::default()`
+//! (which takes the learning core's `OnlineConfig::default()`), and [`PipelineSettings::apply`]
+//! writes it, at start-up and on every change. Adding a parameter is adding a row.
+
+use std::sync::OnceLock;
+
+use super::{NumericRange, ParamType, ParamValue};
+use crate::pipeline::settings::PipelineSettings;
+
+/// Where a parameter's value lives, and how the parameter value converts to it.
+#[derive(Clone, Copy)]
+pub enum Slot {
+    Flag(fn(&mut PipelineSettings) -> &mut bool),
+    Real(fn(&mut PipelineSettings) -> &mut f64),
+    Text(fn(&mut PipelineSettings) -> &mut String),
+    Int(fn(&mut PipelineSettings) -> &mut i64),
+    /// An integer parameter of at least 1 held as a count.
+    Count(fn(&mut PipelineSettings) -> &mut usize),
+    Count64(fn(&mut PipelineSettings) -> &mut u64),
+    /// An integer parameter in MiB held in bytes.
+    MiB(fn(&mut PipelineSettings) -> &mut usize),
+    /// Read from the store by the ROS side itself (QoS, clock, transport); the default is here.
+    Node(fn() -> ParamValue),
+}
+
+impl Slot {
+    /// The value of the slot in `settings`.
+    pub fn read(self, settings: &mut PipelineSettings) -> ParamValue {
+        match self {
+            Slot::Flag(f) => ParamValue::Bool(*f(settings)),
+            Slot::Real(f) => ParamValue::Double(*f(settings)),
+            Slot::Text(f) => ParamValue::String(f(settings).clone()),
+            Slot::Int(f) => ParamValue::Integer(*f(settings)),
+            Slot::Count(f) => ParamValue::Integer(*f(settings) as i64),
+            Slot::Count64(f) => ParamValue::Integer(*f(settings) as i64),
+            Slot::MiB(f) => ParamValue::Integer((*f(settings) >> 20) as i64),
+            Slot::Node(default) => default(),
+        }
+    }
+
+    /// Writes `value` into `settings`; false when the slot is not a settings field or the value is
+    /// not of its type (the store has refused such a value already).
+    pub fn write(self, settings: &mut PipelineSettings, value: &ParamValue) -> bool {
+        match (self, value) {
+            (Slot::Flag(f), ParamValue::Bool(v)) => *f(settings) = *v,
+            (Slot::Real(f), ParamValue::Double(v)) => *f(settings) = *v,
+            (Slot::Text(f), ParamValue::String(v)) => *f(settings) = v.clone(),
+            (Slot::Int(f), ParamValue::Integer(v)) => *f(settings) = *v,
+            (Slot::Count(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as usize,
+            (Slot::Count64(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as u64,
+            (Slot::MiB(f), ParamValue::Integer(v)) => *f(settings) = ((*v).max(1) as usize) << 20,
+            _ => return false,
+        }
+        true
+    }
+}
+
+/// One declared parameter.
+#[derive(Clone)]
+pub struct Decl {
+    pub name: &'static str,
+    pub description: &'static str,
+    pub read_only: bool,
+    pub range: NumericRange,
+    pub choices: &'static [&'static str],
+    pub slot: Slot,
+}
+
+impl Decl {
+    fn new(name: &'static str, slot: Slot, description: &'static str) -> Decl {
+        Decl { name, description, read_only: false, range: NumericRange::None, choices: &[], slot }
+    }
+    fn read_only(mut self) -> Self {
+        self.read_only = true;
+        self
+    }
+    fn int_range(mut self, from: i64, to: i64) -> Self {
+        self.range = NumericRange::Integer { from, to, step: 0 };
+        self
+    }
+    fn float_range(mut self, from: f64, to: f64) -> Self {
+        self.range = NumericRange::Floating { from, to, step: 0.0 };
+        self
+    }
+    fn choices(mut self, choices: &'static [&'static str]) -> Self {
+        self.choices = choices;
+        self
+    }
+
+    /// The default: the settings field's in `PipelineSettings::default()`, or the row's own.
+    pub fn default_value(&self) -> ParamValue {
+        self.slot.read(&mut PipelineSettings::default())
+    }
+
+    pub fn param_type(&self) -> ParamType {
+        self.default_value().param_type()
+    }
+}
+
+/// rcl_interfaces/ParameterDescriptor, plus the fixed choices of a string parameter (published
+/// in `additional_constraints`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamDescriptor {
+    pub name: String,
+    pub param_type: ParamType,
+    pub description: String,
+    pub additional_constraints: String,
+    pub read_only: bool,
+    pub range: NumericRange,
+    pub choices: Vec<String>,
+}
+
+impl Decl {
+    pub fn descriptor(&self) -> ParamDescriptor {
+        let mut constraints = Vec::new();
+        if !self.choices.is_empty() {
+            constraints.push(format!("one of: {}", self.choices.join(", ")));
+        }
+        if self.read_only {
+            constraints.push("read-only: set at start-up only (--params-file / -p)".to_string());
+        }
+        ParamDescriptor {
+            name: self.name.to_string(),
+            param_type: self.param_type(),
+            description: self.description.to_string(),
+            additional_constraints: constraints.join("; "),
+            read_only: self.read_only,
+            range: self.range,
+            choices: self.choices.iter().map(|c| c.to_string()).collect(),
+        }
+    }
+}
+
+/// Every parameter the node declares, in the order of the generated parameter file.
+pub fn declarations() -> &'static [Decl] {
+    static TABLE: OnceLock<Vec<Decl>> = OnceLock::new();
+    TABLE.get_or_init(table)
+}
+
+/// The row of `name`.
+pub fn declaration(name: &str) -> Option<&'static Decl> {
+    declarations().iter().find(|d| d.name == name)
+}
+
+#[rustfmt::skip]
+fn table() -> Vec<Decl> {
+    use ParamValue::{Integer, String as Str};
+    use Slot::{Count, Count64, Flag, Int, MiB, Node, Real, Text};
+    let d = Decl::new;
+    vec![
+        d("model.preset", Text(|s| &mut s.preset), "Network preset.").read_only().choices(&["fast", "paper"]),
+        d("model.weights", Text(|s| &mut s.weights),
+            "Path of the initial weights; empty = the weights shipped with the package.").read_only(),
+        d("model.max_disparity", Int(|s| &mut s.max_disparity),
+            "Maximum disparity of the cost volume in pixels; 0 = the preset's value.").read_only().int_range(0, 1024),
+        d("model.refinement", Flag(|s| &mut s.refinement),
+            "Run the full-resolution refinement at inference (more accurate, slower); false = the cost volume's estimate upsampled.").read_only(),
+        d("device", Text(|s| &mut s.device), "Compute device; auto = CUDA if available, else CPU.")
+            .read_only().choices(&["auto", "cpu", "cuda"]),
+        d("online_learning.enabled", Flag(|s| &mut s.online_enabled),
+            "Keep adapting the network to the incoming images (self-supervised); false = inference only."),
+        d("online_learning.learning_rate", Real(|s| &mut s.online.learning_rate),
+            "Optimiser learning rate for online adaptation.").float_range(0.0, 1e-2),
+        d("online_learning.steps_per_swap", Count64(|s| &mut s.online.steps_per_swap),
+            "Training steps between publishing updated weights to the inference model.").int_range(1, 10_000),
+        d("online_learning.replay_capacity", Count(|s| &mut s.online.replay_capacity),
+            "Replay buffer size in frames.").int_range(1, 10_000),
+        d("online_learning.replay_capacity_mb", MiB(|s| &mut s.online.replay_capacity_bytes),
+            "Replay buffer memory bound in MiB (whichever of frames / MiB is reached first).").int_range(1, 1_048_576),
+        d("online_learning.smoothness_weight", Real(|s| &mut s.online.smoothness_weight),
+            "Weight omega_s of the edge-aware disparity smoothness loss on the live stream.").float_range(0.0, 1.0),
+        d("online_learning.hypothesis_weight", Real(|s| &mut s.online.loss.w_volume),
+            "Weight of the hypothesis-level matching term added to the paper's loss (0 = the paper's loss alone); it keeps adaptation from collapsing on weakly textured scenes.").float_range(0.0, 10.0),
+        d("online_learning.max_depth_weight", Real(|s| &mut s.online.loss.w_m),
+            "Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.").float_range(0.0, 0.01),
+        d("online_learning.batch_size", Count(|s| &mut s.online.batch_size),
+            "Frames per training step (the newest frame plus replayed ones).").int_range(1, 16),
+        d("online_learning.novelty_gate", Flag(|s| &mut s.online.novelty_gate),
+            "Store a frame in the replay buffer only if its loss is unusual versus the running statistics."),
+        d("online_learning.rollback_factor", Real(|s| &mut s.online.rollback_factor),
+            "Restore the last good weights when the loss exceeds this multiple of its running mean.").float_range(1.0, 100.0),
+        d("approximate_sync", Flag(|s| &mut s.approximate_sync),
+            "Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.").read_only(),
+        d("approximate_sync_tolerance_seconds", Real(|s| &mut s.approximate_sync_tolerance_seconds),
+            "With approximate_sync: maximum stamp difference; 0 = pair nearest stamps (like ApproximateTime).").read_only().float_range(0.0, 10.0),
+        d("queue_size", Count(|s| &mut s.queue_size),
+            "Per-input synchronizer queue length.").read_only().int_range(1, 1000),
+        d("image_transport", Node(|| Str("raw".into())),
+            "Image transport of the input images (stereo_image_proc compatible); only raw is supported.").read_only().choices(&["raw"]),
+        d("publish_depth", Flag(|s| &mut s.output.publish_depth),
+            "Publish a REP-118 depth image (32FC1, metres) on `depth`."),
+        d("publish_confidence", Flag(|s| &mut s.output.publish_confidence),
+            "Publish a per-pixel confidence image (32FC1, [0,1]) on `confidence`."),
+        d("confidence_threshold", Real(|s| &mut s.output.confidence_threshold),
+            "Set disparity to invalid where confidence is below this; 0 = dense output.").float_range(0.0, 1.0),
+        d("checkpoint.dir", Text(|s| &mut s.checkpoint_dir),
+            "Directory for adapted-weight checkpoints; empty disables checkpointing."),
+        d("checkpoint.interval_s", Real(|s| &mut s.checkpoint_interval_s),
+            "Seconds between checkpoints; 0 = only at shutdown.").float_range(0.0, 86_400.0),
+        d("use_sim_time", Node(|| ParamValue::Bool(false)), "Use /clock as the node clock (bag replay with --clock)."),
+        d("qos.subscription.reliability", Node(|| Str("best_effort".into())),
+            "Reliability of the image and camera_info subscriptions (SensorDataQoS default).")
+            .read_only().choices(&["best_effort", "reliable"]),
+        d("qos.subscription.depth", Node(|| Integer(5)), "History depth of the subscriptions.").read_only().int_range(1, 1000),
+        d("qos.publisher.reliability", Node(|| Str("reliable".into())), "Reliability of the output publishers.")
+            .read_only().choices(&["best_effort", "reliable"]),
+        d("qos.publisher.depth", Node(|| Integer(1)), "History depth of the output publishers.").read_only().int_range(1, 1000),
+        d("qos.publisher.durability", Node(|| Str("volatile".into())), "Durability of the output publishers.")
+            .read_only().choices(&["volatile", "transient_local"]),
+    ]
+}
