@@ -97,13 +97,9 @@ impl Encoding {
     }
 }
 
-/// Checks size, step and data length, then maps every pixel (its `bytes_per_pixel` bytes) to
-/// `C` output samples, row by row.
-fn convert<const C: usize>(
-    image: &Image,
-    bytes_per_pixel: usize,
-    pixel: impl Fn(&[u8]) -> [f32; C],
-) -> Result<Vec<f32>, ImageError> {
+/// The one layout rule: a non-empty size, a step that holds a row of `bytes_per_pixel`-byte pixels,
+/// and exactly `step * height` bytes of data.
+fn check_layout(image: &Image, bytes_per_pixel: usize) -> Result<(), ImageError> {
     let (width, height, step) = (image.width, image.height, image.step);
     if width == 0 || height == 0 {
         return Err(ImageError::ZeroSize { width, height });
@@ -116,6 +112,24 @@ fn convert<const C: usize>(
     if image.data.len() != expected {
         return Err(ImageError::DataLength { expected, actual: image.data.len(), height, step });
     }
+    Ok(())
+}
+
+/// Checks that [`to_rgb_f32`] can convert `image` (a supported encoding and the layout rule),
+/// without converting it: what a receiver runs before queueing an image.
+pub fn validate_rgb_input(image: &Image) -> Result<(), ImageError> {
+    check_layout(image, parse_encoding(image, RGB_SUPPORTED)?.bytes_per_pixel())
+}
+
+/// Checks the layout, then maps every pixel (its `bytes_per_pixel` bytes) to `C` output samples,
+/// row by row.
+fn convert<const C: usize>(
+    image: &Image,
+    bytes_per_pixel: usize,
+    pixel: impl Fn(&[u8]) -> [f32; C],
+) -> Result<Vec<f32>, ImageError> {
+    check_layout(image, bytes_per_pixel)?;
+    let (width, height, step) = (image.width, image.height, image.step);
     let mut out = Vec::with_capacity(width as usize * height as usize * C);
     // step >= row_bytes >= 1 here, so every row holds `width` whole pixels.
     for row in image.data.chunks_exact(step as usize) {

@@ -26,7 +26,8 @@
 //! cache and never counted as drops.
 
 use std::collections::VecDeque;
-use std::fmt;
+
+use crate::drops::{DropCounters, DropReason};
 
 /// Nanoseconds since the epoch of the stamp's clock (ROS time or sim time; never compared with
 /// "now" here).
@@ -108,100 +109,6 @@ impl SyncPolicy {
             SyncPolicy::ApproximateEpsilon { tolerance_ns: (tolerance_seconds * 1e9).round() as i64 }
         } else {
             SyncPolicy::ApproximateNearest
-        }
-    }
-}
-
-/// Why an input did not become part of a pair.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DropReason {
-    /// Evicted from its queue, older than the last emitted pair, or left at end of stream.
-    NoPartner,
-    /// Matched, but a camera_info for one side never arrived in time.
-    NoCameraInfo,
-    /// Left and right sizes differ, or an image's size differs from its camera_info.
-    SizeMismatch,
-    /// Reported by the caller: encoding the backend cannot use.
-    UnsupportedEncoding,
-    /// Reported by the caller: the message could not be decoded.
-    Decode,
-    /// Reported by the caller: replaced by a newer pair before it was processed.
-    Superseded,
-}
-
-impl DropReason {
-    pub const ALL: [DropReason; 6] = [
-        DropReason::NoPartner,
-        DropReason::NoCameraInfo,
-        DropReason::SizeMismatch,
-        DropReason::UnsupportedEncoding,
-        DropReason::Decode,
-        DropReason::Superseded,
-    ];
-
-    /// Stable snake_case name, used as a diagnostics key.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            DropReason::NoPartner => "no_partner",
-            DropReason::NoCameraInfo => "no_camera_info",
-            DropReason::SizeMismatch => "size_mismatch",
-            DropReason::UnsupportedEncoding => "unsupported_encoding",
-            DropReason::Decode => "decode",
-            DropReason::Superseded => "superseded",
-        }
-    }
-}
-
-impl fmt::Display for DropReason {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-/// Number of dropped inputs per reason.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct DropCounters {
-    pub no_partner: u64,
-    pub no_camera_info: u64,
-    pub size_mismatch: u64,
-    pub unsupported_encoding: u64,
-    pub decode: u64,
-    pub superseded: u64,
-}
-
-impl DropCounters {
-    pub fn add(&mut self, reason: DropReason, n: u64) {
-        *self.slot(reason) += n;
-    }
-
-    pub fn get(&self, reason: DropReason) -> u64 {
-        match reason {
-            DropReason::NoPartner => self.no_partner,
-            DropReason::NoCameraInfo => self.no_camera_info,
-            DropReason::SizeMismatch => self.size_mismatch,
-            DropReason::UnsupportedEncoding => self.unsupported_encoding,
-            DropReason::Decode => self.decode,
-            DropReason::Superseded => self.superseded,
-        }
-    }
-
-    pub fn total(&self) -> u64 {
-        DropReason::ALL.iter().map(|r| self.get(*r)).sum()
-    }
-
-    /// (reason, count) for every reason, in a fixed order.
-    pub fn iter(&self) -> impl Iterator<Item = (DropReason, u64)> + '_ {
-        DropReason::ALL.iter().map(move |r| (*r, self.get(*r)))
-    }
-
-    fn slot(&mut self, reason: DropReason) -> &mut u64 {
-        match reason {
-            DropReason::NoPartner => &mut self.no_partner,
-            DropReason::NoCameraInfo => &mut self.no_camera_info,
-            DropReason::SizeMismatch => &mut self.size_mismatch,
-            DropReason::UnsupportedEncoding => &mut self.unsupported_encoding,
-            DropReason::Decode => &mut self.decode,
-            DropReason::Superseded => &mut self.superseded,
         }
     }
 }

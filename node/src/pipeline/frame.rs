@@ -9,7 +9,8 @@ use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::std_msgs::Header;
 
 use super::convert::{frame_messages, to_rgb, FrameMessages, OutputOptions};
-use crate::sync::{DropReason, StampNs, SyncedPair};
+use crate::drops::DropReason;
+use crate::sync::{StampNs, SyncedPair};
 
 /// Why a synchronized pair could not be processed; each maps to a drop reason.
 #[derive(Debug, thiserror::Error)]
@@ -27,7 +28,7 @@ pub enum FrameError {
 impl FrameError {
     pub fn drop_reason(&self) -> DropReason {
         match self {
-            Self::Image { source: ImageError::UnsupportedEncoding { .. }, .. } => DropReason::UnsupportedEncoding,
+            Self::Image { source, .. } => DropReason::from(source),
             Self::SizeMismatch { .. } => DropReason::SizeMismatch,
             Self::Geometry(GeometryError::SizeMismatch { .. }) => DropReason::SizeMismatch,
             _ => DropReason::Decode,

@@ -26,9 +26,10 @@ use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
 use super::frame::{infer, prepare, PreparedFrame};
 use super::settings::PipelineSettings;
+use crate::drops::{DropCounters, DropReason};
 use crate::params::ParamValue;
 use crate::ros::backend::{FrameOutput, StereoBackend};
-use crate::sync::{DropReason, SyncedPair};
+use crate::sync::SyncedPair;
 
 type Pair = SyncedPair<Image, CameraInfo>;
 
@@ -47,13 +48,11 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 struct Stats {
     latencies_ms: VecDeque<f64>,
     frames_out: u64,
-    superseded: u64,
+    /// Pairs lost after the synchronizer: superseded in the hand-off, or not convertible.
+    drops: DropCounters,
     dropped_outputs: u64,
     train_frames_dropped: u64,
     train_frames_non_finite: u64,
-    unsupported_encoding: u64,
-    size_mismatch: u64,
-    decode_errors: u64,
     inference_errors: u64,
     steps: u64,
     last_loss: f64,
@@ -159,7 +158,7 @@ impl LiveBackend {
     }
 
     pub fn superseded(&self) -> u64 {
-        lock(&self.shared.stats).superseded
+        lock(&self.shared.stats).drops.get(DropReason::Superseded)
     }
 }
 
@@ -195,12 +194,7 @@ fn inference_loop(shared: &Shared, mut model: Model) {
             Ok(f) => f,
             Err(e) => {
                 log::warn!("frame at {} ns dropped: {e}", pair.stamp_ns);
-                let mut st = lock(&shared.stats);
-                match e.drop_reason() {
-                    DropReason::UnsupportedEncoding => st.unsupported_encoding += 1,
-                    DropReason::SizeMismatch => st.size_mismatch += 1,
-                    _ => st.decode_errors += 1,
-                }
+                lock(&shared.stats).drops.add(e.drop_reason(), 1);
                 continue;
             }
         };
@@ -365,7 +359,7 @@ impl StereoBackend for LiveBackend {
     fn submit(&self, pair: Pair) {
         let replaced = lock(&self.shared.input).replace(pair).is_some();
         if replaced {
-            lock(&self.shared.stats).superseded += 1;
+            lock(&self.shared.stats).drops.add(DropReason::Superseded, 1);
         }
         self.shared.input_cv.notify_one();
     }
@@ -393,14 +387,15 @@ impl StereoBackend for LiveBackend {
         let mut lat: Vec<f64> = st.latencies_ms.iter().copied().collect();
         lat.sort_by(|a, b| a.total_cmp(b));
         let kv = |k: &str, v: String| KeyValue { key: k.to_string(), value: v };
-        vec![
+        let mut values = vec![
             kv("inference_latency_median_ms", format!("{:.1}", percentile(&lat, 0.5))),
             kv("inference_latency_p99_ms", format!("{:.1}", percentile(&lat, 0.99))),
             kv("frames_out", st.frames_out.to_string()),
-            kv("dropped_superseded", st.superseded.to_string()),
-            kv("dropped_unsupported_encoding", st.unsupported_encoding.to_string()),
-            kv("dropped_size_mismatch", st.size_mismatch.to_string()),
-            kv("dropped_decode", st.decode_errors.to_string()),
+        ];
+        // Only the reasons that arise after the synchronizer (its own are the node's `drops_*`).
+        let after_sync = st.drops.iter().filter(|(r, _)| !r.arises_in_synchronizer());
+        values.extend(after_sync.map(|(r, n)| kv(&format!("dropped_{r}"), n.to_string())));
+        values.extend([
             kv("dropped_outputs_unpublished", st.dropped_outputs.to_string()),
             kv("inference_errors", st.inference_errors.to_string()),
             kv("online_learning_enabled", self.shared.enabled.load(Ordering::SeqCst).to_string()),
@@ -416,6 +411,7 @@ impl StereoBackend for LiveBackend {
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
             kv("last_checkpoint", st.last_checkpoint),
             kv("last_checkpoint_error", st.last_checkpoint_error),
-        ]
+        ]);
+        values
     }
 }

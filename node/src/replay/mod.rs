@@ -24,9 +24,10 @@ use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::stereo_msgs::DisparityImage;
 use sssmnet_msgs::RosMessage;
 
+use crate::drops::{DropCounters, DropReason};
 use crate::pipeline::frame::{infer, prepare, PreparedFrame};
 use crate::pipeline::settings::PipelineSettings;
-use crate::sync::{DropReason, StereoSynchronizer, SyncPolicy, SyncedPair};
+use crate::sync::{StereoSynchronizer, SyncPolicy, SyncedPair};
 use report::FrameRecord;
 
 /// Topic names of one replay.
@@ -186,7 +187,7 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     let mut process = |pair: SyncedPair<(Image, u64), CameraInfo>,
                        writer: &mut BagWriter,
                        frames: &mut Vec<FrameRecord>,
-                       sync_drops: &mut Vec<DropReason>|
+                       sync_drops: &mut DropCounters|
      -> Result<()> {
         let log_time = pair.left.1.max(pair.right.1);
         let plain = SyncedPair {
@@ -202,7 +203,7 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
             Err(e) => {
                 eprintln!("replay: frame at {} ns dropped: {e}", plain.stamp_ns);
                 // Both images of the pair are lost: count each, as the synchronizer counts its drops.
-                sync_drops.extend([e.drop_reason(); 2]);
+                sync_drops.add(e.drop_reason(), 2);
                 return Ok(());
             }
         };
@@ -268,7 +269,7 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         Ok(())
     };
 
-    let mut extra_drops: Vec<DropReason> = Vec::new();
+    let mut extra_drops = DropCounters::default();
     // A read error that is not damage (e.g. an unsupported chunk compression): the rest of the bag
     // is intact but unreadable, which `--allow-truncated` must not accept.
     let mut unreadable = None;
@@ -323,8 +324,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     }
     sync.flush();
     progress.finish();
-    for r in extra_drops {
-        sync.record_drop(r, 1);
+    for (r, n) in extra_drops.iter() {
+        sync.record_drop(r, n);
     }
     writer.finish().context("finishing the output bag")?;
     if let Some(e) = unreadable {

@@ -1,12 +1,13 @@
 //! The node's /diagnostics status: input and output rates over the last period, drops by reason
-//! (so users can tell *why* no disparity comes out, ANCHORS §6 item 2), and the backend's own
+//! (so users can tell *why* no disparity comes out), and the backend's own
 //! key/values.
 
 use sssmnet_msgs::builtin_interfaces::Time;
 use sssmnet_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use sssmnet_msgs::std_msgs::Header;
 
-use crate::sync::{DropCounters, SyncPolicy, SyncStats};
+use crate::drops::DropCounters;
+use crate::sync::{SyncPolicy, SyncStats};
 
 /// Cumulative counters at one instant.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -89,7 +90,7 @@ pub fn array(stamp: Time, status: DiagnosticStatus) -> DiagnosticArray {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sync::DropReason;
+    use crate::drops::DropReason;
 
     fn value<'a>(s: &'a DiagnosticStatus, k: &str) -> &'a str {
         &s.values.iter().find(|kv| kv.key == k).unwrap().value

@@ -4,7 +4,6 @@
 pub mod args;
 pub mod backend;
 pub mod diagnostics;
-pub mod input;
 pub mod node;
 pub mod param_services;
 pub mod qos;

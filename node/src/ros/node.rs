@@ -20,6 +20,7 @@ use ros2_client::{
 };
 use rustdds::{DomainParticipant, DomainParticipantBuilder, Topic};
 use sssmnet_msgs::diagnostic_msgs::DiagnosticArray;
+use sssmnet_msgs::image::validate_rgb_input;
 use sssmnet_msgs::rosgraph_msgs::Clock;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::stereo_msgs::DisparityImage;
@@ -28,13 +29,13 @@ use sssmnet_msgs::RosMessage;
 use super::args::RosArgs;
 use super::backend::StereoBackend;
 use super::diagnostics::{self, Snapshot};
-use super::input::check_image;
 use super::param_services::{parameter_event, ParamServices};
 use super::qos;
 use super::ratelimit::LogLimiter;
+use crate::drops::DropReason;
 use crate::params::{ParamStore, ParamValue};
 use crate::pipeline::settings::PipelineSettings;
-use crate::sync::{stamp_ns, DropReason, StereoSynchronizer};
+use crate::sync::{stamp_ns, StereoSynchronizer};
 
 /// Relative topic names (stereo_image_proc's), remappable with `-r`.
 pub const LEFT_IMAGE: &str = "left/image_rect";
@@ -371,11 +372,11 @@ impl Runtime {
     fn accept_image(&mut self, r: ReadResult<(Image, MessageInfo)>, side: &str) -> Option<Image> {
         let fqn = &self.fqn;
         match r {
-            Ok((img, _)) => match check_image(&img) {
+            Ok((img, _)) => match validate_rgb_input(&img) {
                 Ok(()) => Some(img),
-                Err((reason, msg)) => {
-                    self.sync.record_drop(reason, 1);
-                    self.limit_input.warn(|| format!("{fqn}: dropping {side} image: {msg}"));
+                Err(e) => {
+                    self.sync.record_drop(DropReason::from(&e), 1);
+                    self.limit_input.warn(|| format!("{fqn}: dropping {side} image: {e}"));
                     None
                 }
             },
