@@ -26,7 +26,7 @@ pub struct Args {
     #[arg(long, required = true)]
     data: Vec<PathBuf>,
     /// Resize factor before evaluation: 0.6667 is the paper's third size for the half-size
-    /// Middlebury scenes (../shared/README.md).
+    /// Middlebury scenes.
     #[arg(long, default_value_t = 1.0)]
     scale: f64,
     /// Self-supervised steps on each pair before predicting it (100: the paper's protocol).

@@ -1,4 +1,4 @@
-//! The interface between the DDS side and the frame processing (the lead's pipeline): the node
+//! The interface between the DDS side and the frame processing (`pipeline::live`): the node
 //! hands over synchronized pairs and publishes whatever outputs the backend has ready.
 
 /// Frame processing behind the node. Implementations must not block in any method: they are
