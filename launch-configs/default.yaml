@@ -20,7 +20,7 @@
       # Keep adapting the network to the incoming images (self-supervised); false = inference only.
       enabled: true
       # Optimiser learning rate for online adaptation.
-      learning_rate: 0.0001  # [0.0, 0.01]
+      learning_rate: 1.0e-4  # [0.0, 0.01]
       # Training steps between publishing updated weights to the inference model.
       steps_per_swap: 10  # [1, 10000]
       # Replay buffer size in frames.

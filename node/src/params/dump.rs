@@ -20,6 +20,14 @@ const HEADER: &str = "\
 fn yaml_scalar(v: &ParamValue) -> String {
     match v {
         ParamValue::String(s) => serde_json::to_string(s).unwrap_or_default(),
+        // Small values in exponent form, with a fraction so that YAML 1.1 readers see a float too.
+        ParamValue::Double(d) if *d != 0.0 && d.abs() < 1e-3 => {
+            let e = format!("{d:e}");
+            match e.split_once('e') {
+                Some((m, x)) if !m.contains('.') => format!("{m}.0e{x}"),
+                _ => e,
+            }
+        }
         other => other.to_string(),
     }
 }

@@ -13,17 +13,19 @@
 
 use std::collections::VecDeque;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::{OnlineLearner, StepOutcome};
-use sssmnet::{checkpoint, Model};
+use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
+use super::checkpoints;
+pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::settings::PipelineSettings;
 use crate::drops::{DropCounters, DropReason};
@@ -37,7 +39,6 @@ type Pair = SyncedPair<Image, CameraInfo>;
 const OUTPUT_QUEUE: usize = 4;
 const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
-const KEEP_CHECKPOINTS: usize = 3;
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking holder leaves the data usable (plain values): keep going rather than cascade.
@@ -86,26 +87,6 @@ struct Shared {
 pub struct LiveBackend {
     shared: Arc<Shared>,
     threads: Mutex<Vec<JoinHandle<()>>>,
-}
-
-/// The newest checkpoint in `dir` that loads into a model of `config`; corrupt ones are reported
-/// and skipped, never half loaded.
-pub fn resume_from_checkpoints(dir: &Path, model: &mut Model) -> Option<PathBuf> {
-    let mut files: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(dir)
-        .ok()?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
-        .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
-        .collect();
-    files.sort_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
-    for (_, path) in files {
-        match checkpoint::load_into(model, &path) {
-            Ok(()) => return Some(path),
-            Err(e) => log::warn!("skipping checkpoint {}: {e}", path.display()),
-        }
-    }
-    None
 }
 
 impl LiveBackend {
@@ -317,34 +298,11 @@ fn maybe_checkpoint(shared: &Shared, learner: &OnlineLearner, last: &mut Instant
         return;
     }
     *last = Instant::now();
-    let dir = PathBuf::from(dir);
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
-    let path = dir.join(format!("sssmnet_{stamp}.safetensors"));
-    let result = checkpoint::save(learner.model(), &path);
+    let result = checkpoints::save(learner.model(), Path::new(&dir));
     let mut st = lock(&shared.stats);
     match result {
-        Ok(()) => {
-            st.last_checkpoint = path.display().to_string();
-            drop(st);
-            prune_checkpoints(&dir);
-        }
+        Ok(path) => st.last_checkpoint = path.display().to_string(),
         Err(e) => st.last_checkpoint_error = e.to_string(),
-    }
-}
-
-fn prune_checkpoints(dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("sssmnet_") && n.ends_with(".safetensors"))
-        })
-        .collect();
-    files.sort();
-    while files.len() > KEEP_CHECKPOINTS {
-        let _ = std::fs::remove_file(files.remove(0));
     }
 }
 

@@ -1,7 +1,9 @@
 //! The frame pipeline shared by `replay` and `node`: decode and check a synchronized pair, run the
 //! network, build the output messages, and learn online from a replay buffer.
 
+pub mod checkpoints;
 pub mod convert;
 pub mod frame;
 pub mod live;
+pub mod processor;
 pub mod settings;

@@ -2,14 +2,18 @@
 //! CSV and JSON files, colourised disparity and error PNGs of a few frames, and a plot of error
 //! and loss against frames.
 
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use image::{Rgb, RgbImage as Png};
 use serde::Serialize;
+use serde_json::json;
 use sssmnet::image_io::DisparityMap;
 use sssmnet::metrics::{self, Evaluation};
+
+use super::{ReplayOptions, ReplayOutcome};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct FrameRecord {
@@ -157,4 +161,48 @@ pub fn plot_png(series: &[(&str, Vec<f64>)], path: &Path) -> Result<()> {
         }
     }
     img.save(path).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The log line of a frame with ground truth (non-occluded metrics).
+pub fn frame_line(r: &FrameRecord) -> Option<String> {
+    let n = r.metrics?.noc;
+    let training =
+        if r.train_steps > 0 { format!(", after {} steps, loss {:.4}", r.train_steps, r.loss) } else { String::new() };
+    Some(format!(
+        "frame {:4} stamp {} {}x{}: bad-0.5 {:6.2} bad-1 {:6.2} bad-2 {:6.2} bad-3 {:6.2} EPE {:6.3} D1 {:6.2} (non-occluded){training}",
+        r.index, r.stamp_ns, r.width, r.height, n.bad_0_5, n.bad_1, n.bad_2, n.bad_3, n.epe, n.d1
+    ))
+}
+
+/// The summary JSON (`--summary`) and the report folder (`--report`): CSV, JSON and the plot.
+pub fn write_reports(opts: &ReplayOptions, o: &ReplayOutcome) -> Result<()> {
+    let mean = mean(&o.frames);
+    let n = o.frames.len().max(1) as f64;
+    let summary = json!({
+        "bag": opts.bag, "out": opts.out,
+        "frames_in": o.frames_in, "frames_out": o.frames_out,
+        "pairs_dropped": o.drops.iter().map(|(r, n)| (r.as_str().to_string(), *n)).collect::<HashMap<_, _>>(),
+        "damage": o.damage,
+        "adapt_steps": opts.adapt_steps,
+        "online_learning": opts.settings.online_enabled,
+        "mean": mean,
+        "mean_infer_ms": o.frames.iter().map(|f| f.infer_ms).sum::<f64>() / n,
+        "mean_train_ms": o.frames.iter().map(|f| f.train_ms).sum::<f64>() / n,
+        "mean_frame_ms": o.frames.iter().map(|f| f.infer_ms + f.train_ms).sum::<f64>() / n,
+    });
+    if let Some(path) = &opts.summary {
+        write_json(path, &summary)?;
+    }
+    if let Some(dir) = &opts.report_dir {
+        write_csv(&dir.join("frames.csv"), &o.frames)?;
+        write_json(&dir.join("frames.json"), &json!({"summary": summary, "frames": o.frames}))?;
+        let bad1: Vec<f64> = o.frames.iter().map(|f| f.metrics.map_or(f64::NAN, |e| e.noc.bad_1)).collect();
+        let loss: Vec<f64> = o.frames.iter().map(|f| f.loss).collect();
+        plot_png(&[("bad-1 (red)", bad1), ("loss (blue)", loss)], &dir.join("error_and_loss_vs_frame.png"))?;
+    }
+    Ok(())
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)?).with_context(|| format!("writing {}", path.display()))
 }

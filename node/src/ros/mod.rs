@@ -3,9 +3,12 @@
 
 pub mod args;
 pub mod backend;
+mod clock;
 pub mod diagnostics;
 pub mod node;
+pub mod param_convert;
 pub mod param_services;
+mod participant;
 pub mod qos;
 pub mod ratelimit;
 pub mod rpc;

@@ -7,8 +7,6 @@
 
 use std::collections::VecDeque;
 use std::future::Future;
-use std::net::{IpAddr, Ipv4Addr};
-use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -18,24 +16,25 @@ use ros2_client::parameters::raw;
 use ros2_client::{
     Context, MessageInfo, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, ReadResult,
 };
-use rustdds::{DomainParticipant, DomainParticipantBuilder, Topic};
+use rustdds::Topic;
 use sssmnet_msgs::diagnostic_msgs::DiagnosticArray;
-use sssmnet_msgs::image::validate_rgb_input;
 use sssmnet_msgs::rosgraph_msgs::Clock;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::stereo_msgs::DisparityImage;
-use sssmnet_msgs::RosMessage;
 
 use super::args::RosArgs;
 use super::backend::StereoBackend;
+use super::clock::SimClock;
 use super::diagnostics::{self, Snapshot};
-use super::param_services::{parameter_event, ParamServices};
+use super::param_convert::parameter_event;
+use super::param_services::ParamServices;
+use super::participant::{participant, type_name};
 use super::qos;
 use super::ratelimit::LogLimiter;
-use crate::drops::DropReason;
 use crate::params::{ParamStore, ParamValue};
+use crate::pipeline::processor::{FrameProcessor, InputMessage, InputTopic};
 use crate::pipeline::settings::PipelineSettings;
-use crate::sync::{stamp_ns, StereoSynchronizer};
+use crate::sync::stamp_ns;
 
 /// Relative topic names (stereo_image_proc's), remappable with `-r`.
 pub const LEFT_IMAGE: &str = "left/image_rect";
@@ -138,7 +137,7 @@ pub async fn run_node_until(
     let mut rt = Runtime {
         fqn: fqn.clone(),
         node_name: args.node_name.clone(),
-        sync: StereoSynchronizer::new(policy, queue_size),
+        frames: FrameProcessor::new(policy, queue_size, true),
         backend,
         pub_qos,
         disparity,
@@ -212,42 +211,14 @@ pub async fn run_node_until(
     }
 
     // Count what is still queued, so the final counters add up.
-    rt.sync.flush();
-    log::info!("{fqn}: stopped; drops: {:?}", rt.sync.drops());
+    rt.frames.flush();
+    log::info!("{fqn}: stopped; drops: {:?}", rt.frames.drops());
     drop(rt);
     node.stop_spinner();
     if spin_thread.join().is_err() {
         log::warn!("{fqn}: spinner thread panicked");
     }
     Ok(())
-}
-
-/// The DDS participant: `ROS_DOMAIN_ID` (default 0); loopback only when
-/// `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` (Iron+) or `ROS_LOCALHOST_ONLY=1` (Humble).
-fn participant() -> anyhow::Result<DomainParticipant> {
-    let domain = match std::env::var("ROS_DOMAIN_ID") {
-        Ok(s) if !s.trim().is_empty() => s
-            .trim()
-            .parse::<u16>()
-            .ok()
-            .filter(|d| *d <= 232)
-            .with_context(|| format!("ROS_DOMAIN_ID `{s}` is not a domain id in 0..=232"))?,
-        _ => 0,
-    };
-    let localhost = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").is_ok_and(|v| v == "LOCALHOST")
-        || std::env::var("ROS_LOCALHOST_ONLY").is_ok_and(|v| v == "1");
-    let mut builder = DomainParticipantBuilder::new(domain);
-    if localhost {
-        builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
-    }
-    builder.build().with_context(|| format!("cannot create a DDS participant in domain {domain}"))
-}
-
-/// ros2-client's type name from a message's `pkg/msg/Type`.
-fn type_name<M: RosMessage>() -> MessageTypeName {
-    let pkg = M::TYPE_NAME.split('/').next().unwrap_or_default();
-    let ty = M::TYPE_NAME.rsplit('/').next().unwrap_or_default();
-    MessageTypeName::new(pkg, ty)
 }
 
 enum Input {
@@ -257,55 +228,11 @@ enum Input {
     RightInfo(ReadResult<(CameraInfo, MessageInfo)>),
 }
 
-/// /clock, read on its own thread while `use_sim_time` is on.
-struct SimClock {
-    latest_ns: Arc<AtomicI64>,
-    stop: Option<futures::channel::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl SimClock {
-    fn start(sub: ros2_client::Subscription<Clock>) -> std::io::Result<SimClock> {
-        let latest_ns = Arc::new(AtomicI64::new(0));
-        let latest = Arc::clone(&latest_ns);
-        let (stop, mut stopped) = futures::channel::oneshot::channel::<()>();
-        let thread = std::thread::Builder::new().name("sim-clock".into()).spawn(move || {
-            futures::executor::block_on(async {
-                let mut clock = Box::pin(sub.async_stream());
-                loop {
-                    futures::select! {
-                        m = clock.select_next_some() => if let Ok((c, _)) = m {
-                            latest.store(stamp_ns(c.clock.sec, c.clock.nanosec), Ordering::Relaxed);
-                        },
-                        _ = stopped => break,
-                    }
-                }
-            })
-        })?;
-        Ok(SimClock { latest_ns, stop: Some(stop), thread: Some(thread) })
-    }
-
-    fn now_ns(&self) -> i64 {
-        self.latest_ns.load(Ordering::Relaxed)
-    }
-}
-
-impl Drop for SimClock {
-    fn drop(&mut self) {
-        if let Some(stop) = self.stop.take() {
-            let _ = stop.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 struct Runtime {
     fqn: String,
     node_name: String,
     store: ParamStore,
-    sync: StereoSynchronizer<Image, CameraInfo>,
+    frames: FrameProcessor,
     backend: Arc<dyn StereoBackend>,
     pub_qos: QosProfile,
     disparity: Publisher<DisparityImage>,
@@ -342,60 +269,30 @@ impl Runtime {
     }
 
     fn on_input(&mut self, input: Input) {
-        let pairs = match input {
-            Input::LeftImage(r) => match self.accept_image(r, "left") {
-                Some(img) => self.sync.push_left_image(img),
-                None => Vec::new(),
-            },
-            Input::RightImage(r) => match self.accept_image(r, "right") {
-                Some(img) => self.sync.push_right_image(img),
-                None => Vec::new(),
-            },
-            Input::LeftInfo(r) => match self.accept_info(r, "left") {
-                Some(info) => self.sync.push_left_info(info),
-                None => Vec::new(),
-            },
-            Input::RightInfo(r) => match self.accept_info(r, "right") {
-                Some(info) => self.sync.push_right_info(info),
-                None => Vec::new(),
-            },
+        let (topic, read) = match input {
+            Input::LeftImage(r) => (InputTopic::LeftImage, r.map(|(m, _)| InputMessage::Image(m))),
+            Input::RightImage(r) => (InputTopic::RightImage, r.map(|(m, _)| InputMessage::Image(m))),
+            Input::LeftInfo(r) => (InputTopic::LeftInfo, r.map(|(m, _)| InputMessage::Info(Box::new(m)))),
+            Input::RightInfo(r) => (InputTopic::RightInfo, r.map(|(m, _)| InputMessage::Info(Box::new(m)))),
         };
-        for pair in pairs {
-            self.recent_stamps.push_back(pair.stamp_ns);
-            if self.recent_stamps.len() > RECENT_STAMPS {
-                self.recent_stamps.pop_front();
-            }
-            self.backend.submit(pair);
-        }
-    }
-
-    fn accept_image(&mut self, r: ReadResult<(Image, MessageInfo)>, side: &str) -> Option<Image> {
-        let fqn = &self.fqn;
-        match r {
-            Ok((img, _)) => match validate_rgb_input(&img) {
-                Ok(()) => Some(img),
-                Err(e) => {
-                    self.sync.record_drop(DropReason::from(&e), 1);
-                    self.limit_input.warn(|| format!("{fqn}: dropping {side} image: {e}"));
-                    None
+        // Live, receive times are not needed (outputs carry the input stamp).
+        let pushed = match read {
+            Ok(message) => self.frames.push(topic, message, 0),
+            Err(e) => Err(self.frames.undecodable(topic, &format!("{e:?}"))),
+        };
+        match pushed {
+            Ok(pairs) => {
+                for fp in pairs {
+                    self.recent_stamps.push_back(fp.pair.stamp_ns);
+                    if self.recent_stamps.len() > RECENT_STAMPS {
+                        self.recent_stamps.pop_front();
+                    }
+                    self.backend.submit(fp.pair);
                 }
-            },
-            Err(e) => {
-                self.sync.record_drop(DropReason::Decode, 1);
-                self.limit_input.warn(|| format!("{fqn}: undecodable {side} image: {e:?}"));
-                None
             }
-        }
-    }
-
-    fn accept_info(&mut self, r: ReadResult<(CameraInfo, MessageInfo)>, side: &str) -> Option<CameraInfo> {
-        match r {
-            Ok((info, _)) => Some(info),
-            Err(e) => {
+            Err(line) => {
                 let fqn = &self.fqn;
-                self.sync.record_drop(DropReason::Decode, 1);
-                self.limit_input.warn(|| format!("{fqn}: undecodable {side} camera_info: {e:?}"));
-                None
+                self.limit_input.warn(|| format!("{fqn}: {line}"));
             }
         }
     }
@@ -428,11 +325,11 @@ impl Runtime {
     }
 
     fn publish_diagnostics(&mut self) {
-        let now = Snapshot { stats: *self.sync.stats(), drops: *self.sync.drops(), outputs: self.outputs };
+        let now = Snapshot { stats: *self.frames.stats(), drops: *self.frames.drops(), outputs: self.outputs };
         let period = self.last_diag.elapsed().as_secs_f64();
         let status = diagnostics::status(
             &self.node_name,
-            self.sync.policy(),
+            self.frames.policy(),
             &self.last_snapshot,
             &now,
             period,

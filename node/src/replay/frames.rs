@@ -1,0 +1,161 @@
+//! What the replay does with each synchronized pair: online learning (the node's, or the paper's
+//! per-frame protocol), inference, the output messages, and accuracy against the bag's ground truth.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use anyhow::Result;
+use sssmnet::image_io::DisparityMap;
+use sssmnet::metrics;
+use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::Model;
+use sssmnet_msgs::bag::BagReader;
+use sssmnet_msgs::image::to_mono_f32;
+use sssmnet_msgs::stereo_msgs::DisparityImage;
+use sssmnet_msgs::RosMessage;
+
+use super::output::OutputBag;
+use super::report::{self, FrameRecord};
+use super::{ReplayOptions, Topics};
+use crate::drops::DropReason;
+use crate::pipeline::frame::{infer, prepare, PreparedFrame};
+use crate::pipeline::processor::FramePair;
+
+/// Ground truth by stamp, kept as messages until the geometry of their frame is known.
+type GroundTruth = HashMap<i64, DisparityImage>;
+
+pub(super) struct FrameRunner<'a> {
+    opts: &'a ReplayOptions,
+    inference: Model,
+    learner: Option<OnlineLearner>,
+    ground_truth: (GroundTruth, GroundTruth),
+    pub records: Vec<FrameRecord>,
+    saved_images: usize,
+}
+
+impl<'a> FrameRunner<'a> {
+    pub fn new(opts: &'a ReplayOptions, model: Model, reader: &BagReader) -> Result<Self> {
+        let learner = if opts.settings.online_enabled {
+            let mut cfg = opts.settings.online.clone();
+            // The protocol trains on the frame itself: it must be in the buffer whatever its loss.
+            if opts.adapt_steps > 0 {
+                cfg.novelty_gate = false;
+            }
+            Some(OnlineLearner::new(&model, cfg)?)
+        } else {
+            None
+        };
+        let ground_truth = read_ground_truth(reader, &opts.topics);
+        Ok(Self { opts, inference: model, learner, ground_truth, records: Vec::new(), saved_images: 0 })
+    }
+
+    /// One pair: its outputs written to `out` and its record kept. A pair that cannot be converted
+    /// is logged and its drop reason returned (both of its images are lost).
+    pub fn process(&mut self, fp: FramePair, out: &mut OutputBag) -> Result<Option<DropReason>> {
+        let frame = match prepare(&fp.pair) {
+            Ok(f) => f,
+            Err(e) => {
+                eprintln!("replay: frame at {} ns dropped: {e}", fp.pair.stamp_ns);
+                return Ok(Some(e.drop_reason()));
+            }
+        };
+        let t_train = Instant::now();
+        let (steps, loss) = match self.learner.as_mut() {
+            Some(l) => learn(l, &mut self.inference, &frame, self.opts.adapt_steps)?,
+            None => (0, f64::NAN),
+        };
+        let train_ms = t_train.elapsed().as_secs_f64() * 1e3;
+        let t_infer = Instant::now();
+        let result = infer(&self.inference, &frame, &self.opts.settings.output)?;
+        let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
+        out.write_frame(fp.log_time_ns, frame.stamp_ns.max(0) as u64, &result.messages)?;
+        let cx = frame.geometry.cx_offset();
+        let gt_of = |m: &GroundTruth| m.get(&frame.stamp_ns).map(|m| ground_truth_map(m, cx)).transpose();
+        let (gt, gt_right) = (gt_of(&self.ground_truth.0)?, gt_of(&self.ground_truth.1)?);
+        if let Some(g) = &gt {
+            self.save_pngs(&result.raw, g)?;
+        }
+        let record = FrameRecord {
+            index: self.records.len(),
+            stamp_ns: frame.stamp_ns,
+            width: frame.left.width,
+            height: frame.left.height,
+            train_steps: steps,
+            loss,
+            infer_ms,
+            train_ms,
+            metrics: gt.as_ref().map(|g| metrics::evaluate_pair(&result.raw, g, gt_right.as_ref())),
+        };
+        if let Some(line) = report::frame_line(&record) {
+            eprintln!("{line}");
+        }
+        self.records.push(record);
+        Ok(None)
+    }
+
+    /// The latest frame's bad-1, for the progress line.
+    pub fn note(&self) -> String {
+        self.records.last().and_then(|f| f.metrics).map(|e| format!("bad-1 {:.2}%", e.noc.bad_1)).unwrap_or_default()
+    }
+
+    fn save_pngs(&mut self, raw: &DisparityMap, gt: &DisparityMap) -> Result<()> {
+        let Some(dir) = &self.opts.report_dir else { return Ok(()) };
+        if self.saved_images >= self.opts.report_images {
+            return Ok(());
+        }
+        self.saved_images += 1;
+        let max = gt.data.iter().copied().filter(|v| v.is_finite()).fold(1f32, f32::max);
+        let idx = self.records.len();
+        report::disparity_png(raw, max, &dir.join(format!("frame{idx:04}_disparity.png")))?;
+        report::disparity_png(gt, max, &dir.join(format!("frame{idx:04}_ground_truth.png")))?;
+        report::error_png(raw, gt, &dir.join(format!("frame{idx:04}_error.png")))
+    }
+}
+
+/// Training for one frame: offer it to the buffer, then the protocol's steps.
+fn learn(
+    learner: &mut OnlineLearner,
+    inference: &mut Model,
+    frame: &PreparedFrame,
+    adapt_steps: usize,
+) -> Result<(u64, f64)> {
+    let (l, r) = (frame.left.to_tensor(), frame.right.to_tensor());
+    learner.observe(&l, &r, frame.stamp_ns)?;
+    let n = adapt_steps.max(1);
+    let (mut sum, mut count, mut swap) = (0.0, 0u64, false);
+    for _ in 0..n {
+        match learner.step()? {
+            StepOutcome::Trained { loss, swap_due } => {
+                sum += loss;
+                count += 1;
+                swap |= swap_due;
+            }
+            StepOutcome::RolledBack { .. } => swap = true,
+            StepOutcome::Idle => break,
+        }
+    }
+    if adapt_steps > 0 || swap {
+        inference.copy_weights_from(learner.model())?;
+    }
+    Ok((count, if count > 0 { sum / count as f64 } else { f64::NAN }))
+}
+
+/// The DisparityImage convention stores d' = d - (cx_l - cx_r); the metrics need raw d.
+fn ground_truth_map(msg: &DisparityImage, cx_offset: f64) -> Result<DisparityMap> {
+    let mono = to_mono_f32(&msg.image)?;
+    let data =
+        mono.data.iter().map(|&v| if v.is_finite() && v > 0.0 { v + cx_offset as f32 } else { f32::NAN }).collect();
+    Ok(DisparityMap { width: mono.width as usize, height: mono.height as usize, data })
+}
+
+/// First pass over the bag: the ground truth topics (left, right).
+fn read_ground_truth(reader: &BagReader, topics: &Topics) -> (GroundTruth, GroundTruth) {
+    let (mut left, mut right) = (HashMap::new(), HashMap::new());
+    for msg in reader.messages_on([&topics.ground_truth, &topics.ground_truth_right]).flatten() {
+        if let Ok(d) = DisparityImage::decode(&msg.data) {
+            let target = if msg.topic == topics.ground_truth { &mut left } else { &mut right };
+            target.insert(d.header.stamp.as_nanos(), d);
+        }
+    }
+    (left, right)
+}
