@@ -39,14 +39,10 @@ impl DropReason {
 
     /// Stable snake_case name, used as a diagnostics key.
     pub fn as_str(self) -> &'static str {
-        match self {
-            DropReason::NoPartner => "no_partner",
-            DropReason::NoCameraInfo => "no_camera_info",
-            DropReason::SizeMismatch => "size_mismatch",
-            DropReason::UnsupportedEncoding => "unsupported_encoding",
-            DropReason::Decode => "decode",
-            DropReason::Superseded => "superseded",
-        }
+        // In the order of the variants.
+        const NAMES: [&str; 6] =
+            ["no_partner", "no_camera_info", "size_mismatch", "unsupported_encoding", "decode", "superseded"];
+        NAMES[self as usize]
     }
 }
 
@@ -139,6 +135,15 @@ mod tests {
         assert_eq!(check(&img("rgb8", 0, 2, 12, 23)).unwrap_err(), DropReason::Decode);
         // The conversion requires exactly step * height bytes; so does reception.
         assert_eq!(check(&img("rgb8", 4, 2, 12, 25)).unwrap_err(), DropReason::Decode);
+    }
+
+    #[test]
+    fn names_follow_the_variants() {
+        let names: Vec<&str> = DropReason::ALL.iter().map(|r| r.as_str()).collect();
+        assert_eq!(
+            names,
+            ["no_partner", "no_camera_info", "size_mismatch", "unsupported_encoding", "decode", "superseded"]
+        );
     }
 
     #[test]

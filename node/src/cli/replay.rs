@@ -84,7 +84,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let outcome = replay::run(&opts, model)?;
     println!("frames in {}, frames out {}", outcome.frames_in, outcome.frames_out);
-    for (reason, n) in &outcome.drops {
+    for (reason, n) in outcome.drops.iter().filter(|(_, n)| *n > 0) {
         println!("dropped {n} image(s): {}", reason.as_str());
     }
     if let Some(m) = replay::report::mean(&outcome.frames) {

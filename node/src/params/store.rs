@@ -210,6 +210,13 @@ mod tests {
         store.validate_and_set(&[(name.to_string(), Some(v))]).remove(0)
     }
 
+    /// A run-time change that must be refused; its reason.
+    fn refusal(store: &mut ParamStore, name: &str, v: ParamValue) -> String {
+        let r = set(store, name, v);
+        assert!(!r.successful, "{name} accepted");
+        r.reason
+    }
+
     #[test]
     fn defaults_are_valid_and_typed() {
         let s = ParamStore::new();
@@ -228,17 +235,15 @@ mod tests {
     #[test]
     fn unknown_name_refused() {
         let mut s = ParamStore::new();
-        let r = set(&mut s, "online_learning.speed", ParamValue::Bool(true));
-        assert!(!r.successful);
-        assert!(r.reason.contains("not declared"), "{}", r.reason);
+        let reason = refusal(&mut s, "online_learning.speed", ParamValue::Bool(true));
+        assert!(reason.contains("not declared"), "{reason}");
     }
 
     #[test]
     fn wrong_type_refused_at_runtime_int_for_double_only_at_startup() {
         let mut s = ParamStore::new();
-        let r = set(&mut s, "online_learning.learning_rate", ParamValue::Integer(0));
-        assert!(!r.successful);
-        assert!(r.reason.contains("is of type {double}, setting it to {integer}"), "{}", r.reason);
+        let reason = refusal(&mut s, "online_learning.learning_rate", ParamValue::Integer(0));
+        assert!(reason.contains("is of type {double}, setting it to {integer}"), "{reason}");
         let r = set(&mut s, "online_learning.enabled", ParamValue::String("yes".into()));
         assert!(!r.successful);
         s.apply_overrides(&[("online_learning.learning_rate".into(), ParamValue::Integer(0))]).unwrap();
@@ -251,9 +256,8 @@ mod tests {
     fn ranges_enforced() {
         let mut s = ParamStore::new();
         assert!(set(&mut s, "online_learning.learning_rate", ParamValue::Double(1e-2)).successful);
-        let r = set(&mut s, "online_learning.learning_rate", ParamValue::Double(0.5));
-        assert!(!r.successful);
-        assert!(r.reason.contains("outside its range [0.0, 0.01]"), "{}", r.reason);
+        let reason = refusal(&mut s, "online_learning.learning_rate", ParamValue::Double(0.5));
+        assert!(reason.contains("outside its range [0.0, 0.01]"), "{reason}");
         assert!(!set(&mut s, "online_learning.learning_rate", ParamValue::Double(f64::NAN)).successful);
         assert!(!set(&mut s, "online_learning.batch_size", ParamValue::Integer(0)).successful);
         assert!(!set(&mut s, "online_learning.batch_size", ParamValue::Integer(17)).successful);
@@ -277,9 +281,8 @@ mod tests {
     fn read_only_after_start_and_at_runtime() {
         let mut s = ParamStore::new();
         // Before start, a run-time request is still refused for read-only parameters.
-        let r = set(&mut s, "queue_size", ParamValue::Integer(3));
-        assert!(!r.successful);
-        assert!(r.reason.contains("read-only"), "{}", r.reason);
+        let reason = refusal(&mut s, "queue_size", ParamValue::Integer(3));
+        assert!(reason.contains("read-only"), "{reason}");
         s.apply_overrides(&[("queue_size".into(), ParamValue::Integer(3))]).unwrap();
         s.start();
         assert!(matches!(

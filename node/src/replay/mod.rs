@@ -16,7 +16,7 @@ use anyhow::{Context, Result};
 use sssmnet::Model;
 use sssmnet_msgs::bag::BagReader;
 
-use crate::drops::DropReason;
+use crate::drops::DropCounters;
 use crate::pipeline::processor::{FrameProcessor, InputTopic};
 use crate::pipeline::settings::PipelineSettings;
 use crate::sync::SyncPolicy;
@@ -94,7 +94,7 @@ pub struct ReplayOutcome {
     pub frames_in: u64,
     pub frames_out: u64,
     pub frames: Vec<FrameRecord>,
-    pub drops: Vec<(DropReason, u64)>,
+    pub drops: DropCounters,
     /// Set when the bag ended early (truncated or corrupt).
     pub damage: Option<String>,
 }
@@ -151,8 +151,7 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
             frames.len()
         )));
     }
-    let drops: Vec<(DropReason, u64)> = input.drops().iter().filter(|(_, n)| *n > 0).collect();
-    let outcome = ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops, damage };
+    let outcome = ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops: *input.drops(), damage };
     report::write_reports(opts, &outcome)?;
     Ok(outcome)
 }

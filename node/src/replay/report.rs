@@ -181,7 +181,7 @@ pub fn write_reports(opts: &ReplayOptions, o: &ReplayOutcome) -> Result<()> {
     let summary = json!({
         "bag": opts.bag, "out": opts.out,
         "frames_in": o.frames_in, "frames_out": o.frames_out,
-        "pairs_dropped": o.drops.iter().map(|(r, n)| (r.as_str().to_string(), *n)).collect::<HashMap<_, _>>(),
+        "pairs_dropped": o.drops.iter().filter(|(_, n)| *n > 0).map(|(r, n)| (r.as_str(), n)).collect::<HashMap<_, _>>(),
         "damage": o.damage,
         "adapt_steps": opts.adapt_steps,
         "online_learning": opts.settings.online_enabled,

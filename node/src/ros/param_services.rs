@@ -131,22 +131,11 @@ impl ParamServices {
         for kind in ServiceKind::ALL {
             let base = format!("{node_fqn}/{}", kind.service_name());
             let ty = kind.type_name();
-            let rq = dp
-                .create_topic(
-                    format!("rq{base}Request"),
-                    format!("rcl_interfaces::srv::dds_::{ty}_Request_"),
-                    qos,
-                    TopicKind::NoKey,
-                )
-                .map_err(|e| err(&e))?;
-            let rr = dp
-                .create_topic(
-                    format!("rr{base}Reply"),
-                    format!("rcl_interfaces::srv::dds_::{ty}_Response_"),
-                    qos,
-                    TopicKind::NoKey,
-                )
-                .map_err(|e| err(&e))?;
+            let topic = |name: String, type_name: String| {
+                dp.create_topic(name, type_name, qos, TopicKind::NoKey).map_err(|e| err(&e))
+            };
+            let rq = topic(format!("rq{base}Request"), format!("rcl_interfaces::srv::dds_::{ty}_Request_"))?;
+            let rr = topic(format!("rr{base}Reply"), format!("rcl_interfaces::srv::dds_::{ty}_Response_"))?;
             let reader = subscriber
                 .create_simple_datareader_no_key::<RawSample, RawAdapter<RawSample>>(&rq, None)
                 .map_err(|e| err(&e))?;
