@@ -201,6 +201,15 @@ pub enum Optimizer {
     Adam,
 }
 
+impl std::fmt::Display for Optimizer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Rmsprop => "rmsprop",
+            Self::Adam => "adam",
+        })
+    }
+}
+
 impl std::str::FromStr for Optimizer {
     type Err = Error;
 

@@ -13,23 +13,25 @@
 
 use std::collections::VecDeque;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
-use sssmnet::{checkpoint, Model};
+use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
-use super::convert::OutputOptions;
+use super::checkpoints;
+pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::settings::PipelineSettings;
+use crate::drops::{DropCounters, DropReason};
 use crate::params::ParamValue;
 use crate::ros::backend::{FrameOutput, StereoBackend};
-use crate::sync::{DropReason, SyncedPair};
+use crate::sync::SyncedPair;
 
 type Pair = SyncedPair<Image, CameraInfo>;
 
@@ -37,7 +39,6 @@ type Pair = SyncedPair<Image, CameraInfo>;
 const OUTPUT_QUEUE: usize = 4;
 const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
-const KEEP_CHECKPOINTS: usize = 3;
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking holder leaves the data usable (plain values): keep going rather than cascade.
@@ -48,13 +49,11 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 struct Stats {
     latencies_ms: VecDeque<f64>,
     frames_out: u64,
-    superseded: u64,
+    /// Pairs lost after the synchronizer: superseded in the hand-off, or not convertible.
+    drops: DropCounters,
     dropped_outputs: u64,
     train_frames_dropped: u64,
     train_frames_non_finite: u64,
-    unsupported_encoding: u64,
-    size_mismatch: u64,
-    decode_errors: u64,
     inference_errors: u64,
     steps: u64,
     last_loss: f64,
@@ -77,11 +76,9 @@ struct Shared {
     train_cv: Condvar,
     enabled: AtomicBool,
     shutdown: AtomicBool,
-    online: Mutex<OnlineConfig>,
+    /// The parameters as last applied; `online_version` counts changes of `online`.
+    settings: Mutex<PipelineSettings>,
     online_version: AtomicU64,
-    output: Mutex<OutputOptions>,
-    checkpoint_dir: Mutex<String>,
-    checkpoint_interval_s: Mutex<f64>,
     stats: Mutex<Stats>,
 }
 
@@ -90,26 +87,6 @@ struct Shared {
 pub struct LiveBackend {
     shared: Arc<Shared>,
     threads: Mutex<Vec<JoinHandle<()>>>,
-}
-
-/// The newest checkpoint in `dir` that loads into a model of `config`; corrupt ones are reported
-/// and skipped, never half loaded.
-pub fn resume_from_checkpoints(dir: &Path, model: &mut Model) -> Option<PathBuf> {
-    let mut files: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(dir)
-        .ok()?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
-        .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
-        .collect();
-    files.sort_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
-    for (_, path) in files {
-        match checkpoint::load_into(model, &path) {
-            Ok(()) => return Some(path),
-            Err(e) => log::warn!("skipping checkpoint {}: {e}", path.display()),
-        }
-    }
-    None
 }
 
 impl LiveBackend {
@@ -124,11 +101,8 @@ impl LiveBackend {
             train_cv: Condvar::new(),
             enabled: AtomicBool::new(settings.online_enabled),
             shutdown: AtomicBool::new(false),
-            online: Mutex::new(settings.online.clone()),
+            settings: Mutex::new(settings.clone()),
             online_version: AtomicU64::new(0),
-            output: Mutex::new(settings.output),
-            checkpoint_dir: Mutex::new(settings.checkpoint_dir.clone()),
-            checkpoint_interval_s: Mutex::new(settings.checkpoint_interval_s),
             stats: Mutex::new(Stats { last_loss: f64::NAN, loss_mean: f64::NAN, ..Default::default() }),
         });
         let learner = OnlineLearner::new(&model, settings.online.clone())?;
@@ -165,7 +139,7 @@ impl LiveBackend {
     }
 
     pub fn superseded(&self) -> u64 {
-        lock(&self.shared.stats).superseded
+        lock(&self.shared.stats).drops.get(DropReason::Superseded)
     }
 }
 
@@ -201,16 +175,11 @@ fn inference_loop(shared: &Shared, mut model: Model) {
             Ok(f) => f,
             Err(e) => {
                 log::warn!("frame at {} ns dropped: {e}", pair.stamp_ns);
-                let mut st = lock(&shared.stats);
-                match e.drop_reason() {
-                    DropReason::UnsupportedEncoding => st.unsupported_encoding += 1,
-                    DropReason::SizeMismatch => st.size_mismatch += 1,
-                    _ => st.decode_errors += 1,
-                }
+                lock(&shared.stats).drops.add(e.drop_reason(), 1);
                 continue;
             }
         };
-        let options = *lock(&shared.output);
+        let options = lock(&shared.settings).output;
         match infer(&model, &frame, &options) {
             Ok(result) => {
                 let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -266,7 +235,7 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let v = shared.online_version.load(Ordering::SeqCst);
         if v != version {
             version = v;
-            learner.reconfigure(lock(&shared.online).clone());
+            learner.reconfigure(lock(&shared.settings).online.clone());
         }
         let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
         for f in frames {
@@ -320,41 +289,20 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
 }
 
 fn maybe_checkpoint(shared: &Shared, learner: &OnlineLearner, last: &mut Instant, force: bool) {
-    let dir = lock(&shared.checkpoint_dir).clone();
-    let interval = *lock(&shared.checkpoint_interval_s);
+    let (dir, interval) = {
+        let s = lock(&shared.settings);
+        (s.checkpoint_dir.clone(), s.checkpoint_interval_s)
+    };
     let due = interval > 0.0 && last.elapsed().as_secs_f64() >= interval;
     if dir.is_empty() || !(due || force) || learner.counters.steps == 0 {
         return;
     }
     *last = Instant::now();
-    let dir = PathBuf::from(dir);
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
-    let path = dir.join(format!("sssmnet_{stamp}.safetensors"));
-    let result = checkpoint::save(learner.model(), &path);
+    let result = checkpoints::save(learner.model(), Path::new(&dir));
     let mut st = lock(&shared.stats);
     match result {
-        Ok(()) => {
-            st.last_checkpoint = path.display().to_string();
-            drop(st);
-            prune_checkpoints(&dir);
-        }
+        Ok(path) => st.last_checkpoint = path.display().to_string(),
         Err(e) => st.last_checkpoint_error = e.to_string(),
-    }
-}
-
-fn prune_checkpoints(dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("sssmnet_") && n.ends_with(".safetensors"))
-        })
-        .collect();
-    files.sort();
-    while files.len() > KEEP_CHECKPOINTS {
-        let _ = std::fs::remove_file(files.remove(0));
     }
 }
 
@@ -369,7 +317,7 @@ impl StereoBackend for LiveBackend {
     fn submit(&self, pair: Pair) {
         let replaced = lock(&self.shared.input).replace(pair).is_some();
         if replaced {
-            lock(&self.shared.stats).superseded += 1;
+            lock(&self.shared.stats).drops.add(DropReason::Superseded, 1);
         }
         self.shared.input_cv.notify_one();
     }
@@ -380,38 +328,15 @@ impl StereoBackend for LiveBackend {
 
     fn on_parameter_changed(&self, name: &str, value: &ParamValue) {
         let s = &self.shared;
-        if let Some(knob) = name.strip_prefix("online_learning.") {
-            if let ("enabled", ParamValue::Bool(b)) = (knob, value) {
-                s.enabled.store(*b, Ordering::SeqCst);
-                s.train_cv.notify_all();
-                return;
-            }
-            let mut online = lock(&s.online);
-            match (knob, value) {
-                ("learning_rate", ParamValue::Double(v)) => online.learning_rate = *v,
-                ("smoothness_weight", ParamValue::Double(v)) => online.smoothness_weight = *v,
-                ("hypothesis_weight", ParamValue::Double(v)) => online.loss.w_volume = *v,
-                ("max_depth_weight", ParamValue::Double(v)) => online.loss.w_m = *v,
-                ("steps_per_swap", ParamValue::Integer(v)) => online.steps_per_swap = (*v).max(1) as u64,
-                ("replay_capacity", ParamValue::Integer(v)) => online.replay_capacity = (*v).max(1) as usize,
-                ("replay_capacity_mb", ParamValue::Integer(v)) => {
-                    online.replay_capacity_bytes = ((*v).max(1) as usize) << 20
-                }
-                ("batch_size", ParamValue::Integer(v)) => online.batch_size = (*v).max(1) as usize,
-                ("novelty_gate", ParamValue::Bool(b)) => online.novelty_gate = *b,
-                ("rollback_factor", ParamValue::Double(v)) => online.rollback_factor = *v,
-                _ => return,
-            }
-            s.online_version.fetch_add(1, Ordering::SeqCst);
+        let mut settings = lock(&s.settings);
+        if !settings.apply(name, value) {
             return;
         }
-        match (name, value) {
-            ("publish_depth", ParamValue::Bool(b)) => lock(&s.output).publish_depth = *b,
-            ("publish_confidence", ParamValue::Bool(b)) => lock(&s.output).publish_confidence = *b,
-            ("confidence_threshold", ParamValue::Double(v)) => lock(&s.output).confidence_threshold = *v,
-            ("checkpoint.dir", ParamValue::String(d)) => *lock(&s.checkpoint_dir) = d.clone(),
-            ("checkpoint.interval_s", ParamValue::Double(v)) => *lock(&s.checkpoint_interval_s) = *v,
-            _ => {}
+        if name == "online_learning.enabled" {
+            s.enabled.store(settings.online_enabled, Ordering::SeqCst);
+            s.train_cv.notify_all();
+        } else if name.starts_with("online_learning.") {
+            s.online_version.fetch_add(1, Ordering::SeqCst);
         }
     }
 
@@ -420,14 +345,15 @@ impl StereoBackend for LiveBackend {
         let mut lat: Vec<f64> = st.latencies_ms.iter().copied().collect();
         lat.sort_by(|a, b| a.total_cmp(b));
         let kv = |k: &str, v: String| KeyValue { key: k.to_string(), value: v };
-        vec![
+        let mut values = vec![
             kv("inference_latency_median_ms", format!("{:.1}", percentile(&lat, 0.5))),
             kv("inference_latency_p99_ms", format!("{:.1}", percentile(&lat, 0.99))),
             kv("frames_out", st.frames_out.to_string()),
-            kv("dropped_superseded", st.superseded.to_string()),
-            kv("dropped_unsupported_encoding", st.unsupported_encoding.to_string()),
-            kv("dropped_size_mismatch", st.size_mismatch.to_string()),
-            kv("dropped_decode", st.decode_errors.to_string()),
+        ];
+        // Only the reasons that arise after the synchronizer (its own are the node's `drops_*`).
+        let after_sync = st.drops.iter().filter(|(r, _)| !r.arises_in_synchronizer());
+        values.extend(after_sync.map(|(r, n)| kv(&format!("dropped_{r}"), n.to_string())));
+        values.extend([
             kv("dropped_outputs_unpublished", st.dropped_outputs.to_string()),
             kv("inference_errors", st.inference_errors.to_string()),
             kv("online_learning_enabled", self.shared.enabled.load(Ordering::SeqCst).to_string()),
@@ -443,6 +369,7 @@ impl StereoBackend for LiveBackend {
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
             kv("last_checkpoint", st.last_checkpoint),
             kv("last_checkpoint_error", st.last_checkpoint_error),
-        ]
+        ]);
+        values
     }
 }
