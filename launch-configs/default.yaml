@@ -31,6 +31,8 @@
       smoothness_weight: 0.001  # [0.0, 1.0]
       # Weight of the hypothesis-level matching term added to the paper's loss (0 = the paper's loss alone); it keeps adaptation from collapsing on weakly textured scenes.
       hypothesis_weight: 1.0  # [0.0, 10.0]
+      # Weight of the proxy term: L1 distance to the confident disparities of the built-in semi-global matcher, computed once per frame admitted to the replay buffer (0 = the photometric loss alone).
+      proxy_weight: 0.1  # [0.0, 10.0]
       # Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.
       max_depth_weight: 0.0  # [0.0, 0.01]
       # Frames per training step (the newest frame plus replayed ones).

@@ -36,10 +36,13 @@ def main():
     ap.add_argument('--adapt-lr', default='3e-3')
     ap.add_argument('--adapt-w-volume', default='1')
     ap.add_argument('--adapt-w-max-depth', default='0')
+    ap.add_argument('--adapt-w-proxy', default='0.1')
+    ap.add_argument('--threads', default=None)
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     scenes = a.scenes or sorted(d for d in os.listdir(DATA) if os.path.isdir(os.path.join(DATA, d)))
-    extra = ['--adapt-lr', a.adapt_lr, '--adapt-w-volume', a.adapt_w_volume, '--adapt-w-max-depth', a.adapt_w_max_depth]
+    extra = ['--adapt-lr', a.adapt_lr, '--adapt-w-volume', a.adapt_w_volume, '--adapt-w-max-depth', a.adapt_w_max_depth,
+             '--adapt-w-proxy', a.adapt_w_proxy] + (['--threads', a.threads] if a.threads else [])
     sgbm = json.loads(subprocess.run([sys.executable, os.path.join(ROOT, 'scripts', 'dev', 'sgbm.py'), 'eval',
                                       *[os.path.join(DATA, s) for s in scenes], '--scale', SCALE,
                                       '--out', os.path.join(a.out, 'sgbm')],
@@ -65,7 +68,8 @@ def main():
     print(f"online tuning lowers mean bad-1 by {rel:.1f}% relative (paper: 44%); "
           f"mean adaptation time {sum(r['adapt_seconds'] for r in rows) / len(rows):.1f} s for {a.steps} iterations")
     json.dump({'rows': rows, 'mean': means, 'relative_bad1_reduction_pct': rel, 'steps': a.steps,
-               'adapt': {'lr': float(a.adapt_lr), 'w_volume': float(a.adapt_w_volume), 'w_max_depth': float(a.adapt_w_max_depth)},
+               'adapt': {'lr': float(a.adapt_lr), 'w_volume': float(a.adapt_w_volume), 'w_max_depth': float(a.adapt_w_max_depth),
+                         'w_proxy': float(a.adapt_w_proxy)},
                'weights': a.weights or 'weights/fast.safetensors'}, open(os.path.join(a.out, 'results.json'), 'w'), indent=1)
 
 if __name__ == '__main__':

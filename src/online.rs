@@ -58,7 +58,7 @@ impl Default for OnlineConfig {
             replay_capacity_bytes: 512 << 20,
             novelty_gate: true,
             seed: 0,
-            loss: LossConfig { w_volume: 1.0, w_m: 0.0, ..LossConfig::default() },
+            loss: LossConfig { w_volume: 1.0, w_m: 0.0, w_proxy: 0.1, ..LossConfig::default() },
             matcher: SgmConfig::default(),
         }
     }

@@ -1,12 +1,17 @@
-//! `sssmnet bench`: inference and training-step time for a preset at a given size.
-//! Random inputs: speed does not depend on the content.
+//! `sssmnet bench`: inference, matcher (proxy labels) and online training-step time for a preset at
+//! a given size. Random inputs: speed does not depend on the content. The figures: BENCHMARKS.md.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Result;
 use serde_json::json;
-use sssmnet::{LossConfig, Model, OptimConfig, Trainer};
+use sssmnet::config::Optimizer;
+use sssmnet::image_io::RgbImage;
+use sssmnet::matcher::{self, SgmConfig};
+use sssmnet::online::OnlineConfig;
+use sssmnet::proxy::ProxyLabels;
+use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
 
 use super::common;
@@ -29,9 +34,12 @@ pub struct Args {
     warmup: usize,
     #[arg(long, default_value_t = 10)]
     runs: usize,
-    /// Training-step runs (0 skips the training benchmark).
+    /// Online training-step runs, at the node's default crop with its loss (0 skips them).
     #[arg(long, default_value_t = 3)]
     train_runs: usize,
+    /// Runs of the semi-global matcher that labels admitted frames (0 skips them).
+    #[arg(long, default_value_t = 3)]
+    matcher_runs: usize,
     #[arg(long, default_value = "auto")]
     device: String,
     #[arg(long)]
@@ -77,12 +85,34 @@ pub fn run(args: Args) -> Result<()> {
     let infer_peak = common::peak_rss_mib();
     let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
+    let online = OnlineConfig::default();
+    let labeller = SgmConfig {
+        levels: online.matcher.levels.min(model.config().output_max_disparity() as usize + 1),
+        ..online.matcher.clone()
+    };
+    let (cpu_left, cpu_right) = (
+        RgbImage::from_tensor(&left.to_device(tch::Device::Cpu))?,
+        RgbImage::from_tensor(&right.to_device(tch::Device::Cpu))?,
+    );
+    let mut matcher_ms = Vec::new();
+    for _ in 0..args.matcher_runs {
+        let t = Instant::now();
+        matcher::match_pair(&cpu_left, &cpu_right, &labeller)?;
+        matcher_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    // One online step as the node's trainer takes it: its crop, its loss, labels of the crop.
+    let (ch, cw) =
+        (online.max_crop.0.min(args.height as usize) as i64, online.max_crop.1.min(args.width as usize) as i64);
+    let (crop_left, crop_right) = (left.narrow(2, 0, ch).narrow(3, 0, cw), right.narrow(2, 0, ch).narrow(3, 0, cw));
+    let labels = ProxyLabels::compute(&crop_left, &crop_right, &labeller)?;
     let mut train_ms = Vec::new();
     if args.train_runs > 0 {
-        let mut trainer = Trainer::new(model, LossConfig::default(), OptimConfig::default())?;
+        let optim =
+            OptimConfig { optimizer: Optimizer::Adam, learning_rate: online.learning_rate, ..Default::default() };
+        let mut trainer = Trainer::new(model, online.loss.clone(), optim)?;
         for i in 0..args.train_runs + 1 {
             let t = Instant::now();
-            trainer.train_step(&left, &right, None)?;
+            trainer.train_step(&crop_left, &crop_right, Some(&labels))?;
             sync();
             if i >= 1 {
                 train_ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -96,8 +126,10 @@ pub fn run(args: Args) -> Result<()> {
         "threads": tch::get_num_threads(),
         "size": [args.width, args.height],
         "inference": {"both_views": !args.left_only, "refinement": !args.no_refinement && model_has_refinement, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
-        "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(),
-                       "note": "both views, one batched forward and backward of the full image"},
+        "matcher": {"median_ms": common::median(&mut matcher_ms), "runs": matcher_ms.len(), "levels": labeller.levels,
+                    "paths": labeller.paths, "threads": labeller.threads},
+        "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
+                       "note": "the online learner's step: both views, its loss with proxy labels, Adam"},
         "peak_rss_mib": common::peak_rss_mib(),
     });
     println!("{}", serde_json::to_string_pretty(&out)?);

@@ -63,6 +63,9 @@ struct Stats {
     swaps: u64,
     buffer_frames: usize,
     buffer_bytes: usize,
+    train_frames_too_small: u64,
+    proxy_label_density: f64,
+    proxy_label_errors: u64,
     last_checkpoint: String,
     last_checkpoint_error: String,
 }
@@ -239,8 +242,16 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
         for f in frames {
-            if let Err(e) = learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns) {
-                log::warn!("replay buffer: frame at {} ns not admitted: {e}", f.stamp_ns);
+            // Admission runs the loss and the matcher on the frame: as guarded as a step.
+            match catch_unwind(AssertUnwindSafe(|| {
+                learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns)
+            })) {
+                Ok(Ok(_)) => {}
+                Ok(Err(e)) => log::warn!("replay buffer: frame at {} ns not admitted: {e}", f.stamp_ns),
+                Err(_) => {
+                    lock(&shared.stats).trainer_panics += 1;
+                    log::error!("admitting the frame at {} ns panicked; frame skipped", f.stamp_ns);
+                }
             }
         }
         // The flag is read again right before the step: a pause takes effect at once.
@@ -282,6 +293,9 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.swaps = c.swaps;
         st.buffer_frames = learner.buffer.len();
         st.buffer_bytes = learner.buffer.bytes();
+        st.train_frames_too_small = learner.buffer.counters.too_small;
+        st.proxy_label_density = c.last_label_density;
+        st.proxy_label_errors = c.label_errors;
         drop(st);
         maybe_checkpoint(shared, &learner, &mut last_checkpoint, false);
     }
@@ -367,6 +381,10 @@ impl StereoBackend for LiveBackend {
             kv("train_frames_non_finite", st.train_frames_non_finite.to_string()),
             kv("replay_buffer_frames", st.buffer_frames.to_string()),
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
+            kv("train_frames_too_small", st.train_frames_too_small.to_string()),
+            kv("proxy_weight", lock(&self.shared.settings).online.loss.w_proxy.to_string()),
+            kv("proxy_label_density", format!("{:.3}", st.proxy_label_density)),
+            kv("proxy_label_errors", st.proxy_label_errors.to_string()),
             kv("last_checkpoint", st.last_checkpoint),
             kv("last_checkpoint_error", st.last_checkpoint_error),
         ]);
