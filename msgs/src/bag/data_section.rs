@@ -7,6 +7,7 @@ use std::sync::Arc;
 use super::catalog::{Catalog, ChannelInfo};
 use super::chunk::{self, ChunkRecord};
 use super::framing::{Damage, RawRecord, RecordReader};
+use super::reader::ReadOptions;
 use super::records::{self, op, MessageHeader};
 
 /// A part of the data section that holds messages: a chunk or an unchunked message record.
@@ -43,11 +44,14 @@ pub(crate) fn read_header(reader: &mut RecordReader) -> Result<String, Damage> {
 
 /// Handles one record of the data section: catalog records go into `catalog`, each message is
 /// passed to `visit` with its index in the record, in file order. A chunk is decoded and checked
-/// completely before `visit` sees any of its messages.
+/// completely before `visit` sees any of its messages, except a chunk cut off by the end of the
+/// file (`record.cut`, only read with [`ReadOptions::read_cut_chunk`]): its complete messages are
+/// visited, then `Damage::Cut` is returned.
 pub(crate) fn walk_record(
     record: &RawRecord,
     reader: &RecordReader,
     catalog: &mut Catalog,
+    options: &ReadOptions,
     mut visit: impl FnMut(u32, &Arc<ChannelInfo>, MessageHeader, &[u8]),
 ) -> Result<Walk, Damage> {
     let offset = record.offset;
@@ -61,9 +65,11 @@ pub(crate) fn walk_record(
             visit(0, channel, header, data);
         }
         op::CHUNK => {
-            let parsed = records::chunk(&record.body).map_err(bad)?;
-            let data = chunk::decompress(&parsed, offset)?;
-            let inner = chunk::parse_records(&data, offset)?;
+            let cut = record.cut;
+            let parsed = if cut { records::cut_chunk(&record.body) } else { records::chunk(&record.body) };
+            let parsed = parsed.map_err(bad)?;
+            let data = chunk::decompress(&parsed, offset, options.max_chunk_size, cut)?;
+            let inner = chunk::parse_records(&data, offset, cut)?;
             let mut messages = Vec::new();
             for item in inner {
                 match item {
@@ -75,8 +81,19 @@ pub(crate) fn walk_record(
                     }
                 }
             }
+            let count = messages.len();
             for (index, (channel, header, payload)) in messages.into_iter().enumerate() {
                 visit(index as u32, &channel, header, payload);
+            }
+            if cut {
+                return Err(Damage::Cut {
+                    offset,
+                    reason: format!(
+                        "the file ends inside this chunk, {} bytes into it; the {count} complete \
+                         messages before the cut were read (without the chunk CRC check)",
+                        record.body.len()
+                    ),
+                });
             }
         }
         op::DATA_END => {

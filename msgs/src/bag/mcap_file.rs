@@ -10,6 +10,8 @@ use super::catalog::Catalog;
 use super::data_section::{finish_summary_section, read_header, walk_record, Block, Walk};
 use super::error::{BagError, BagResult};
 use super::framing::{Damage, RecordReader};
+use super::reader::ReadOptions;
+use super::records::op;
 use super::summary::read_summary;
 
 #[derive(Clone, Copy, Debug)]
@@ -23,8 +25,8 @@ enum DamageKind {
 #[derive(Clone, Debug)]
 pub(crate) struct StoredDamage {
     kind: DamageKind,
-    offset: u64,
-    reason: String,
+    pub offset: u64,
+    pub reason: String,
 }
 
 impl StoredDamage {
@@ -72,12 +74,13 @@ pub(crate) struct McapFile {
     /// `suffix_min[i]`: smallest start time of `blocks[i..]`.
     suffix_min: Vec<u64>,
     pub damage: Option<StoredDamage>,
+    pub options: ReadOptions,
 }
 
 impl McapFile {
     /// Opens and indexes a file. Fails only when it cannot be read at all; damage inside it is
     /// reported by the streams after the intact messages.
-    pub fn open(path: &Path) -> BagResult<McapFile> {
+    pub fn open(path: &Path, options: &ReadOptions) -> BagResult<McapFile> {
         let io = |e| BagError::io(path, e);
         let mut file = File::open(path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
@@ -97,6 +100,7 @@ impl McapFile {
             blocks: Vec::new(),
             suffix_min: Vec::new(),
             damage: summary_damage,
+            options: *options,
         };
         // The summary is enough when its chunk indexes cover every chunk (unchunked messages
         // would be missing from them).
@@ -115,7 +119,7 @@ impl McapFile {
                 out.blocks = summary.blocks;
             }
             None => {
-                let scanned = scan(file, len);
+                let scanned = scan(file, len, options, ends_with_magic);
                 out.profile = scanned.profile;
                 out.catalog = scanned.catalog;
                 out.channel_counts = Some(scanned.counts);
@@ -176,8 +180,9 @@ struct Scan {
     damage: Option<Damage>,
 }
 
-/// Reads the whole file in order, as the stream will, stopping at the first damage.
-fn scan(file: File, len: u64) -> Scan {
+/// Reads the whole file in order, as the stream will: stopping at the first damage, or with
+/// [`ReadOptions::skip_damaged_chunks`] going on after it (`damage` is then the first one).
+fn scan(file: File, len: u64, options: &ReadOptions, ends_with_magic: bool) -> Scan {
     let mut out = Scan {
         profile: String::new(),
         catalog: Catalog::default(),
@@ -186,24 +191,55 @@ fn scan(file: File, len: u64) -> Scan {
         blocks: Vec::new(),
         damage: None,
     };
-    if let Err(damage) = scan_into(file, len, &mut out) {
-        out.damage = Some(damage);
+    if let Err(damage) = scan_into(file, len, options, ends_with_magic, &mut out) {
+        out.damage.get_or_insert(damage);
     }
     out
 }
 
-fn scan_into(file: File, len: u64, out: &mut Scan) -> Result<(), Damage> {
+/// Damage after which reading can go on at a later record: bad bytes, or a record running past
+/// the end of a file that still ends with the magic (a corrupted length, not a cut).
+pub(crate) fn can_resync(damage: &Damage, ends_with_magic: bool) -> bool {
+    match damage {
+        Damage::Bad { .. } => true,
+        Damage::Cut { .. } => ends_with_magic,
+        Damage::Unsupported { .. } | Damage::Io(_) => false,
+    }
+}
+
+fn scan_into(file: File, len: u64, options: &ReadOptions, ends_with_magic: bool, out: &mut Scan) -> Result<(), Damage> {
     let mut reader = RecordReader::open(file, len)?;
     out.profile = read_header(&mut reader)?;
     loop {
-        let Some(record) = reader.next_record()? else {
-            return Err(Damage::Cut {
-                offset: reader.position(),
-                reason: "the file ends inside the data section".into(),
-            });
+        let offset = reader.position();
+        let next = if options.read_cut_chunk && !ends_with_magic {
+            reader.next_record_or_cut_chunk()
+        } else {
+            reader.next_record()
+        };
+        let record = match next {
+            Ok(Some(record)) => record,
+            Ok(None) => {
+                return Err(Damage::Cut {
+                    offset: reader.position(),
+                    reason: "the file ends inside the data section".into(),
+                })
+            }
+            Err(damage) if options.skip_damaged_chunks && can_resync(&damage, ends_with_magic) => {
+                // The framing is broken here: go on at the next plausible chunk.
+                out.damage.get_or_insert(damage);
+                match reader.find_chunk(offset + 1)? {
+                    Some(next) => {
+                        reader.seek(next)?;
+                        continue;
+                    }
+                    None => return Ok(()),
+                }
+            }
+            Err(damage) => return Err(damage),
         };
         let mut block: Option<Block> = None;
-        let walk = walk_record(&record, &reader, &mut out.catalog, |_, channel, header, _| {
+        let walk = walk_record(&record, &reader, &mut out.catalog, options, |_, channel, header, _| {
             *out.counts.entry(channel.id).or_default() += 1;
             let t = header.log_time;
             out.time_range = Some(match out.time_range {
@@ -212,12 +248,23 @@ fn scan_into(file: File, len: u64, out: &mut Scan) -> Result<(), Damage> {
             });
             let b = block.get_or_insert(Block { offset: record.offset, start_time: t });
             b.start_time = b.start_time.min(t);
-        })?;
+        });
+        // Before any error: the messages of a cut chunk were visited.
         out.blocks.extend(block);
         match walk {
-            Walk::Continue => {}
-            Walk::DataEnd => return finish_summary_section(&mut reader),
-            Walk::Footer => return reader.expect_end_magic(),
+            Ok(Walk::Continue) => {}
+            Ok(Walk::DataEnd) => return finish_summary_section(&mut reader),
+            Ok(Walk::Footer) => return reader.expect_end_magic(),
+            Err(damage)
+                if options.skip_damaged_chunks
+                    && !record.cut
+                    && matches!(record.opcode, op::CHUNK | op::MESSAGE)
+                    && can_resync(&damage, ends_with_magic) =>
+            {
+                // The record's framing was intact: go on with the next one.
+                out.damage.get_or_insert(damage);
+            }
+            Err(damage) => return Err(damage),
         }
     }
 }

@@ -46,5 +46,5 @@ pub mod writer;
 pub use error::{BagError, BagResult};
 pub use metadata::{BagMetadata, FileInformation, TopicWithMessageCount};
 pub use qos::{Durability, History, Liveliness, QosDuration, QosProfile, Reliability};
-pub use reader::{BagMessage, BagReader, Messages, TopicInfo};
+pub use reader::{BagMessage, BagReader, Messages, ReadOptions, TopicInfo, DEFAULT_MAX_CHUNK_SIZE};
 pub use writer::{BagWriter, Compression, TopicId, WriterOptions};

@@ -3,8 +3,9 @@
 //! `.mcap` files in split order).
 //!
 //! [`BagReader::messages`] yields every intact message of every file in log-time order, then one
-//! error per damaged file. An error is never followed by a message, so `for m in bag.messages()
-//! { let m = m?; ... }` processes everything that can be read before failing.
+//! error per damaged file (one per damaged chunk with [`ReadOptions::skip_damaged_chunks`]). An
+//! error is never followed by a message, so `for m in bag.messages() { let m = m?; ... }`
+//! processes everything that can be read before failing.
 
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -14,6 +15,56 @@ use super::mcap_file::McapFile;
 use super::metadata::BagMetadata;
 use super::qos::QosProfile;
 use super::stream::{FileStream, Pending};
+
+/// Default [`ReadOptions::max_chunk_size`]: 256 MiB.
+///
+/// Chosen over a multiple of the compressed size because real chunks compress very unevenly: the
+/// sample bag `bags/motorcycle.mcap` holds 20 identical frames in one 2.8 MB zstd chunk that
+/// expands to about 74 MB (26x). rosbag2 closes chunks at a few MiB, and one ROS message is at
+/// most a few hundred MB in practice (an 8K RGBA image is 128 MiB), so 256 MiB refuses only
+/// chunks no recorder writes, while bounding the memory a crafted one can take.
+pub const DEFAULT_MAX_CHUNK_SIZE: u64 = 256 << 20;
+
+/// How a bag is read: how much memory a chunk may take, and whether reading goes on past damage.
+///
+/// The default is strict: the first damaged record ends its file (the messages before it are
+/// handed out, then the error). [`ReadOptions::tolerant`] goes on after damaged chunks and reads
+/// the complete messages of a chunk cut off by the end of the file, which is what a replay with
+/// `--allow-truncated` wants.
+///
+/// Memory: decoding a chunk allocates at most its declared uncompressed size, which must not
+/// exceed `max_chunk_size`, plus the zstd window (also kept within `max_chunk_size`), plus the
+/// compressed record (which is in the file). The stream holds the messages of one chunk (for
+/// files whose chunks are in time order), so reading takes about 3x `max_chunk_size` at worst.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Largest uncompressed chunk accepted, in bytes; a chunk declaring more is reported as
+    /// `Corrupt` without being decompressed, and one producing more than it declares is refused
+    /// after `declared + 1` bytes. Default [`DEFAULT_MAX_CHUNK_SIZE`].
+    pub max_chunk_size: u64,
+    /// Go on after a damaged chunk or record (bad CRC, bad compression, a broken length): the
+    /// damaged part is skipped, one `Corrupt` error per damage is reported after all messages,
+    /// and reading continues at the next chunk, found from the summary's chunk index or, without
+    /// a usable index, by searching for the next plausible chunk record. Default false.
+    pub skip_damaged_chunks: bool,
+    /// A chunk cut off by the end of the file (a recording that was killed; the file does not end
+    /// with the MCAP magic) yields the complete messages before the cut, without the chunk CRC check (the CRC covers the whole chunk),
+    /// then the `Truncated` error. Default false: the cut chunk yields nothing.
+    pub read_cut_chunk: bool,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions { max_chunk_size: DEFAULT_MAX_CHUNK_SIZE, skip_damaged_chunks: false, read_cut_chunk: false }
+    }
+}
+
+impl ReadOptions {
+    /// Skips damaged chunks and reads a cut-off chunk up to the cut.
+    pub fn tolerant() -> Self {
+        ReadOptions { skip_damaged_chunks: true, read_cut_chunk: true, ..ReadOptions::default() }
+    }
+}
 
 /// One message: raw CDR bytes plus what is needed to decode them.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -60,8 +111,13 @@ pub struct BagReader {
 impl BagReader {
     /// Opens a `.mcap` file or a rosbag2 directory and reads what it contains. Files without a
     /// summary are scanned once here. A damaged file still opens; its damage is reported by
-    /// [`BagReader::messages`] after its intact messages.
+    /// [`BagReader::messages`] after its intact messages. Uses [`ReadOptions::default`].
     pub fn open(path: impl AsRef<Path>) -> BagResult<BagReader> {
+        Self::open_with(path, &ReadOptions::default())
+    }
+
+    /// [`BagReader::open`] with explicit options.
+    pub fn open_with(path: impl AsRef<Path>, options: &ReadOptions) -> BagResult<BagReader> {
         let path = path.as_ref();
         let (file_paths, metadata) = if path.is_dir() {
             directory_files(path)?
@@ -73,7 +129,7 @@ impl BagReader {
                 std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory"),
             ));
         };
-        let files = file_paths.iter().map(|p| McapFile::open(p)).collect::<BagResult<Vec<_>>>()?;
+        let files = file_paths.iter().map(|p| McapFile::open(p, options)).collect::<BagResult<Vec<_>>>()?;
         let topics = collect_topics(&files, metadata.as_ref())?;
         Ok(BagReader { path: path.to_path_buf(), files, metadata, topics })
     }
@@ -306,9 +362,7 @@ impl<'a> Messages<'a> {
                     i += 1;
                 } else {
                     let (file, mut stream) = self.active.swap_remove(i);
-                    if let Some(e) = stream.take_error() {
-                        self.errors.push((file, e));
-                    }
+                    self.errors.extend(stream.take_errors().into_iter().map(|e| (file, e)));
                 }
             }
             // Split files are opened only once they can hold the next message.
@@ -346,7 +400,9 @@ impl Iterator for Messages<'_> {
                 }));
             }
             self.draining = true;
-            // Report in split order, not in the order the files ran out.
+            // Report in split order, not in the order the files ran out (and in file order within
+            // a file: the sort is stable).
+            self.errors.reverse();
             self.errors.sort_by_key(|(file, _)| std::cmp::Reverse(*file));
         }
         self.errors.pop().map(|(_, e)| Err(e))

@@ -184,15 +184,29 @@ pub(crate) struct Chunk<'a> {
 }
 
 pub(crate) fn chunk(body: &[u8]) -> Parsed<Chunk<'_>> {
+    chunk_fields(body, false)
+}
+
+/// A chunk record cut off by the end of the file: `records` holds what is there of them.
+pub(crate) fn cut_chunk(body: &[u8]) -> Parsed<Chunk<'_>> {
+    chunk_fields(body, true)
+}
+
+fn chunk_fields(body: &[u8], cut: bool) -> Parsed<Chunk<'_>> {
     let mut f = Fields::new(body, "Chunk");
     let _message_start_time = f.u64("message_start_time")?;
     let _message_end_time = f.u64("message_end_time")?;
-    Ok(Chunk {
-        uncompressed_size: f.u64("uncompressed_size")?,
-        uncompressed_crc: f.u32("uncompressed_crc")?,
-        compression: f.string("compression")?,
-        records: f.bytes_u64("records")?,
-    })
+    let uncompressed_size = f.u64("uncompressed_size")?;
+    let uncompressed_crc = f.u32("uncompressed_crc")?;
+    let compression = f.string("compression")?;
+    let records = if cut {
+        let len = f.u64("records")?;
+        let rest = f.rest();
+        &rest[..rest.len().min(usize::try_from(len).unwrap_or(usize::MAX))]
+    } else {
+        f.bytes_u64("records")?
+    };
+    Ok(Chunk { uncompressed_size, uncompressed_crc, compression, records })
 }
 
 pub(crate) struct ChunkIndex {

@@ -6,7 +6,7 @@ use std::io::{Read, Seek, SeekFrom};
 
 use super::catalog::Catalog;
 use super::data_section::Block;
-use super::framing::{Damage, RECORD_PREFIX_LEN};
+use super::framing::{Damage, Records, RECORD_PREFIX_LEN};
 use super::records::{self, op};
 
 /// Larger summary sections are taken for a damaged footer.
@@ -83,24 +83,13 @@ fn parse_summary(section: &[u8], start: u64) -> Result<Option<Summary>, Damage> 
     let mut statistics = None;
     let mut chunk_indexes = 0;
     let mut index_range: Option<(u64, u64)> = None;
-    let mut pos = 0usize;
-    while pos < section.len() {
-        let offset = start + pos as u64;
+    for record in Records::new(section) {
+        let record =
+            record.map_err(|e| Damage::Bad { offset: start + e.at() as u64, reason: e.describe("summary") })?;
+        let offset = start + record.at as u64;
         let bad = |reason: String| Damage::Bad { offset, reason };
-        let left = section.len() - pos;
-        if (left as u64) < RECORD_PREFIX_LEN {
-            return Err(bad(format!("{left} stray bytes at the end of the summary")));
-        }
-        let opcode = section[pos];
-        let mut len_bytes = [0u8; 8];
-        len_bytes.copy_from_slice(&section[pos + 1..pos + RECORD_PREFIX_LEN as usize]);
-        let len = u64::from_le_bytes(len_bytes);
-        let body_start = pos + RECORD_PREFIX_LEN as usize;
-        if len > (section.len() - body_start) as u64 {
-            return Err(bad(format!("summary record (opcode {opcode:#04x}) of {len} bytes overruns the summary")));
-        }
-        let body = &section[body_start..body_start + len as usize];
-        match opcode {
+        let body = record.body;
+        match record.opcode {
             op::SCHEMA => catalog.add_schema(records::schema(body).map_err(bad)?).map_err(bad)?,
             op::CHANNEL => catalog.add_channel(records::channel(body).map_err(bad)?).map_err(bad)?,
             op::CHUNK_INDEX => {
@@ -123,10 +112,8 @@ fn parse_summary(section: &[u8], start: u64) -> Result<Option<Summary>, Damage> 
                 }
             }
             op::STATISTICS => statistics = Some(records::statistics(body).map_err(bad)?),
-            0 => return Err(bad("invalid opcode 0x00 in the summary".into())),
             _ => {}
         }
-        pos = body_start + len as usize;
     }
     blocks.sort_by_key(|b| b.offset);
     blocks.dedup_by_key(|b| b.offset);
