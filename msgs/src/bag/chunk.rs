@@ -53,8 +53,11 @@ pub(crate) fn decompress<'a>(chunk: &Chunk<'a>, offset: u64, max: u64, cut: bool
         return Ok(data);
     }
     if data.len() as u64 != declared {
-        let holds = if data.len() as u64 > declared { "more than".to_string() } else { data.len().to_string() };
-        return Err(bad(format!("chunk holds {holds} bytes of records, its header says {declared}")));
+        return Err(bad(if data.len() as u64 > declared {
+            format!("chunk decompresses to more than the {declared} bytes its header declares (stopped there)")
+        } else {
+            format!("chunk holds {} bytes of records, its header says {declared}", data.len())
+        }));
     }
     if chunk.uncompressed_crc != 0 {
         let calculated = crc32fast::hash(&data);
