@@ -2,10 +2,13 @@
 //! configuration travels as a JSON byte tensor named `__config__`, so a file is self-describing
 //! and loading it into a different configuration fails with an error naming the mismatch.
 //! Writes are atomic (temporary file, fsync, rename): a crash never leaves half a checkpoint.
+//! [`CheckpointSeries`] names, rotates and prunes the checkpoints of a run.
 
 use std::collections::HashMap;
 use std::fs::File;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use tch::{Device, Kind, Tensor};
 
@@ -19,28 +22,273 @@ fn err(path: &Path, reason: impl Into<String>) -> Error {
     Error::Checkpoint { path: path.to_path_buf(), reason: reason.into() }
 }
 
-/// Saves `model` to `path` atomically.
+/// Saves `model` to `path` atomically: written to `<path>.tmp<PID>`, synced, renamed over `path`.
+/// A failure (full disk, read-only directory) is an [`Error::Io`] carrying the operating system's
+/// error, leaves `path` as it was (the previous checkpoint there, if any, intact) and removes the
+/// temporary file.
 pub fn save(model: &Model, path: &Path) -> Result<()> {
     let json = serde_json::to_vec(model.config()).map_err(|e| err(path, e.to_string()))?;
     let mut named: Vec<(String, Tensor)> =
         model.vs.variables().into_iter().map(|(name, t)| (name, t.detach().to_device(Device::Cpu))).collect();
     named.sort_by(|a, b| a.0.cmp(&b.0));
     named.push((CONFIG_KEY.to_string(), Tensor::from_slice(&json)));
-    let tmp = tmp_path(path);
+    let bytes = safetensors_bytes(&named).map_err(|reason| err(path, reason))?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
     }
-    Tensor::write_safetensors(&named, &tmp).map_err(|e| err(&tmp, e.to_string()))?;
-    let io = |e| Error::Io { path: tmp.clone(), source: e };
-    File::open(&tmp).and_then(|f| f.sync_all()).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let tmp = tmp_path(path);
+    let written = write_synced(&tmp, &bytes)
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e }));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+        return written;
+    }
+    // Make the rename itself durable; a directory that cannot be synced is not an error.
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        let _ = File::open(dir).and_then(|d| d.sync_all());
+    }
     Ok(())
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
+    let io = |e| Error::Io { path: path.to_path_buf(), source: e };
+    let mut file = File::create(path).map_err(io)?;
+    file.write_all(bytes).map_err(io)?;
+    file.sync_all().map_err(io)
+}
+
+/// The safetensors encoding (https://huggingface.co/docs/safetensors): u64 header length, JSON
+/// header padded with spaces to 8 bytes, then the tensors' bytes back to back in `named` order.
+/// Written here rather than by tch so that the file is written by our own I/O calls, whose errors
+/// keep their kind (tch turns them into text).
+fn safetensors_bytes(named: &[(String, Tensor)]) -> std::result::Result<Vec<u8>, String> {
+    let mut header = serde_json::Map::new();
+    let mut data: Vec<u8> = Vec::new();
+    for (name, tensor) in named {
+        let dtype = match tensor.kind() {
+            Kind::Bool => "BOOL",
+            Kind::Uint8 => "U8",
+            Kind::Int8 => "I8",
+            Kind::Int16 => "I16",
+            Kind::Int => "I32",
+            Kind::Int64 => "I64",
+            Kind::BFloat16 => "BF16",
+            Kind::Half => "F16",
+            Kind::Float => "F32",
+            Kind::Double => "F64",
+            kind => return Err(format!("weight `{name}` has kind {kind:?}, which safetensors cannot store")),
+        };
+        let tensor = tensor.contiguous();
+        let numel = tensor.numel();
+        let start = data.len();
+        data.resize(start + numel * tensor.kind().elt_size_in_bytes(), 0);
+        tensor.f_copy_data_u8(&mut data[start..], numel).map_err(|e| format!("weight `{name}`: {e}"))?;
+        header.insert(
+            name.clone(),
+            serde_json::json!({ "dtype": dtype, "shape": tensor.size(), "data_offsets": [start, data.len()] }),
+        );
+    }
+    let mut json = serde_json::to_vec(&header).map_err(|e| e.to_string())?;
+    json.resize(json.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + json.len() + data.len());
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&data);
+    Ok(out)
+}
+
+/// Whether `path` is a complete checkpoint as [`save`] writes them, judged from its header alone:
+/// a safetensors header that parses, lists a `__config__` entry, and whose tensors exactly fill
+/// the rest of the file. Cheap (reads the header only); used to decide what pruning may delete.
+pub fn looks_complete(path: &Path) -> bool {
+    fn check(path: &Path) -> Option<bool> {
+        let mut file = File::open(path).ok()?;
+        let len = file.metadata().ok()?.len();
+        let mut n = [0u8; 8];
+        file.read_exact(&mut n).ok()?;
+        let n = u64::from_le_bytes(n);
+        if n > 100_000_000 || n > len.saturating_sub(8) {
+            return Some(false);
+        }
+        let mut json = vec![0u8; n as usize];
+        file.read_exact(&mut json).ok()?;
+        let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&json).ok()?;
+        let mut spans: Vec<(u64, u64)> = header
+            .iter()
+            .filter(|(k, _)| k.as_str() != "__metadata__")
+            .map(|(_, v)| {
+                let o = v.get("data_offsets")?.as_array()?;
+                Some((o.first()?.as_u64()?, o.get(1)?.as_u64()?))
+            })
+            .collect::<Option<_>>()?;
+        spans.sort_unstable();
+        let mut end = 0;
+        for (s, e) in spans {
+            if s != end || e < s {
+                return Some(false);
+            }
+            end = e;
+        }
+        Some(header.contains_key(CONFIG_KEY) && 8 + n + end == len)
+    }
+    check(path).unwrap_or(false)
 }
 
 fn tmp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
     name.push(format!(".tmp{}", std::process::id()));
     path.with_file_name(name)
+}
+
+/// The checkpoints one run writes into one directory, `<prefix>_<milliseconds>.safetensors`, at
+/// most `keep` of them kept.
+///
+/// Pruning goes by this run's own write order, never by name or clock: the checkpoint just
+/// written is never deleted, whatever the names of the other files (a clock set back, a file
+/// with a larger name). Only files matching the strict name pattern are ever deleted, and of
+/// those only ones this series wrote or complete checkpoints ([`looks_complete`]) that were
+/// already there, last modified before the series was created (a previous run's); those go
+/// first, oldest first. Corrupt, foreign and newer files are left alone. Before each save,
+/// `.tmp<PID>` files that a killed save left behind (their process no longer runs) are removed.
+/// A failed save leaves every existing checkpoint as it was and returns the error.
+pub struct CheckpointSeries {
+    dir: PathBuf,
+    prefix: String,
+    keep: usize,
+    created: SystemTime,
+    /// This series' checkpoints, oldest first.
+    written: Vec<PathBuf>,
+    last_stamp: u128,
+}
+
+impl CheckpointSeries {
+    /// `keep` is at least 1.
+    pub fn new(dir: impl Into<PathBuf>, prefix: &str, keep: usize) -> Self {
+        CheckpointSeries {
+            dir: dir.into(),
+            prefix: prefix.to_string(),
+            keep: keep.max(1),
+            created: SystemTime::now(),
+            written: Vec::new(),
+            last_stamp: 0,
+        }
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// This series' checkpoints that were kept, oldest first.
+    pub fn written(&self) -> &[PathBuf] {
+        &self.written
+    }
+
+    /// The checkpoint this series wrote last.
+    pub fn latest(&self) -> Option<&Path> {
+        self.written.last().map(PathBuf::as_path)
+    }
+
+    /// Saves a new checkpoint named after the current time, then prunes; returns its path.
+    pub fn save(&mut self, model: &Model) -> Result<PathBuf> {
+        self.save_at(model, SystemTime::now())
+    }
+
+    /// [`CheckpointSeries::save`] with the time that names the file given. Names increase within
+    /// a series even if the clock goes back, and never replace an existing file.
+    pub fn save_at(&mut self, model: &Model, now: SystemTime) -> Result<PathBuf> {
+        std::fs::create_dir_all(&self.dir).map_err(|e| Error::Io { path: self.dir.clone(), source: e })?;
+        let millis = now.duration_since(UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
+        let mut stamp = millis.max(self.last_stamp + 1);
+        while self.path_for(stamp).exists() {
+            stamp += 1;
+        }
+        let path = self.path_for(stamp);
+        self.remove_stale_tmp_files(&tmp_path(&path));
+        save(model, &path)?;
+        self.last_stamp = stamp;
+        self.written.push(path.clone());
+        self.prune();
+        Ok(path)
+    }
+
+    fn path_for(&self, stamp: u128) -> PathBuf {
+        self.dir.join(format!("{}_{stamp}.safetensors", self.prefix))
+    }
+
+    /// `<prefix>_<digits>.safetensors`, and for `.tmp<PID>` files that PID.
+    fn parse_name<'a>(&self, name: &'a str) -> Option<(&'a str, Option<u32>)> {
+        let rest = name.strip_prefix(self.prefix.as_str())?.strip_prefix('_')?;
+        let digits = rest.len() - rest.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+        if digits == 0 || digits > 39 {
+            return None;
+        }
+        let tail = rest[digits..].strip_prefix(".safetensors")?;
+        if tail.is_empty() {
+            return Some((name, None));
+        }
+        let pid = tail.strip_prefix(".tmp")?;
+        if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        Some((name, Some(pid.parse().ok()?)))
+    }
+
+    fn entries(&self) -> Vec<(PathBuf, Option<u32>)> {
+        let Ok(entries) = std::fs::read_dir(&self.dir) else { return Vec::new() };
+        entries
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_type().is_ok_and(|t| t.is_file() || t.is_symlink()))
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                let (_, pid) = self.parse_name(&name)?;
+                Some((e.path(), pid))
+            })
+            .collect()
+    }
+
+    /// Removes temporary files of saves whose process is gone (and this process's own, except
+    /// `keep_tmp`, the one about to be written: this series saves one file at a time).
+    fn remove_stale_tmp_files(&self, keep_tmp: &Path) {
+        let own = std::process::id();
+        for (path, pid) in self.entries() {
+            let Some(pid) = pid else { continue };
+            let stale = if pid == own { path != keep_tmp } else { !process_alive(pid, &path) };
+            if stale {
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+
+    fn prune(&mut self) {
+        let mut adopted: Vec<(SystemTime, PathBuf)> = self
+            .entries()
+            .into_iter()
+            .filter(|(path, pid)| pid.is_none() && !self.written.contains(path))
+            .filter_map(|(path, _)| {
+                let modified = std::fs::symlink_metadata(&path).ok().filter(|m| m.is_file())?.modified().ok()?;
+                (modified < self.created && looks_complete(&path)).then_some((modified, path))
+            })
+            .collect();
+        adopted.sort();
+        let mut order: Vec<PathBuf> = adopted.into_iter().map(|(_, p)| p).collect();
+        order.extend(self.written.iter().cloned());
+        // The last one, just written, is never among the excess (keep >= 1).
+        let excess = order.len().saturating_sub(self.keep);
+        for path in order.iter().take(excess) {
+            let _ = std::fs::remove_file(path);
+        }
+        self.written.retain(|p| p.exists());
+    }
+}
+
+/// Whether process `pid` still runs; where that cannot be known, a temporary file counts as
+/// live for a day.
+fn process_alive(pid: u32, tmp: &Path) -> bool {
+    if cfg!(target_os = "linux") {
+        return Path::new("/proc").join(pid.to_string()).exists();
+    }
+    let age = std::fs::metadata(tmp).ok().and_then(|m| m.modified().ok()).and_then(|t| t.elapsed().ok());
+    age.is_none_or(|a| a < std::time::Duration::from_secs(24 * 3600))
 }
 
 /// Reads only the configuration stored in a checkpoint.
