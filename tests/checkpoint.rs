@@ -240,7 +240,7 @@ fn a_failed_save_keeps_the_previous_checkpoint_and_reports_an_io_error() {
     let check_intact = |what: &str, series: &CheckpointSeries| {
         assert_eq!(std::fs::read(&first).unwrap(), before, "{what}: the previous checkpoint changed");
         checkpoint::load(&first, Device::Cpu).unwrap_or_else(|e| panic!("{what}: {e}"));
-        assert_eq!(series.written(), [first.clone()], "{what}");
+        assert_eq!(series.written(), std::slice::from_ref(&first), "{what}");
         let left = names(&dir);
         assert!(left.iter().all(|n| !n.contains(".tmp")), "{what}: temporary file left: {left:?}");
     };

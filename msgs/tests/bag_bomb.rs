@@ -119,7 +119,7 @@ fn bag(path: &Path, declared: u64, compression: &str, compressed: &[u8]) {
     good_chunk(&mut out, 3);
     record(&mut out, 0x0F, &0u32.to_le_bytes());
     record(&mut out, 0x02, &[0u8; 20]);
-    out.extend_from_slice(&mcap::MAGIC);
+    out.extend_from_slice(mcap::MAGIC);
     std::fs::write(path, out).unwrap();
 }
 
@@ -172,6 +172,9 @@ fn peak_rss() -> Option<usize> {
     Some(kb * 1024)
 }
 
+/// (name, declared size, compression, data, options, what the error says, allowed peak)
+type Case<'a> = (&'a str, u64, &'a str, &'a [u8], ReadOptions, &'a str, usize);
+
 #[test]
 fn decompression_bombs_are_refused_with_bounded_memory() {
     assert_eq!(DEFAULT_MAX_CHUNK_SIZE, 256 << 20);
@@ -183,8 +186,7 @@ fn decompression_bombs_are_refused_with_bounded_memory() {
     assert!(lz4_bomb.len() < 800_000, "lz4 bomb is {} bytes", lz4_bomb.len());
 
     let small = ReadOptions { max_chunk_size: 16 << 20, ..ReadOptions::default() };
-    // (name, declared size, compression, data, options, what the error says, allowed peak)
-    let cases: Vec<(&str, u64, &str, &[u8], ReadOptions, &str, usize)> = vec![
+    let cases: Vec<Case> = vec![
         // The case: 1 GiB declared truthfully; refused by the default cap unread.
         (
             "zstd 1 GiB, declared",

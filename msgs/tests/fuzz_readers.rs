@@ -219,7 +219,7 @@ fn mcap_reader_survives_damage_with_bounded_memory() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let dir: PathBuf = bag_common::fresh_dir("fuzz");
     let scratch = dir.join("case.mcap");
-    let mut noise = Noise(0x5eed_0f_ba95);
+    let mut noise = Noise(0x005e_ed0f_ba95);
     for (name, good, cases) in seeds(&dir) {
         let starts = record_starts(&good);
         let max_chunk_size = (2 * largest_chunk(&good)).max(MIB) as u64;
@@ -273,7 +273,7 @@ struct CdrFuzz {
 
 impl PerType for CdrFuzz {
     fn check<T: Sample>(&mut self, samples: Vec<T>) {
-        let mut noise = Noise(0xcd_0f_0a55 ^ T::TYPE_NAME.len() as u64);
+        let mut noise = Noise(0xcd0f_0a55 ^ T::TYPE_NAME.len() as u64);
         for msg in samples {
             let good = msg.encode();
             let starts: Vec<usize> = (4..good.len().saturating_sub(3)).step_by(4).collect();

@@ -19,8 +19,8 @@ use super::stream::{FileStream, Pending};
 /// Default [`ReadOptions::max_chunk_size`]: 256 MiB.
 ///
 /// Chosen over a multiple of the compressed size because real chunks compress very unevenly: the
-/// sample bag `bags/motorcycle.mcap` holds 20 identical frames in one 2.8 MB zstd chunk that
-/// expands to about 74 MB (26x). rosbag2 closes chunks at a few MiB, and one ROS message is at
+/// sample bag `bags/motorcycle.mcap` holds 20 identical frames in one 2.9 MB zstd chunk that
+/// expands to 74 MB (26x). rosbag2 closes chunks at a few MiB, and one ROS message is at
 /// most a few hundred MB in practice (an 8K RGBA image is 128 MiB), so 256 MiB refuses only
 /// chunks no recorder writes, while bounding the memory a crafted one can take.
 pub const DEFAULT_MAX_CHUNK_SIZE: u64 = 256 << 20;
@@ -34,8 +34,10 @@ pub const DEFAULT_MAX_CHUNK_SIZE: u64 = 256 << 20;
 ///
 /// Memory: decoding a chunk allocates at most its declared uncompressed size, which must not
 /// exceed `max_chunk_size`, plus the zstd window (also kept within `max_chunk_size`), plus the
-/// compressed record (which is in the file). The stream holds the messages of one chunk (for
-/// files whose chunks are in time order), so reading takes about 3x `max_chunk_size` at worst.
+/// compressed record (which is in the file). The stream then holds the messages waiting for their
+/// turn: one chunk's for files whose chunks are in time order, at most the file's messages
+/// otherwise. So reading a file of `L` bytes takes at most about `3 * max_chunk_size + 2 * L`;
+/// `msgs/tests/fuzz_readers.rs` checks that bound on damaged input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReadOptions {
     /// Largest uncompressed chunk accepted, in bytes; a chunk declaring more is reported as
