@@ -6,8 +6,8 @@
 //!
 //! Allocations are counted by this test binary's global allocator (the Rust side: buffers and
 //! messages; zstd's own window is allocated by the C library and is bounded separately, by the
-//! decoder's window limit, which the reader keeps within `max_chunk_size`). On Linux the peak
-//! resident size of the whole process is checked too.
+//! decoder's window limit: `max_chunk_size` or zstd's default 128 MiB, whichever is larger). On
+//! Linux the peak resident size of the whole process is checked too.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::io::Write;

@@ -36,8 +36,10 @@ pub(crate) fn decompress<'a>(chunk: &Chunk<'a>, offset: u64, max: u64, cut: bool
         "zstd" => {
             let mut decoder =
                 zstd::stream::read::Decoder::with_buffer(chunk.records).map_err(|e| bad(format!("zstd chunk: {e}")))?;
-            // The decoder's window is allocated from the frame header: keep it within the limit.
-            let window_log = (63 - max.max(1).leading_zeros()).clamp(10, 31);
+            // The decoder's window is allocated from the frame header: keep it within the limit,
+            // but never below zstd's own default limit (128 MiB), so that a small limit does not
+            // refuse frames whose window is larger than their content.
+            let window_log = (63 - max.max(1).leading_zeros()).clamp(27, 31);
             decoder.window_log_max(window_log).map_err(|e| bad(format!("zstd chunk: {e}")))?;
             Cow::Owned(read_bounded(decoder, declared, cut).map_err(|e| bad(format!("zstd chunk: {e}")))?)
         }

@@ -33,7 +33,8 @@ pub const DEFAULT_MAX_CHUNK_SIZE: u64 = 256 << 20;
 /// `--allow-truncated` wants.
 ///
 /// Memory: decoding a chunk allocates at most its declared uncompressed size, which must not
-/// exceed `max_chunk_size`, plus the zstd window (also kept within `max_chunk_size`), plus the
+/// exceed `max_chunk_size`, plus the zstd window (at most `max_chunk_size` or zstd's default
+/// limit of 128 MiB, whichever is larger; allocated by the C library), plus the
 /// compressed record (which is in the file). The stream then holds the messages waiting for their
 /// turn: one chunk's for files whose chunks are in time order, at most the file's messages
 /// otherwise. So reading a file of `L` bytes takes at most about `3 * max_chunk_size + 2 * L`;
