@@ -32,7 +32,13 @@ pub fn save(model: &Model, path: &Path) -> Result<()> {
         model.vs.variables().into_iter().map(|(name, t)| (name, t.detach().to_device(Device::Cpu))).collect();
     named.sort_by(|a, b| a.0.cmp(&b.0));
     named.push((CONFIG_KEY.to_string(), Tensor::from_slice(&json)));
-    let bytes = safetensors_bytes(&named).map_err(|reason| err(path, reason))?;
+    save_tensors(&named, path)
+}
+
+/// Saves named tensors (weights, or an optimiser's state) as `save` does: atomically, with the
+/// operating system's error on failure and the previous file intact.
+pub fn save_tensors(named: &[(String, Tensor)], path: &Path) -> Result<()> {
+    let bytes = safetensors_bytes(named).map_err(|reason| err(path, reason))?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
     }
@@ -416,14 +422,6 @@ fn copy_weights(
         }
     });
     Ok(fresh)
-}
-
-/// Saves any named tensors (an optimiser's state, say) atomically, as `save` does weights.
-pub fn save_tensors(named: &[(String, Tensor)], path: &Path) -> Result<()> {
-    let tmp = tmp_path(path);
-    Tensor::write_safetensors(named, &tmp).map_err(|e| err(&tmp, e.to_string()))?;
-    File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| Error::Io { path: tmp.clone(), source: e })?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
 }
 
 /// Reads the named tensors of a file written by `save_tensors`.

@@ -27,28 +27,20 @@ pub fn resume_from_checkpoints(dir: &Path, model: &mut Model) -> Option<PathBuf>
     None
 }
 
-/// Writes `model` as `sssmnet_<unix ms>.safetensors` in `dir` and prunes the oldest beyond the
-/// newest few.
-pub fn save(model: &Model, dir: &Path) -> sssmnet::Result<PathBuf> {
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
-    let path = dir.join(format!("sssmnet_{stamp}.safetensors"));
-    checkpoint::save(model, &path)?;
-    prune_checkpoints(dir);
-    Ok(path)
+/// The trainer's checkpoints, `sssmnet_<unix ms>.safetensors` in `checkpoint.dir`: a series per
+/// directory (a new one when the parameter changes), which keeps the newest few of its own and
+/// never deletes the one it just wrote, nor files it did not write (see `CheckpointSeries`).
+#[derive(Default)]
+pub struct Checkpointer {
+    series: Option<checkpoint::CheckpointSeries>,
 }
 
-fn prune_checkpoints(dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("sssmnet_") && n.ends_with(".safetensors"))
-        })
-        .collect();
-    files.sort();
-    while files.len() > KEEP_CHECKPOINTS {
-        let _ = std::fs::remove_file(files.remove(0));
+impl Checkpointer {
+    pub fn save(&mut self, model: &Model, dir: &Path) -> sssmnet::Result<PathBuf> {
+        let series = match &mut self.series {
+            Some(s) if s.dir() == dir => s,
+            slot => slot.insert(checkpoint::CheckpointSeries::new(dir, "sssmnet", KEEP_CHECKPOINTS)),
+        };
+        series.save(model)
     }
 }

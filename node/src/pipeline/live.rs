@@ -228,11 +228,12 @@ fn inference_loop(shared: &Shared, mut model: Model) {
 fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
     let mut version = 0;
     let mut last_checkpoint = Instant::now();
+    let mut checkpointer = checkpoints::Checkpointer::default();
     while !shared.shutdown.load(Ordering::SeqCst) {
         if !shared.enabled.load(Ordering::SeqCst) {
             let q = lock(&shared.train_frames);
             let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(100));
-            maybe_checkpoint(shared, &learner, &mut last_checkpoint, false);
+            maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
             continue;
         }
         let v = shared.online_version.load(Ordering::SeqCst);
@@ -297,12 +298,18 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.proxy_label_density = c.last_label_density;
         st.proxy_label_errors = c.label_errors;
         drop(st);
-        maybe_checkpoint(shared, &learner, &mut last_checkpoint, false);
+        maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
     }
-    maybe_checkpoint(shared, &learner, &mut last_checkpoint, true);
+    maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
 }
 
-fn maybe_checkpoint(shared: &Shared, learner: &OnlineLearner, last: &mut Instant, force: bool) {
+fn maybe_checkpoint(
+    shared: &Shared,
+    learner: &OnlineLearner,
+    checkpointer: &mut checkpoints::Checkpointer,
+    last: &mut Instant,
+    force: bool,
+) {
     let (dir, interval) = {
         let s = lock(&shared.settings);
         (s.checkpoint_dir.clone(), s.checkpoint_interval_s)
@@ -312,7 +319,7 @@ fn maybe_checkpoint(shared: &Shared, learner: &OnlineLearner, last: &mut Instant
         return;
     }
     *last = Instant::now();
-    let result = checkpoints::save(learner.model(), Path::new(&dir));
+    let result = checkpointer.save(learner.model(), Path::new(&dir));
     let mut st = lock(&shared.stats);
     match result {
         Ok(path) => st.last_checkpoint = path.display().to_string(),

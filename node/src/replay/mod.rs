@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use sssmnet::Model;
-use sssmnet_msgs::bag::BagReader;
+use sssmnet_msgs::bag::{BagReader, ReadOptions};
 
 use crate::drops::DropCounters;
 use crate::pipeline::processor::{FrameProcessor, InputTopic};
@@ -100,7 +100,12 @@ pub struct ReplayOutcome {
 }
 
 pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
-    let reader = BagReader::open(&opts.bag).with_context(|| format!("opening {}", opts.bag.display()))?;
+    // A damaged chunk costs its own messages only; a cut last chunk gives what was written before
+    // the cut when truncation is allowed.
+    let read_options =
+        ReadOptions { skip_damaged_chunks: true, read_cut_chunk: opts.allow_truncated, ..ReadOptions::default() };
+    let reader =
+        BagReader::open_with(&opts.bag, &read_options).with_context(|| format!("opening {}", opts.bag.display()))?;
     for t in [&opts.topics.left_image, &opts.topics.right_image] {
         anyhow::ensure!(reader.topic(t).is_some(), "bag {} has no topic {t}", opts.bag.display());
     }
