@@ -10,6 +10,7 @@ error PNGs under --out. Usage (after scripts/setup.sh):
   .venv/bin/python scripts/evaluate_middlebury.py [--weights weights/fast.safetensors] [--steps 100]
 """
 import argparse, json, os, subprocess, sys, time
+from concurrent.futures import ThreadPoolExecutor
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, '..', 'shared', 'data', 'middlebury')
@@ -38,6 +39,7 @@ def main():
     ap.add_argument('--adapt-w-max-depth', default='0')
     ap.add_argument('--adapt-w-proxy', default='0.1')
     ap.add_argument('--threads', default=None)
+    ap.add_argument('--jobs', type=int, default=1, help='scenes evaluated at once (with --threads 1: one per core)')
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     scenes = a.scenes or sorted(d for d in os.listdir(DATA) if os.path.isdir(os.path.join(DATA, d)))
@@ -48,13 +50,14 @@ def main():
                                       '--out', os.path.join(a.out, 'sgbm')],
                                      check=True, capture_output=True, text=True).stdout)
     sgbm = {p['name']: p for p in sgbm['pairs']}
-    rows = []
-    for s in scenes:
+    def one(s):
         base, _, _ = sssmnet_eval(s, a.weights, 0, a.out, extra)
         tuned, wall, adapt_s = sssmnet_eval(s, a.weights, a.steps, a.out, extra)
-        rows.append({'scene': s, 'pretrained': base, 'online': tuned, 'sgbm': sgbm[s], 'adapt_seconds': adapt_s})
         print(f"{s:<11} pretrained {base['bad_0_5']:6.2f} {base['bad_1']:6.2f} | {a.steps} it. {tuned['bad_0_5']:6.2f} "
               f"{tuned['bad_1']:6.2f} ({adapt_s:5.1f} s) | SGBM {sgbm[s]['bad_0_5']:6.2f} {sgbm[s]['bad_1']:6.2f}", flush=True)
+        return {'scene': s, 'pretrained': base, 'online': tuned, 'sgbm': sgbm[s], 'adapt_seconds': adapt_s}
+    with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+        rows = list(pool.map(one, scenes))
     mean = lambda k, m: sum(r[k][m] for r in rows) / len(rows)
     print('\nbad-0.5 / bad-1 (%, non-occluded, third size)')
     print(f"{'scene':<11} {'pretrained':>15} {'online-tuned':>15} {'SGBM-3way':>15}")
@@ -67,7 +70,8 @@ def main():
     rel = 100 * (1 - means['online']['bad_1'] / max(1e-9, means['pretrained']['bad_1']))
     print(f"online tuning lowers mean bad-1 by {rel:.1f}% relative (paper: 44%); "
           f"mean adaptation time {sum(r['adapt_seconds'] for r in rows) / len(rows):.1f} s for {a.steps} iterations")
-    json.dump({'rows': rows, 'mean': means, 'relative_bad1_reduction_pct': rel, 'steps': a.steps,
+    json.dump({'rows': rows, 'mean': means, 'relative_bad1_reduction_pct': rel, 'steps': a.steps, 'jobs': a.jobs,
+               'threads': a.threads,
                'adapt': {'lr': float(a.adapt_lr), 'w_volume': float(a.adapt_w_volume), 'w_max_depth': float(a.adapt_w_max_depth),
                          'w_proxy': float(a.adapt_w_proxy)},
                'weights': a.weights or 'weights/fast.safetensors'}, open(os.path.join(a.out, 'results.json'), 'w'), indent=1)

@@ -8,21 +8,36 @@
 # Motorcycle.
 #
 # Resumable across sessions: each checkpoint (every 250 steps) saves weights, Adam's moments, the
-# step and the generator's state under runs/pretrain_realtime/; run the script again to continue
-# exactly where it stopped. STEPS sets the end (default 4000). THREADS the intra-op threads.
+# step and the generator's state under runs/pretrain_realtime/, and on exit the newest complete set
+# is copied to the committed weights/resume/realtime/ (about 1.2 MB); a fresh clone continues from
+# there. Run the script again to continue exactly where it stopped. STEPS sets the end (default
+# 4000), THREADS the intra-op threads.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 cargo build --release -p sssmnet-node --bin sssmnet
 STEPS="${STEPS:-4000}"
+run=runs/pretrain_realtime
+saved=weights/resume/realtime
+if [ ! -f "$run/state.json" ] && [ -f "$saved/state.json" ]; then
+  mkdir -p "$run" && cp "$saved"/* "$run"/
+  echo "[pretrain] continuing from the committed state: $(cat "$saved/state.json")"
+fi
+save_state() {
+  if [ -f "$run/state.json" ]; then
+    mkdir -p "$saved"
+    cp "$run/latest.safetensors" "$run/optimizer.safetensors" "$run/log.csv" "$saved"/
+    cp "$run/state.json" "$saved"/  # last: it names a complete set
+  fi
+}
+trap save_state EXIT
 ./target/release/sssmnet train --resume --preset realtime \
   --data ../shared/data/middlebury --data ../shared/data/motorcycle --eval ../shared/data/motorcycle \
   --batch 2 --crop-height 224 --crop-width 320 --scale 0.6667 --vflip --seed 0 \
-  --out runs/pretrain_realtime --steps "$STEPS" --threads "${THREADS:-2}" \
+  --out "$run" --steps "$STEPS" --threads "${THREADS:-2}" \
   --optimizer adam --lr 1e-3 --lr-after 1e-4 --decay-step 3000 \
   --w-proxy 1 --loss-scales 1 2 4 --w-volume 1 --w-m 0 --ws-start 0.001 --ws-end 0.001 --ws-hold 0 --ws-ramp 0 \
   --checkpoint-every 250 --eval-every 250 --log-every 50
-if [ -f runs/pretrain_realtime/state.json ] && grep -q "\"step\":$STEPS[,}]" runs/pretrain_realtime/state.json; then
-  mkdir -p weights
-  cp runs/pretrain_realtime/latest.safetensors weights/realtime.safetensors
-  echo "[pretrain] weights/realtime.safetensors from $(cat runs/pretrain_realtime/state.json)"
+if [ -f "$run/state.json" ] && grep -q "\"step\":$STEPS[,}]" "$run/state.json"; then
+  cp "$run/latest.safetensors" weights/realtime.safetensors
+  echo "[pretrain] weights/realtime.safetensors from $(cat "$run/state.json")"
 fi

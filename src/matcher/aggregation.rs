@@ -82,21 +82,23 @@ impl Buffers {
     }
 }
 
-/// One sweep over the image: `forward` in raster order (paths from the left, above, above-left and
-/// above-right), otherwise in reverse (their opposites). Adds every path's L into `sum`.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn sweep(
-    cost: &[u8],
-    sum: &mut [u16],
+/// What one sweep aggregates: the cost volume [v][u][d] and the settings.
+#[derive(Clone, Copy)]
+struct Problem<'a> {
+    cost: &'a [u8],
     width: usize,
     height: usize,
     levels: usize,
     paths: Paths,
     p1: u16,
     p2: u16,
-    forward: bool,
-) {
+}
+
+/// One sweep over the image: `forward` in raster order (paths from the left, above, above-left and
+/// above-right), otherwise in reverse (their opposites). Adds every path's L into `sum`.
+#[inline(always)]
+fn sweep(problem: Problem, sum: &mut [u16], forward: bool) {
+    let Problem { cost, width, height, levels, paths, p1, p2 } = problem;
     let mut b = Buffers::new(width, levels);
     let s = b.stride;
     let diagonals = paths == Paths::Eight;
@@ -140,39 +142,17 @@ fn sweep(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn sweep_avx2(
-    cost: &[u8],
-    sum: &mut [u16],
-    width: usize,
-    height: usize,
-    levels: usize,
-    paths: Paths,
-    p1: u16,
-    p2: u16,
-    forward: bool,
-) {
-    sweep(cost, sum, width, height, levels, paths, p1, p2, forward)
+unsafe fn sweep_avx2(problem: Problem, sum: &mut [u16], forward: bool) {
+    sweep(problem, sum, forward)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn sweep_best(
-    cost: &[u8],
-    sum: &mut [u16],
-    width: usize,
-    height: usize,
-    levels: usize,
-    paths: Paths,
-    p1: u16,
-    p2: u16,
-    forward: bool,
-) {
+fn sweep_best(problem: Problem, sum: &mut [u16], forward: bool) {
     #[cfg(target_arch = "x86_64")]
     if is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above); the body is safe Rust.
-        return unsafe { sweep_avx2(cost, sum, width, height, levels, paths, p1, p2, forward) };
+        return unsafe { sweep_avx2(problem, sum, forward) };
     }
-    sweep(cost, sum, width, height, levels, paths, p1, p2, forward)
+    sweep(problem, sum, forward)
 }
 
 /// S(p, d), [v][u][d]. Each sweep adds at most 4 (C_max + P2) per level, so with P2 <= 4000
@@ -203,16 +183,17 @@ pub fn aggregate(
     p2: u16,
     threads: usize,
 ) -> Aggregated {
+    let problem = Problem { cost, width, height, levels, paths, p1, p2 };
     let n = width * height * levels;
     let (mut forward, mut backward) = (vec![0u16; n], vec![0u16; n]);
     if threads > 1 {
         thread::scope(|s| {
-            s.spawn(|| sweep_best(cost, &mut forward, width, height, levels, paths, p1, p2, true));
-            sweep_best(cost, &mut backward, width, height, levels, paths, p1, p2, false);
+            s.spawn(|| sweep_best(problem, &mut forward, true));
+            sweep_best(problem, &mut backward, false);
         });
     } else {
-        sweep_best(cost, &mut forward, width, height, levels, paths, p1, p2, true);
-        sweep_best(cost, &mut backward, width, height, levels, paths, p1, p2, false);
+        sweep_best(problem, &mut forward, true);
+        sweep_best(problem, &mut backward, false);
     }
     for (f, b) in forward.iter_mut().zip(&backward) {
         *f += *b;
