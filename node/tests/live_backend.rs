@@ -439,3 +439,25 @@ fn checkpoints_periodic_final_resume_and_corrupt_skipped() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_proxy_weight_is_set_while_running_and_the_labels_are_reported() {
+    let b = LiveBackend::start(model(0), &settings(true)).unwrap();
+    b.on_parameter_changed("online_learning.proxy_weight", &ParamValue::Double(0.5));
+    assert_eq!(diag(&b, "proxy_weight"), "0.5");
+    // Frames admitted from now on are labelled by the matcher; the trainer reports the density.
+    let end = Instant::now() + TIMEOUT;
+    let mut k = 0;
+    while b.trainer_steps() < 2 {
+        assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // Motorcycle at 185x125: the matcher keeps most pixels of a textured real scene.
+    let density: f64 = diag(&b, "proxy_label_density").parse().unwrap();
+    assert!(density > 0.3, "label density {density}: {:?}", b.diagnostics());
+    assert_eq!(diag(&b, "proxy_label_errors"), "0");
+    assert_eq!(diag(&b, "trainer_panics"), "0");
+    b.shutdown();
+}

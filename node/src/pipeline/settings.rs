@@ -93,6 +93,8 @@ mod tests {
         assert_eq!(s.online.replay_capacity_bytes, 3 << 20);
         assert!(s.apply("online_learning.hypothesis_weight", &ParamValue::Double(0.5)));
         assert_eq!(s.online.loss.w_volume, 0.5);
+        assert!(s.apply("online_learning.proxy_weight", &ParamValue::Double(0.0)));
+        assert_eq!(s.online.loss.w_proxy, 0.0);
         assert!(!s.apply("qos.publisher.depth", &ParamValue::Integer(2)));
         assert!(!s.apply("nope", &ParamValue::Integer(2)));
         assert_eq!(PipelineSettings::from_params(&ParamStore::new()).unwrap(), PipelineSettings::default());
