@@ -142,7 +142,7 @@ pub(crate) struct RawRecord {
     pub opcode: u8,
     pub body: Vec<u8>,
     /// A chunk cut off by the end of the file: `body` holds only the bytes that are there (see
-    /// [`RecordReader::next_record_or_cut_chunk`]).
+    /// [`RecordReader::read_record`] with `allow_cut_chunk`).
     pub cut: bool,
 }
 
@@ -207,13 +207,10 @@ impl RecordReader {
         self.read_record(false)
     }
 
-    /// Like [`RecordReader::next_record`], but a Chunk record that runs past the end of the file
-    /// is returned with `cut` set and the bytes that are there, instead of as damage.
-    pub fn next_record_or_cut_chunk(&mut self) -> Result<Option<RawRecord>, Damage> {
-        self.read_record(true)
-    }
-
-    fn read_record(&mut self, allow_cut_chunk: bool) -> Result<Option<RawRecord>, Damage> {
+    /// [`RecordReader::next_record`], except that with `allow_cut_chunk` a Chunk record that runs
+    /// past the end of the file is returned with `cut` set and the bytes that are there, instead
+    /// of as damage.
+    pub fn read_record(&mut self, allow_cut_chunk: bool) -> Result<Option<RawRecord>, Damage> {
         let offset = self.pos;
         let left = self.len - self.pos;
         if left == 0 {

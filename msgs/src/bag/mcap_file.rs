@@ -212,12 +212,7 @@ fn scan_into(file: File, len: u64, options: &ReadOptions, ends_with_magic: bool,
     out.profile = read_header(&mut reader)?;
     loop {
         let offset = reader.position();
-        let next = if options.read_cut_chunk && !ends_with_magic {
-            reader.next_record_or_cut_chunk()
-        } else {
-            reader.next_record()
-        };
-        let record = match next {
+        let record = match reader.read_record(options.read_cut_chunk && !ends_with_magic) {
             Ok(Some(record)) => record,
             Ok(None) => {
                 return Err(Damage::Cut {

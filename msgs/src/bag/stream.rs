@@ -227,12 +227,7 @@ impl<'a> FileStream<'a> {
         let options = self.file.options;
         let reader = self.reader.insert(reader);
         let offset = reader.position();
-        let next = if options.read_cut_chunk && !self.file.ends_with_magic {
-            reader.next_record_or_cut_chunk()
-        } else {
-            reader.next_record()
-        };
-        let record = match next {
+        let record = match reader.read_record(options.read_cut_chunk && !self.file.ends_with_magic) {
             Ok(Some(record)) => record,
             Ok(None) => {
                 return Err(Failure::stop(Damage::Cut {
