@@ -3,10 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use sssmnet_node::params::{parse_assignment, ParamFile, ParamStore};
+use sssmnet_node::params::{parse_assignment, ParamFile, ParamStore, ParamValue};
 use sssmnet_node::pipeline::settings::PipelineSettings;
 use sssmnet_node::replay::{self, ReplayOptions, Topics};
-use sssmnet_node::sync::SyncPolicy;
 
 use super::common;
 
@@ -57,13 +56,15 @@ pub fn run(args: Args) -> Result<()> {
         let f = ParamFile::load(file).with_context(|| format!("reading {}", file.display()))?;
         params.apply_overrides(&f.overrides_for(&fqn)).with_context(|| format!("applying {}", file.display()))?;
     }
-    let sets = args.set.iter().map(|s| parse_assignment(s)).collect::<Result<Vec<_>, _>>()?;
+    let mut sets = args.set.iter().map(|s| parse_assignment(s)).collect::<Result<Vec<_>, _>>()?;
+    // `--approximate-sync T` is the two parameters, checked by their declarations like any other.
+    if let Some(t) = args.approximate_sync {
+        sets.push(("approximate_sync".into(), ParamValue::Bool(true)));
+        sets.push(("approximate_sync_tolerance_seconds".into(), ParamValue::Double(t)));
+    }
     params.apply_overrides(&sets)?;
     let settings = PipelineSettings::from_params(&params)?;
-    let sync = match args.approximate_sync {
-        Some(t) => SyncPolicy::from_params(true, t),
-        None => settings.sync_policy(),
-    };
+    let sync = settings.sync_policy();
     let queue_size = settings.queue_size;
     let device = common::device(&settings.device)?;
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));

@@ -29,6 +29,8 @@ pub enum ParamError {
     WrongType { name: String, expected: ParamType, got: ParamType },
     #[error("parameter '{name}' is {value}, outside its range {range}")]
     OutOfRange { name: String, value: String, range: String },
+    #[error("parameter '{name}' refused: {detail}")]
+    Invalid { name: String, detail: String },
     #[error("parameter '{name}' must be one of {choices:?}, got '{value}'")]
     NotAChoice { name: String, value: String, choices: Vec<String> },
     #[error("parameter '{0}' cannot be set because it is read-only")]

@@ -38,6 +38,10 @@ pub(crate) fn in_range(range: &NumericRange, value: &ParamValue) -> bool {
             *step == 0 || (v - from).unsigned_abs() % step == 0
         }
         (NumericRange::Floating { from, to, step }, ParamValue::Double(v)) => {
+            // Before the tolerance test: |inf - to| <= eps * inf holds for every finite `to`.
+            if !v.is_finite() {
+                return false;
+            }
             if doubles_equal(*v, *from) || doubles_equal(*v, *to) {
                 return true;
             }
@@ -66,5 +70,13 @@ mod tests {
         let f = NumericRange::Floating { from: 0.0, to: 1.0, step: 0.1 };
         assert!(in_range(&f, &ParamValue::Double(0.3)));
         assert!(!in_range(&f, &ParamValue::Double(0.35)));
+    }
+
+    #[test]
+    fn non_finite_doubles_are_outside_every_range() {
+        let r = NumericRange::Floating { from: 0.0, to: 1.0, step: 0.0 };
+        for v in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+            assert!(!in_range(&r, &ParamValue::Double(v)), "{v}");
+        }
     }
 }

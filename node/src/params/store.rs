@@ -108,6 +108,7 @@ impl ParamStore {
             }
             (_, v) => v.clone(),
         };
+        check_value(name, &value)?;
         if !in_range(&d.range, &value) {
             return Err(ParamError::OutOfRange {
                 name: name.to_string(),
@@ -196,6 +197,28 @@ impl ParamStore {
     }
 }
 
+/// Longest string value accepted, in bytes (a path or a choice; the node has no longer text).
+pub const MAX_STRING_BYTES: usize = 4096;
+
+/// The rules every value obeys whatever its declaration: doubles are finite (an infinite learning
+/// rate or threshold is never meant), strings at most [`MAX_STRING_BYTES`].
+fn check_value(name: &str, value: &ParamValue) -> Result<(), ParamError> {
+    let refuse = |detail: String| Err(ParamError::Invalid { name: name.to_string(), detail });
+    match value {
+        ParamValue::Double(v) if !v.is_finite() => refuse(format!("{v} is not a finite number")),
+        ParamValue::DoubleArray(vs) if vs.iter().any(|v| !v.is_finite()) => {
+            refuse("the array holds a value that is not a finite number".to_string())
+        }
+        ParamValue::String(s) if s.len() > MAX_STRING_BYTES => {
+            refuse(format!("the string is {} bytes, more than {MAX_STRING_BYTES}", s.len()))
+        }
+        ParamValue::StringArray(ss) if ss.iter().any(|s| s.len() > MAX_STRING_BYTES) => {
+            refuse(format!("the array holds a string of more than {MAX_STRING_BYTES} bytes"))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn unreachable_type<T>(name: &str, want: ParamType) -> Result<T, ParamError> {
     // `typed` checked the type; kept as an error rather than a panic.
     Err(ParamError::WrongType { name: name.to_string(), expected: want, got: want })
@@ -266,6 +289,26 @@ mod tests {
         assert_eq!(s.get_i64("online_learning.batch_size").unwrap(), 16);
         // Ends compare with a tolerance, like rclcpp.
         assert!(set(&mut s, "confidence_threshold", ParamValue::Double(1.0 + 1e-16)).successful);
+    }
+
+    #[test]
+    fn non_finite_and_huge_values_refused_everywhere() {
+        let mut s = ParamStore::new();
+        for name in ["confidence_threshold", "online_learning.learning_rate", "online_learning.rollback_factor"] {
+            for v in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+                let reason = refusal(&mut s, name, ParamValue::Double(v));
+                assert!(reason.contains("not a finite number"), "{name}={v}: {reason}");
+                assert!(s.apply_overrides(&[(name.into(), ParamValue::Double(v))]).is_err(), "{name}={v}");
+            }
+        }
+        // `.inf` in a parameter file or on the command line is YAML's infinity.
+        let inf = ParamValue::parse_cli(".inf").unwrap();
+        assert!(s.apply_overrides(&[("confidence_threshold".into(), inf)]).is_err());
+        let long = "x".repeat(MAX_STRING_BYTES + 1);
+        let reason = refusal(&mut s, "checkpoint.dir", ParamValue::String(long.clone()));
+        assert!(reason.contains("more than 4096"), "{reason}");
+        assert!(s.apply_overrides(&[("model.weights".into(), ParamValue::String(long))]).is_err());
+        assert!(set(&mut s, "checkpoint.dir", ParamValue::String("y".repeat(MAX_STRING_BYTES))).successful);
     }
 
     #[test]
