@@ -11,7 +11,31 @@ use sssmnet_node::ros::{run_node, RosArgs, StereoBackend};
 
 use super::common;
 
+const HELP: &str = "\
+The live ROS 2 node: disparity (and depth, confidence) from rectified stereo images, learning online.
+
+Usage: sssmnet node [--ros-args [-r FROM:=TO]... [-p NAME:=VALUE]... [--params-file FILE]... [--log-level LEVEL]]
+       sssmnet node --dump-params
+       sssmnet node --help
+
+  --ros-args          ROS 2 arguments follow (as rclcpp takes them)
+    -r, --remap FROM:=TO   remap a name (__ns:=/stereo, __node:=sssmnet, left/image_rect:=/cam/left)
+    -p, --param NAME:=VALUE set a parameter (see --dump-params for every one with its range)
+    --params-file FILE     a ROS 2 parameter file (launch-configs/default.yaml)
+    --log-level LEVEL      debug, info, warn, error
+  --dump-params       print every parameter with its default, description and range, as a parameter file
+  -h, --help          print this help
+
+Topics (relative to the namespace): in left/image_rect, right/image_rect, left/camera_info,
+right/camera_info; out disparity, depth, confidence, and /diagnostics.
+";
+
 pub fn run(argv: Vec<String>) -> Result<()> {
+    // Before --ros-args only: after it, `-h` is not a ROS argument and stays an error.
+    if matches!(argv.first().map(String::as_str), Some("--help" | "-h")) {
+        print!("{HELP}");
+        return Ok(());
+    }
     // The parameter file at the defaults (launch-configs/default.yaml is this output).
     if argv.first().map(String::as_str) == Some("--dump-params") {
         print!("{}", params::defaults_yaml());

@@ -15,6 +15,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use sssmnet::Model;
 use sssmnet_msgs::bag::{BagReader, ReadOptions};
+use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::RosMessage;
 
 use crate::drops::DropCounters;
 use crate::pipeline::processor::{FrameProcessor, InputTopic};
@@ -56,6 +58,12 @@ impl Topics {
         }
     }
 
+    /// The topics this replay writes: never copied from the input bag, whatever is enabled (a
+    /// bag recorded next to a running depth node, or a replay's own output, holds them).
+    pub fn outputs(&self) -> [&str; 3] {
+        [&self.disparity, &self.depth, &self.confidence]
+    }
+
     /// Which input `topic` is, if any.
     pub fn input(&self, topic: &str) -> Option<InputTopic> {
         [
@@ -88,6 +96,51 @@ pub struct ReplayOptions {
     pub report_images: usize,
 }
 
+/// The first bytes of every MCAP file (the MCAP specification's magic).
+const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// Refuses a file that does not start with the MCAP magic, with that reason (a bag of another
+/// format, e.g. sqlite3 or ROS 1, would otherwise read as a bag with no topics).
+fn ensure_mcap(path: &std::path::Path) -> Result<()> {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    let mut file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let n = file.read(&mut head).with_context(|| format!("reading {}", path.display()))?;
+    if n < head.len() || &head != MCAP_MAGIC {
+        let what = if head.starts_with(b"SQLite") {
+            " (it is an SQLite file: a rosbag2 sqlite3 bag? convert it with `ros2 bag convert` to mcap)"
+        } else if head.starts_with(b"#ROSBAG") {
+            " (it is a ROS 1 bag)"
+        } else {
+            ""
+        };
+        anyhow::bail!("{} is not an MCAP file: it does not start with the MCAP magic{what}", path.display());
+    }
+    Ok(())
+}
+
+/// Opens `path` for writing without changing it (a file created for the probe is removed
+/// again), so that an unwritable path fails at start rather than after the last frame.
+fn writable(path: &std::path::Path) -> Result<()> {
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    if !existed {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}
+
+/// Whether a message of type `schema_name` can be the input `topic` (an empty type: a channel
+/// without a schema, read as the input).
+pub(crate) fn type_fits(topic: InputTopic, schema_name: &str) -> bool {
+    let want = if topic.is_image() { Image::TYPE_NAME } else { CameraInfo::TYPE_NAME };
+    schema_name.is_empty() || schema_name == want
+}
+
 /// What a replay did.
 #[derive(Debug)]
 pub struct ReplayOutcome {
@@ -104,10 +157,25 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     // the cut when truncation is allowed.
     let read_options =
         ReadOptions { skip_damaged_chunks: true, read_cut_chunk: opts.allow_truncated, ..ReadOptions::default() };
+    if opts.bag.is_file() {
+        ensure_mcap(&opts.bag)?;
+    }
     let reader =
         BagReader::open_with(&opts.bag, &read_options).with_context(|| format!("opening {}", opts.bag.display()))?;
+    for path in reader.file_paths() {
+        ensure_mcap(path)?;
+    }
+    // Where the run's results go is checked before the first frame, not after the last.
+    if let Some(path) = &opts.summary {
+        writable(path)?;
+    }
     for t in [&opts.topics.left_image, &opts.topics.right_image] {
-        anyhow::ensure!(reader.topic(t).is_some(), "bag {} has no topic {t}", opts.bag.display());
+        anyhow::ensure!(
+            reader.topics().iter().any(|i| &i.name == t && type_fits(InputTopic::LeftImage, &i.schema_name)),
+            "bag {} has no topic {t} of type {}",
+            opts.bag.display(),
+            Image::TYPE_NAME
+        );
     }
     let mut runner = FrameRunner::new(opts, model, &reader)?;
     let mut out = OutputBag::create(&reader, opts)?;
@@ -134,6 +202,10 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         };
         out.copy_input(&msg)?;
         let Some(topic) = opts.topics.input(&msg.topic) else { continue };
+        // One topic with two types (`ros2 bag record -a`): only the input's type is read.
+        if !type_fits(topic, &msg.schema_name) {
+            continue;
+        }
         frames_in += u64::from(topic == InputTopic::LeftImage);
         let pairs = input.push_cdr(topic, &msg.data, msg.log_time).unwrap_or_else(|e| {
             eprintln!("replay: {e} (on {} at {} ns)", msg.topic, msg.log_time);
@@ -148,6 +220,9 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     }
     input.flush();
     progress.finish();
+    for (topic, why) in out.passed_over() {
+        eprintln!("replay: passed over {topic}: {why}");
+    }
     out.finish()?;
     let frames = runner.records;
     if let Some(e) = unreadable {

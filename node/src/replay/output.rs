@@ -1,6 +1,15 @@
-//! The output bag of a replay: every input message copied, plus the node's outputs.
+//! The output bag of a replay: the input bag's messages copied, plus the node's outputs.
+//!
+//! Copied: every topic of the input bag except the replay's own output topics (`disparity`,
+//! `depth`, `confidence`, whether enabled or not): the output bag must hold one disparity per pair,
+//! this run's, as a second replay of it or a bag recorded beside a running depth node would
+//! otherwise interleave two estimators' messages on one topic with the same stamps. A topic
+//! recorded with two types (`ros2 bag record -a` while publishers disagree) is copied in one: the
+//! input's type for an input topic, else the first found; the other type's messages are passed
+//! over, as ros2 bag play itself can replay only one type per topic. What is passed over is
+//! printed at the end.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 use anyhow::{Context, Result};
 use sssmnet_msgs::bag::{BagMessage, BagReader, BagWriter, QosProfile, TopicId, WriterOptions};
@@ -13,7 +22,10 @@ use crate::pipeline::convert::FrameMessages;
 
 pub(super) struct OutputBag {
     writer: BagWriter,
-    inputs: HashMap<String, TopicId>,
+    /// Copied topics by (name, type).
+    inputs: HashMap<(String, String), TopicId>,
+    /// Topics of the input bag not copied, with why.
+    passed_over: BTreeMap<String, String>,
     disparity: TopicId,
     depth: Option<TopicId>,
     confidence: Option<TopicId>,
@@ -25,10 +37,25 @@ impl OutputBag {
         let mut writer = BagWriter::create(&opts.out, WriterOptions::default())
             .with_context(|| format!("creating {}", opts.out.display()))?;
         let mut inputs = HashMap::new();
-        for t in reader.topics() {
+        let mut passed_over = BTreeMap::new();
+        let outputs = opts.topics.outputs();
+        // Input topics of the input's type first, so that they win over a second type.
+        let mut order: Vec<_> = reader.topics().iter().collect();
+        order.sort_by_key(|t| !opts.topics.input(&t.name).is_some_and(|i| super::type_fits(i, &t.schema_name)));
+        let mut copied: HashMap<&str, &str> = HashMap::new();
+        for t in order {
+            if outputs.contains(&t.name.as_str()) {
+                passed_over.insert(t.name.clone(), "an output topic of this replay (rewritten by it)".to_string());
+                continue;
+            }
+            if let Some(kept) = copied.get(t.name.as_str()) {
+                passed_over.insert(format!("{} [{}]", t.name, t.schema_name), format!("the topic is copied as {kept}"));
+                continue;
+            }
             let qos = t.qos.first().copied().unwrap_or_default();
             let id = writer.add_topic(&t.name, &t.schema_name, &t.schema_text, &qos, t.type_hash.as_deref())?;
-            inputs.insert(t.name.clone(), id);
+            copied.insert(&t.name, &t.schema_name);
+            inputs.insert((t.name.clone(), t.schema_name.clone()), id);
         }
         let qos = QosProfile::reliable(1);
         let image_topic = |writer: &mut BagWriter, name: &str, on: bool| -> Result<Option<TopicId>> {
@@ -48,11 +75,11 @@ impl OutputBag {
         )?;
         let depth = image_topic(&mut writer, &opts.topics.depth, output.publish_depth)?;
         let confidence = image_topic(&mut writer, &opts.topics.confidence, output.publish_confidence)?;
-        Ok(Self { writer, inputs, disparity, depth, confidence })
+        Ok(Self { writer, inputs, passed_over, disparity, depth, confidence })
     }
 
     pub fn copy_input(&mut self, msg: &BagMessage) -> Result<()> {
-        if let Some(id) = self.inputs.get(&msg.topic) {
+        if let Some(id) = self.inputs.get(&(msg.topic.clone(), msg.schema_name.clone())) {
             self.writer.write(*id, msg.log_time, msg.publish_time, &msg.data)?;
         }
         Ok(())
@@ -67,6 +94,11 @@ impl OutputBag {
             }
         }
         Ok(())
+    }
+
+    /// Topics of the input bag that are not in the output, with why.
+    pub fn passed_over(&self) -> impl Iterator<Item = (&String, &String)> {
+        self.passed_over.iter()
     }
 
     pub fn finish(self) -> Result<()> {
