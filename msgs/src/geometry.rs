@@ -32,7 +32,20 @@ pub enum GeometryError {
          (is the right CameraInfo really the right camera?)"
     )]
     NonPositiveBaseline { baseline: f64, tx: f64, fx: f64 },
+    #[error(
+        "{camera} camera {what} = {value:e} is outside [{min:e}, {max:e}] for a {width}x{height} image \
+         (no rectified pinhole camera has it; is P in pixels?)"
+    )]
+    Implausible { camera: &'static str, what: &'static str, value: f64, min: f64, max: f64, width: u32, height: u32 },
 }
+
+/// Focal lengths outside `[FOCAL_MIN, FOCAL_MAX]` times the image size, and principal points
+/// farther than `PRINCIPAL_MAX` image sizes from the image, are refused: a rectified pinhole image
+/// of less than 1/1000 of its size per radian sees more than 179.9 degrees, and such values come
+/// from a unit or scale mistake, never from a calibration (f = 1e-300 would make every depth 0).
+const FOCAL_MIN: f64 = 1e-3;
+const FOCAL_MAX: f64 = 1e5;
+const PRINCIPAL_MAX: f64 = 100.0;
 
 /// Validated geometry of a rectified horizontal stereo pair.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +67,18 @@ fn projection(info: &CameraInfo, camera: &'static str) -> Result<Matrix3x4<f64>,
     if fx <= 0.0 {
         return Err(GeometryError::NonPositiveFocalLength { camera, fx });
     }
+    let (width, height) = (info.width, info.height);
+    let size = f64::from(width.max(height).max(1));
+    let bound = |what, value: f64, min: f64, max: f64| {
+        if (min..=max).contains(&value) {
+            Ok(())
+        } else {
+            Err(GeometryError::Implausible { camera, what, value, min, max, width, height })
+        }
+    };
+    bound("focal length P[0]", fx, FOCAL_MIN * size, FOCAL_MAX * size)?;
+    bound("principal point P[2]", info.p[2], -PRINCIPAL_MAX * size, (PRINCIPAL_MAX + 1.0) * size)?;
+    bound("principal point P[6]", info.p[6], -PRINCIPAL_MAX * size, (PRINCIPAL_MAX + 1.0) * size)?;
     Ok(Matrix3x4::from_row_slice(&info.p))
 }
 
