@@ -68,6 +68,16 @@ struct Stats {
     proxy_label_errors: u64,
     last_checkpoint: String,
     last_checkpoint_error: String,
+    /// The last checkpoint attempt failed (cleared by the next success).
+    checkpoint_failing: bool,
+    checkpoint_failures: u64,
+    /// Swaps refused because the trainer's weights were not finite.
+    weight_swaps_refused: u64,
+    /// Input pixels that were not finite, replaced before inference.
+    input_pixels_non_finite: u64,
+    /// When the trainer last took a step (or was enabled), and frames handed to it since.
+    last_step_at: Option<Instant>,
+    frames_since_step: u64,
 }
 
 struct Shared {
@@ -83,6 +93,103 @@ struct Shared {
     settings: Mutex<PipelineSettings>,
     online_version: AtomicU64,
     stats: Mutex<Stats>,
+    /// False once the trainer thread has ended (it ends only at shutdown, unless it died).
+    trainer_alive: AtomicBool,
+    faults: Mutex<Vec<Fault>>,
+    /// The counters at the previous health report, for "since the last report".
+    health_prev: Mutex<HealthPrev>,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct HealthPrev {
+    rollbacks: u64,
+    panics: u64,
+    swaps_refused: u64,
+    non_finite_frames: u64,
+}
+
+/// Faults the fault-injection tests provoke inside the pipeline's threads (not for production
+/// use; each is taken once, by the next training step or weight swap).
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// The next training step panics.
+    TrainerPanic,
+    /// The trainer's weights turn NaN before its next step (a diverged update).
+    NanTrainerWeights,
+    /// The next weights handed to inference are NaN.
+    NanSwapWeights,
+}
+
+/// No training step for this long, while frames are being handed to the trainer, is a stall.
+pub const TRAINER_STALL_S: f64 = 120.0;
+/// More than this share of the pairs of a report period superseded is reported as a warning.
+pub const SUPERSEDED_WARN_SHARE: f64 = 0.5;
+
+/// Whether every weight of `model` is finite.
+pub fn weights_finite(model: &Model) -> bool {
+    tch::no_grad(|| model.vs.variables().values().all(|t| t.isfinite().all().int64_value(&[]) != 0))
+}
+
+/// The facts the health of the pipeline is judged on.
+#[derive(Debug, Clone, Default)]
+pub struct HealthInputs {
+    pub online_enabled: bool,
+    pub trainer_alive: bool,
+    pub shutting_down: bool,
+    pub new_panics: u64,
+    pub new_rollbacks: u64,
+    pub new_swaps_refused: u64,
+    pub new_non_finite_frames: u64,
+    pub checkpoint_failing: bool,
+    pub last_checkpoint_error: String,
+    /// Seconds since the last step (or since learning was enabled), with frames waiting for it.
+    pub stalled_for_s: Option<f64>,
+}
+
+/// Levels as diagnostic_updater users read them: ERROR when something the operator relies on has
+/// stopped (online learning dead, adapted weights not being saved), WARN when the pipeline
+/// recovered from a fault or runs degraded, nothing when all is well.
+pub fn health(h: &HealthInputs) -> Vec<(u8, String)> {
+    use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus as D;
+    let mut out = Vec::new();
+    if h.online_enabled && !h.trainer_alive && !h.shutting_down {
+        out.push((D::ERROR, "online learning stopped: the trainer thread ended".to_string()));
+    }
+    if h.checkpoint_failing {
+        out.push((D::ERROR, format!("checkpoint failed: {}", h.last_checkpoint_error)));
+    }
+    if h.new_panics > 0 {
+        out.push((D::WARN, format!("trainer panicked {} time(s) since the last report (step skipped)", h.new_panics)));
+    }
+    if h.new_swaps_refused > 0 {
+        out.push((
+            D::WARN,
+            format!("{} weight swap(s) refused: the trainer's weights were not finite", h.new_swaps_refused),
+        ));
+    }
+    if h.new_rollbacks > 0 {
+        out.push((
+            D::WARN,
+            format!(
+                "trainer rolled back {} time(s) since the last report (loss spiked or not finite)",
+                h.new_rollbacks
+            ),
+        ));
+    }
+    if h.new_non_finite_frames > 0 {
+        out.push((
+            D::WARN,
+            format!(
+                "{} frame(s) with non-finite pixels since the last report (not trained on)",
+                h.new_non_finite_frames
+            ),
+        ));
+    }
+    if let Some(s) = h.stalled_for_s.filter(|s| h.online_enabled && *s >= TRAINER_STALL_S) {
+        out.push((D::WARN, format!("online learning enabled but no training step for {s:.0} s")));
+    }
+    out
 }
 
 /// The node's [`StereoBackend`]: threads start in [`LiveBackend::start`] and stop on drop or
@@ -107,14 +214,26 @@ impl LiveBackend {
             settings: Mutex::new(settings.clone()),
             online_version: AtomicU64::new(0),
             stats: Mutex::new(Stats { last_loss: f64::NAN, loss_mean: f64::NAN, ..Default::default() }),
+            trainer_alive: AtomicBool::new(true),
+            faults: Mutex::new(Vec::new()),
+            health_prev: Mutex::new(HealthPrev::default()),
         });
         let learner = OnlineLearner::new(&model, settings.online.clone())?;
         let s1 = shared.clone();
         let inference =
             std::thread::Builder::new().name("sssmnet-inference".into()).spawn(move || inference_loop(&s1, model))?;
         let s2 = shared.clone();
-        let trainer =
-            std::thread::Builder::new().name("sssmnet-trainer".into()).spawn(move || trainer_loop(&s2, learner))?;
+        let trainer = std::thread::Builder::new().name("sssmnet-trainer".into()).spawn(move || {
+            // Whatever ends the thread (a panic outside the guarded calls included) is reported.
+            struct Alive<'a>(&'a AtomicBool);
+            impl Drop for Alive<'_> {
+                fn drop(&mut self) {
+                    self.0.store(false, Ordering::SeqCst);
+                }
+            }
+            let _alive = Alive(&s2.trainer_alive);
+            trainer_loop(&s2, learner)
+        })?;
         Ok(Self { shared, threads: Mutex::new(vec![inference, trainer]) })
     }
 
@@ -144,6 +263,24 @@ impl LiveBackend {
     pub fn superseded(&self) -> u64 {
         lock(&self.shared.stats).drops.get(DropReason::Superseded)
     }
+
+    /// Provokes `fault` in the pipeline's threads (fault-injection tests).
+    #[doc(hidden)]
+    pub fn inject(&self, fault: Fault) {
+        lock(&self.shared.faults).push(fault);
+        self.shared.train_cv.notify_all();
+    }
+}
+
+fn take_fault(shared: &Shared, fault: Fault) -> bool {
+    let mut faults = lock(&shared.faults);
+    match faults.iter().position(|f| *f == fault) {
+        Some(i) => {
+            faults.remove(i);
+            true
+        }
+        None => false,
+    }
 }
 
 impl Drop for LiveBackend {
@@ -169,7 +306,11 @@ fn inference_loop(shared: &Shared, mut model: Model) {
             }
         };
         if let Some(w) = lock(&shared.new_weights).take() {
-            if let Err(e) = model.copy_weights_from(&w) {
+            // Weights that are not finite would blank every output until the next swap.
+            if !weights_finite(&w) {
+                log::error!("weight swap refused: the trainer's weights are not finite; inference keeps its weights");
+                lock(&shared.stats).weight_swaps_refused += 1;
+            } else if let Err(e) = model.copy_weights_from(&w) {
                 log::error!("weight swap failed: {e}");
             }
         }
@@ -182,6 +323,9 @@ fn inference_loop(shared: &Shared, mut model: Model) {
                 continue;
             }
         };
+        if frame.non_finite_pixels > 0 {
+            lock(&shared.stats).input_pixels_non_finite += frame.non_finite_pixels as u64;
+        }
         let options = lock(&shared.settings).output;
         match infer(&model, &frame, &options) {
             Ok(result) => {
@@ -210,7 +354,7 @@ fn inference_loop(shared: &Shared, mut model: Model) {
         // A frame with non-finite pixels (32FC1 input is passed through unclamped) has no finite
         // loss: in the replay buffer it would make every step that draws it roll back, for as long
         // as it stays there. It is inferred and published, never trained on.
-        let trainable = || frame.left.data.iter().chain(&frame.right.data).all(|v| v.is_finite());
+        let trainable = || frame.non_finite_pixels == 0;
         if shared.enabled.load(Ordering::SeqCst) && !trainable() {
             lock(&shared.stats).train_frames_non_finite += 1;
         } else if shared.enabled.load(Ordering::SeqCst) {
@@ -220,6 +364,11 @@ fn inference_loop(shared: &Shared, mut model: Model) {
                 lock(&shared.stats).train_frames_dropped += 1;
             }
             q.push_back(frame);
+            drop(q);
+            let mut st = lock(&shared.stats);
+            st.frames_since_step += 1;
+            st.last_step_at.get_or_insert_with(Instant::now);
+            drop(st);
             shared.train_cv.notify_all();
         }
     }
@@ -243,6 +392,11 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
         for f in frames {
+            // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
+            // shutdown the rest are left, so that SIGINT after a flood ends within one of them.
+            if shared.shutdown.load(Ordering::SeqCst) {
+                break;
+            }
             // Admission runs the loss and the matcher on the frame: as guarded as a step.
             match catch_unwind(AssertUnwindSafe(|| {
                 learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns)
@@ -256,10 +410,23 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             }
         }
         // The flag is read again right before the step: a pause takes effect at once.
-        if !shared.enabled.load(Ordering::SeqCst) {
+        if !shared.enabled.load(Ordering::SeqCst) || shared.shutdown.load(Ordering::SeqCst) {
             continue;
         }
-        let outcome = catch_unwind(AssertUnwindSafe(|| learner.step()));
+        if take_fault(shared, Fault::NanTrainerWeights) {
+            tch::no_grad(|| {
+                for (_, mut t) in learner.model().vs.variables() {
+                    let _ = t.fill_(f64::NAN);
+                }
+            });
+        }
+        let inject_panic = take_fault(shared, Fault::TrainerPanic);
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            if inject_panic {
+                panic!("injected trainer panic");
+            }
+            learner.step()
+        }));
         let mut panicked = false;
         match outcome {
             Ok(Ok(StepOutcome::Idle)) => {
@@ -270,7 +437,16 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 match Model::new(learner.model().config(), learner.model().device(), 0)
                     .and_then(|mut m| m.copy_weights_from(learner.model()).map(|_| m))
                 {
-                    Ok(m) => *lock(&shared.new_weights) = Some(m),
+                    Ok(m) => {
+                        if take_fault(shared, Fault::NanSwapWeights) {
+                            tch::no_grad(|| {
+                                for (_, mut t) in m.vs.variables() {
+                                    let _ = t.fill_(f64::NAN);
+                                }
+                            });
+                        }
+                        *lock(&shared.new_weights) = Some(m)
+                    }
                     Err(e) => log::error!("cannot copy weights for the swap: {e}"),
                 }
             }
@@ -287,6 +463,10 @@ fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let mut st = lock(&shared.stats);
         st.trainer_panics += panicked as u64;
         let c = learner.counters;
+        if c.steps != st.steps {
+            st.last_step_at = Some(Instant::now());
+            st.frames_since_step = 0;
+        }
         st.steps = c.steps;
         st.last_loss = c.last_loss;
         st.loss_mean = c.loss_mean;
@@ -319,11 +499,25 @@ fn maybe_checkpoint(
         return;
     }
     *last = Instant::now();
-    let result = checkpointer.save(learner.model(), Path::new(&dir));
+    // Weights that are not finite are never saved: the next step rolls them back, and a resume
+    // must not load them.
+    let result = if weights_finite(learner.model()) {
+        checkpointer.save(learner.model(), Path::new(&dir)).map_err(|e| e.to_string())
+    } else {
+        Err("the weights are not finite (the trainer rolls them back); not saved".to_string())
+    };
     let mut st = lock(&shared.stats);
     match result {
-        Ok(path) => st.last_checkpoint = path.display().to_string(),
-        Err(e) => st.last_checkpoint_error = e.to_string(),
+        Ok(path) => {
+            st.last_checkpoint = path.display().to_string();
+            st.checkpoint_failing = false;
+        }
+        Err(e) => {
+            log::error!("checkpoint in {dir} failed: {e}");
+            st.last_checkpoint_error = e;
+            st.checkpoint_failing = true;
+            st.checkpoint_failures += 1;
+        }
     }
 }
 
@@ -394,7 +588,79 @@ impl StereoBackend for LiveBackend {
             kv("proxy_label_errors", st.proxy_label_errors.to_string()),
             kv("last_checkpoint", st.last_checkpoint),
             kv("last_checkpoint_error", st.last_checkpoint_error),
+            kv("checkpoint_failures", st.checkpoint_failures.to_string()),
+            kv("weight_swaps_refused", st.weight_swaps_refused.to_string()),
+            kv("input_pixels_non_finite", st.input_pixels_non_finite.to_string()),
+            kv("trainer_alive", self.shared.trainer_alive.load(Ordering::SeqCst).to_string()),
         ]);
         values
+    }
+
+    fn drops(&self) -> DropCounters {
+        lock(&self.shared.stats).drops
+    }
+
+    fn health(&self) -> Vec<(u8, String)> {
+        let st = lock(&self.shared.stats).clone();
+        let mut prev = lock(&self.shared.health_prev);
+        let now = HealthPrev {
+            rollbacks: st.rollbacks,
+            panics: st.trainer_panics,
+            swaps_refused: st.weight_swaps_refused,
+            non_finite_frames: st.train_frames_non_finite,
+        };
+        let enabled = self.shared.enabled.load(Ordering::SeqCst);
+        let inputs = HealthInputs {
+            online_enabled: enabled,
+            trainer_alive: self.shared.trainer_alive.load(Ordering::SeqCst),
+            shutting_down: self.shared.shutdown.load(Ordering::SeqCst),
+            new_panics: now.panics.saturating_sub(prev.panics),
+            new_rollbacks: now.rollbacks.saturating_sub(prev.rollbacks),
+            new_swaps_refused: now.swaps_refused.saturating_sub(prev.swaps_refused),
+            new_non_finite_frames: now.non_finite_frames.saturating_sub(prev.non_finite_frames),
+            checkpoint_failing: st.checkpoint_failing,
+            last_checkpoint_error: st.last_checkpoint_error.clone(),
+            stalled_for_s: (st.frames_since_step > 0)
+                .then(|| st.last_step_at.map(|t| t.elapsed().as_secs_f64()))
+                .flatten(),
+        };
+        *prev = now;
+        health(&inputs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus as D;
+
+    fn healthy() -> HealthInputs {
+        HealthInputs { online_enabled: true, trainer_alive: true, ..Default::default() }
+    }
+
+    #[test]
+    fn health_levels_and_messages() {
+        assert!(health(&healthy()).is_empty());
+        let stalled = HealthInputs { stalled_for_s: Some(TRAINER_STALL_S + 5.0), ..healthy() };
+        assert_eq!(health(&stalled), vec![(D::WARN, "online learning enabled but no training step for 125 s".into())]);
+        // Not a stall while learning is off, or before the threshold.
+        assert!(health(&HealthInputs { online_enabled: false, ..stalled.clone() }).is_empty());
+        assert!(health(&HealthInputs { stalled_for_s: Some(10.0), ..healthy() }).is_empty());
+        let dead = HealthInputs { trainer_alive: false, ..healthy() };
+        assert_eq!(health(&dead)[0], (D::ERROR, "online learning stopped: the trainer thread ended".into()));
+        assert!(health(&HealthInputs { shutting_down: true, ..dead }).is_empty());
+        let failing = HealthInputs {
+            checkpoint_failing: true,
+            last_checkpoint_error: "/x: No space left on device".into(),
+            new_panics: 2,
+            ..healthy()
+        };
+        assert_eq!(
+            health(&failing),
+            vec![
+                (D::ERROR, "checkpoint failed: /x: No space left on device".into()),
+                (D::WARN, "trainer panicked 2 time(s) since the last report (step skipped)".into()),
+            ]
+        );
     }
 }

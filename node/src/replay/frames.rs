@@ -120,7 +120,11 @@ fn learn(
     adapt_steps: usize,
 ) -> Result<(u64, f64)> {
     let (l, r) = (frame.left.to_tensor(), frame.right.to_tensor());
-    learner.observe(&l, &r, frame.stamp_ns)?;
+    // A frame with non-finite input pixels (replaced for inference) is not trained on, as in the
+    // node.
+    if frame.non_finite_pixels == 0 {
+        learner.observe(&l, &r, frame.stamp_ns)?;
+    }
     let n = adapt_steps.max(1);
     let (mut sum, mut count, mut swap) = (0.0, 0u64, false);
     for _ in 0..n {

@@ -15,6 +15,16 @@ pub trait StereoBackend: Send + Sync + 'static {
     fn on_parameter_changed(&self, name: &str, value: &crate::params::ParamValue);
     /// Key/values for /diagnostics (the node adds its own: input rate, drop counters).
     fn diagnostics(&self) -> Vec<sssmnet_msgs::diagnostic_msgs::KeyValue>;
+    /// Pairs dropped after the synchronizer, by reason (superseded in the hand-off, not
+    /// convertible); the node adds them to its `drops_*` counters (as 2 images each).
+    fn drops(&self) -> crate::drops::DropCounters {
+        crate::drops::DropCounters::default()
+    }
+    /// What is wrong now, each as a diagnostic level (WARN, ERROR) with a message saying what
+    /// happened; empty when all is well. Called once per /diagnostics period.
+    fn health(&self) -> Vec<(u8, String)> {
+        Vec::new()
+    }
 }
 
 /// One processed frame. Headers must carry the input pair's stamp (never "now"); the node

@@ -6,7 +6,8 @@ use sssmnet_msgs::builtin_interfaces::Time;
 use sssmnet_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use sssmnet_msgs::std_msgs::Header;
 
-use crate::drops::DropCounters;
+use crate::drops::{DropCounters, DropReason};
+use crate::pipeline::live::SUPERSEDED_WARN_SHARE;
 use crate::sync::{SyncPolicy, SyncStats};
 
 /// Cumulative counters at one instant.
@@ -27,6 +28,25 @@ pub fn status(
     period_s: f64,
     backend: Vec<KeyValue>,
 ) -> DiagnosticStatus {
+    status_with_health(name, policy, prev, now, period_s, backend, Vec::new())
+}
+
+/// Pairs of the period superseded in the hand-off to inference (drops count 2 images a pair).
+fn superseded_pairs(prev: &Snapshot, now: &Snapshot) -> u64 {
+    now.drops.get(DropReason::Superseded).saturating_sub(prev.drops.get(DropReason::Superseded)) / 2
+}
+
+/// [`status`] with the backend's health: the level is the worst of the input side's and the
+/// backend's, and the message lists every problem, worst first.
+pub fn status_with_health(
+    name: &str,
+    policy: SyncPolicy,
+    prev: &Snapshot,
+    now: &Snapshot,
+    period_s: f64,
+    backend: Vec<KeyValue>,
+    health: Vec<(u8, String)>,
+) -> DiagnosticStatus {
     let rate = |a: u64, b: u64| {
         if period_s > 0.0 {
             b.saturating_sub(a) as f64 / period_s
@@ -36,13 +56,16 @@ pub fn status(
     };
     let images_in = (now.stats.left_images + now.stats.right_images)
         .saturating_sub(prev.stats.left_images + prev.stats.right_images);
+    // Superseded pairs are the design (newest pair wins) unless most pairs are: judged below.
     let new_drops: Vec<(&str, u64)> = now
         .drops
         .iter()
+        .filter(|(r, _)| *r != DropReason::Superseded)
         .map(|(r, n)| (r.as_str(), n.saturating_sub(prev.drops.get(r))))
         .filter(|(_, n)| *n > 0)
         .collect();
     let pairs = now.stats.pairs.saturating_sub(prev.stats.pairs);
+    let superseded = superseded_pairs(prev, now);
     let (level, message) = if images_in == 0 {
         (DiagnosticStatus::OK, "waiting for images".to_string())
     } else if pairs == 0 {
@@ -54,8 +77,29 @@ pub fn status(
         (DiagnosticStatus::WARN, why)
     } else if !new_drops.is_empty() {
         (DiagnosticStatus::WARN, format!("dropping inputs ({})", list(&new_drops)))
+    } else if superseded as f64 > SUPERSEDED_WARN_SHARE * pairs as f64 {
+        (
+            DiagnosticStatus::WARN,
+            format!(
+                "inference keeps up with {} of {pairs} pairs: {superseded} superseded by newer ones (input faster than inference)",
+                pairs.saturating_sub(superseded)
+            ),
+        )
     } else {
         (DiagnosticStatus::OK, "ok".to_string())
+    };
+    // The backend's problems, worst first, before the input side's; the level is the worst.
+    let mut health = health;
+    health.sort_by_key(|(l, _)| std::cmp::Reverse(*l));
+    let (level, message) = match health.first() {
+        Some(&(worst, _)) => {
+            let mut parts: Vec<String> = health.into_iter().map(|(_, m)| m).collect();
+            if level != DiagnosticStatus::OK {
+                parts.push(message);
+            }
+            (worst.max(level), parts.join("; "))
+        }
+        None => (level, message),
     };
     let policy = match policy {
         SyncPolicy::Exact => "exact".to_string(),
@@ -90,7 +134,6 @@ pub fn array(stamp: Time, status: DiagnosticStatus) -> DiagnosticArray {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::drops::DropReason;
 
     fn value<'a>(s: &'a DiagnosticStatus, k: &str) -> &'a str {
         &s.values.iter().find(|kv| kv.key == k).unwrap().value
@@ -126,6 +169,43 @@ mod tests {
         assert_eq!(s.message, "no synchronized pair yet");
         later.stats.pairs += 30;
         let s = status("sssmnet", SyncPolicy::ApproximateNearest, &now, &later, 1.0, vec![]);
+        assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "ok"));
+    }
+
+    #[test]
+    fn superseded_pairs_warn_only_at_a_high_share() {
+        let mut prev = Snapshot::default();
+        prev.stats.left_images = 1;
+        let mut now = prev;
+        now.stats.left_images += 60;
+        now.stats.right_images += 60;
+        now.stats.pairs += 60;
+        now.drops.add(DropReason::Superseded, 2 * 20); // a third of the pairs: by design
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![]);
+        assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "ok"));
+        assert_eq!(value(&s, "drops_superseded"), "40");
+        now.drops.add(DropReason::Superseded, 2 * 30); // 50 of 60
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![]);
+        assert_eq!(s.level, DiagnosticStatus::WARN);
+        assert!(s.message.contains("keeps up with 10 of 60 pairs: 50 superseded"), "{}", s.message);
+    }
+
+    #[test]
+    fn backend_health_sets_the_level_and_says_what_happened() {
+        let mut prev = Snapshot::default();
+        prev.stats.left_images = 1;
+        let mut now = prev;
+        now.stats.left_images += 30;
+        now.stats.right_images += 30;
+        now.stats.pairs += 30;
+        let health = vec![
+            (DiagnosticStatus::WARN, "trainer panicked 1 time(s)".to_string()),
+            (DiagnosticStatus::ERROR, "checkpoint failed: read-only".to_string()),
+        ];
+        let s = status_with_health("sssmnet", SyncPolicy::Exact, &prev, &now, 1.0, vec![], health);
+        assert_eq!(s.level, DiagnosticStatus::ERROR);
+        assert_eq!(s.message, "checkpoint failed: read-only; trainer panicked 1 time(s)");
+        let s = status_with_health("sssmnet", SyncPolicy::Exact, &prev, &now, 1.0, vec![], vec![]);
         assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "ok"));
     }
 }

@@ -325,15 +325,22 @@ impl Runtime {
     }
 
     fn publish_diagnostics(&mut self) {
-        let now = Snapshot { stats: *self.frames.stats(), drops: *self.frames.drops(), outputs: self.outputs };
+        // The backend's drops (after the synchronizer: superseded, not convertible) are inputs
+        // lost too: 2 images a pair, as the replay counts them.
+        let mut drops = *self.frames.drops();
+        for (reason, pairs) in self.backend.drops().iter() {
+            drops.add(reason, 2 * pairs);
+        }
+        let now = Snapshot { stats: *self.frames.stats(), drops, outputs: self.outputs };
         let period = self.last_diag.elapsed().as_secs_f64();
-        let status = diagnostics::status(
+        let status = diagnostics::status_with_health(
             &self.node_name,
             self.frames.policy(),
             &self.last_snapshot,
             &now,
             period,
             self.backend.diagnostics(),
+            self.backend.health(),
         );
         self.last_snapshot = now;
         self.last_diag = Instant::now();
