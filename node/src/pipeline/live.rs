@@ -549,6 +549,11 @@ impl StereoBackend for LiveBackend {
         }
         if name == "online_learning.enabled" {
             s.enabled.store(settings.online_enabled, Ordering::SeqCst);
+            // A pause is not a stall: the time without a step counts from the resume.
+            let mut st = lock(&s.stats);
+            st.last_step_at = None;
+            st.frames_since_step = 0;
+            drop(st);
             s.train_cv.notify_all();
         } else if name.starts_with("online_learning.") {
             s.online_version.fetch_add(1, Ordering::SeqCst);
