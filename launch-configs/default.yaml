@@ -47,12 +47,17 @@
     approximate_sync_tolerance_seconds: 0.0  # RO; [0.0, 10.0]
     # Per-input synchronizer queue length.
     queue_size: 5  # RO; [1, 1000]
-    # Image transport of the input images (stereo_image_proc compatible); only raw is supported.
-    image_transport: "raw"  # RO; raw
+    # Image transport of the input images, as image_transport names it: raw = sensor_msgs/Image on the image topics; compressed = sensor_msgs/CompressedImage (JPEG or PNG) on `<image topic>/compressed`.
+    image_transport: "raw"  # RO; raw | compressed
     # Publish a REP-118 depth image (32FC1, metres) on `depth`.
     publish_depth: true
     # Publish a per-pixel confidence image (32FC1, [0,1]) on `confidence`.
     publish_confidence: false
+    # Publish an organised XYZRGB point cloud (sensor_msgs/PointCloud2, metres, left optical frame, colour from the left image; points without depth are NaN) on `points2`, as stereo_image_proc's point_cloud_node.
+    publish_point_cloud: false
+    point_cloud:
+      # Points farther than this many metres (along z) are NaN in `points2`; 0 = no limit.
+      max_range: 0.0  # [0.0, 10000.0]
     # Set disparity to invalid where confidence is below this; 0 = dense output.
     confidence_threshold: 0.0  # [0.0, 1.0]
     checkpoint:

@@ -146,4 +146,16 @@ impl StereoGeometry {
             f32::NAN
         }
     }
+    /// The 3D point (metres, left rectified camera frame: x right, y down, z forward) seen at pixel
+    /// `(u, v)` of the left image with *corrected* disparity `d'`, as image_geometry's
+    /// `projectDisparityTo3d` gives it: `Z = f * T / d'`, `X = (u - cx) * Z / fx`,
+    /// `Y = (v - cy) * Z / fy` with `fx, fy, cx, cy` of the left `P`. `None` without a depth.
+    pub fn point_from_disparity(&self, u: f64, v: f64, corrected: f32) -> Option<[f64; 3]> {
+        if !(corrected > 0.0 && corrected.is_finite()) {
+            return None;
+        }
+        let p = &self.left_projection;
+        let z = self.focal_length * self.baseline / f64::from(corrected);
+        Some([(u - p[(0, 2)]) * z / p[(0, 0)], (v - p[(1, 2)]) * z / p[(1, 1)], z])
+    }
 }

@@ -4,6 +4,7 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod compressed;
 pub mod definitions;
 pub mod geometry;
 pub mod image;

@@ -100,3 +100,16 @@ fn rejects_bad_pairs() {
         Err(GeometryError::NonFiniteProjection { camera: "right", index: 3, .. })
     ));
 }
+
+#[test]
+fn point_from_disparity_reprojects_to_its_pixel() {
+    let g = rig();
+    // d' = 96.0175 px -> Z = 2 m; X, Y from the left P (cx 640, cy 360.5).
+    let [x, y, z] = g.point_from_disparity(740.0, 300.5, 96.0175).unwrap();
+    assert!((z - 2.0).abs() < 1e-5);
+    assert!((FX * x / z + 640.0 - 740.0).abs() < 1e-9);
+    assert!((FX * y / z + 360.5 - 300.5).abs() < 1e-9);
+    assert!(g.point_from_disparity(1.0, 1.0, 0.0).is_none());
+    assert!(g.point_from_disparity(1.0, 1.0, -3.0).is_none());
+    assert!(g.point_from_disparity(1.0, 1.0, f32::NAN).is_none());
+}

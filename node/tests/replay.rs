@@ -775,3 +775,93 @@ fn ground_truth_metrics_and_report() {
     assert_eq!(csv.lines().count(), 3);
     assert!(!report.join("frame0000_disparity.png").exists());
 }
+
+// ------------------------------------------------------------------------------------------------
+// 9. Point clouds and compressed input (issue 13), checked with independent Python tools
+
+fn outputs_helper() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/ros_outputs.py")
+}
+
+/// `ros_outputs.py check_points` on `bag`: its JSON report; fails the test on any failure it lists.
+fn check_points(bag: &Path, max_range: Option<f64>) -> Value {
+    let mut cmd = Command::new(python());
+    cmd.arg(outputs_helper()).arg("check_points").arg(bag);
+    if let Some(r) = max_range {
+        cmd.arg(r.to_string());
+    }
+    let out = cmd.output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "point cloud check failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(&stdout).expect("check_points report")
+}
+
+#[test]
+fn point_cloud_reprojects_to_its_pixels_with_depth_f_t_over_d() {
+    let dir = scratch("point_cloud");
+    let (bag, _) = write_bag(&dir, "in.mcap", json!({"frames": frames(&[SMALL, SMALL, LARGER])}));
+    // Off by default: no points2 topic.
+    let plain = dir.join("plain.mcap");
+    replay(&bag, &plain, false, &[]).assert_ok();
+    assert!(!read_all(&plain).contains_key("/stereo/points2"), "points2 is written only with publish_point_cloud");
+
+    let out = dir.join("out.mcap");
+    replay(&bag, &out, false, &["--set", "publish_point_cloud=true"]).assert_ok();
+    let msgs = read_all(&out);
+    assert_eq!(msgs["/stereo/points2"].len(), 3, "one cloud per frame");
+    let report = check_points(&out, None);
+    assert_eq!(report["clouds"], 3);
+    assert!(report["valid_points"].as_u64().unwrap() > 0, "{report}");
+
+    // A range limit turns the far points into NaN points (and no near one).
+    let limited = dir.join("limited.mcap");
+    replay(&bag, &limited, false, &["--set", "publish_point_cloud=true", "--set", "point_cloud.max_range=2.5"])
+        .assert_ok();
+    let limited_report = check_points(&limited, Some(2.5));
+    assert!(
+        limited_report["nan_points"].as_u64() > report["nan_points"].as_u64(),
+        "max_range 2.5 m leaves as many NaN points: {limited_report} vs {report}"
+    );
+}
+
+/// Replays `bag` with `image_transport: compressed`; returns the run and its output's messages.
+fn replay_compressed(bag: &Path, out: &Path) -> (Run, BTreeMap<String, Vec<Msg>>) {
+    let run = replay(bag, out, false, &["--set", "image_transport=compressed"]);
+    run.assert_ok();
+    let msgs = read_all(out);
+    (run, msgs)
+}
+
+#[test]
+fn compressed_images_written_by_opencv_are_decoded() {
+    let dir = scratch("compressed");
+    let (bag, _) = write_bag(&dir, "raw.mcap", json!({"frames": frames(&[SMALL; 3])}));
+    let raw_out = dir.join("raw_out.mcap");
+    replay(&bag, &raw_out, false, &[]).assert_ok();
+    let raw_disparity = disparities(&read_all(&raw_out));
+    assert_eq!(raw_disparity.len(), 3);
+
+    for codec in ["png", "jpeg", "mono-jpeg"] {
+        let cbag = dir.join(format!("{codec}_bag"));
+        let _ = std::fs::remove_dir_all(&cbag);
+        let out = Command::new(python()).arg(outputs_helper()).arg("compress").arg(&bag).arg(&cbag).arg(codec).output();
+        let out = out.unwrap();
+        assert!(out.status.success(), "compress {codec}: {}", String::from_utf8_lossy(&out.stderr));
+        let (run, msgs) = replay_compressed(&cbag, &dir.join(format!("{codec}_out.mcap")));
+        assert_eq!(run.summary()["frames_out"].as_u64(), Some(3), "{codec}: {}", run.stderr);
+        assert!(run.drops().values().all(|&n| n == 0), "{codec}: drops {:?}", run.drops());
+        assert_eq!(msgs[&format!("{LEFT_IMAGE}/compressed")].len(), 3, "{codec}: compressed inputs copied");
+        let d = disparities(&msgs);
+        assert_eq!(disparity_stamps(&d), disparity_stamps(&raw_disparity), "{codec}: stamps");
+        if codec == "png" {
+            // Lossless: the decoded pixels are the raw ones, so the outputs are identical.
+            for (a, b) in d.iter().zip(&raw_disparity) {
+                assert!(a == b, "png input gives other disparities than the raw input");
+            }
+        }
+    }
+
+    // A raw replay of a compressed-only bag says what is missing.
+    let run = replay(&dir.join("png_bag"), &dir.join("raw_of_png.mcap"), false, &[]);
+    assert!(!run.out.status.success() && run.stderr.contains("has no topic"), "{}", run.stderr);
+}

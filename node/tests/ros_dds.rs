@@ -74,6 +74,7 @@ impl StereoBackend for EchoBackend {
             disparity,
             depth: Some(image.clone()),
             confidence: Some(image),
+            points: None,
         });
     }
     fn try_next_output(&self) -> Option<FrameOutput> {

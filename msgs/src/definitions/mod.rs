@@ -64,6 +64,9 @@ msg_def!(HEADER, "std_msgs", "Header", [TIME]);
 msg_def!(REGION_OF_INTEREST, "sensor_msgs", "RegionOfInterest", []);
 msg_def!(IMAGE, "sensor_msgs", "Image", [HEADER]);
 msg_def!(CAMERA_INFO, "sensor_msgs", "CameraInfo", [REGION_OF_INTEREST, HEADER]);
+msg_def!(COMPRESSED_IMAGE, "sensor_msgs", "CompressedImage", [HEADER]);
+msg_def!(POINT_FIELD, "sensor_msgs", "PointField", []);
+msg_def!(POINT_CLOUD2, "sensor_msgs", "PointCloud2", [POINT_FIELD, HEADER]);
 msg_def!(DISPARITY_IMAGE, "stereo_msgs", "DisparityImage", [IMAGE, REGION_OF_INTEREST, HEADER]);
 msg_def!(KEY_VALUE, "diagnostic_msgs", "KeyValue", []);
 msg_def!(DIAGNOSTIC_STATUS, "diagnostic_msgs", "DiagnosticStatus", [KEY_VALUE]);
@@ -77,6 +80,9 @@ pub static ALL: &[&MsgDef] = &[
     &REGION_OF_INTEREST,
     &IMAGE,
     &CAMERA_INFO,
+    &COMPRESSED_IMAGE,
+    &POINT_FIELD,
+    &POINT_CLOUD2,
     &DISPARITY_IMAGE,
     &KEY_VALUE,
     &DIAGNOSTIC_STATUS,

@@ -171,3 +171,158 @@ impl RosMessage for CameraInfo {
         definitions::CAMERA_INFO.full_text()
     }
 }
+
+/// `sensor_msgs/msg/CompressedImage`: what image_transport's `compressed` plugin publishes on
+/// `<image topic>/compressed`. `format` is e.g. `rgb8; jpeg compressed bgr8` (the original
+/// encoding, then the codec and the encoding the codec was fed); `data` is the JPEG or PNG file.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "super::octets")]
+    pub data: Vec<u8>,
+}
+
+impl CdrCodec for CompressedImage {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        self.header.write_cdr(w);
+        w.write_string(&self.format);
+        w.write_octets(&self.data);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            header: Header::read_cdr(r)?,
+            format: r.read_string("CompressedImage.format")?,
+            data: r.read_octets("CompressedImage.data")?,
+        })
+    }
+}
+
+impl RosMessage for CompressedImage {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/CompressedImage";
+    const DDS_TYPE_NAME: &'static str = "sensor_msgs::msg::dds_::CompressedImage_";
+    const TYPE_HASH: Option<&'static str> =
+        Some("RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a");
+
+    fn definition() -> String {
+        definitions::COMPRESSED_IMAGE.full_text()
+    }
+}
+
+/// `sensor_msgs/msg/PointField`: one field of a [`PointCloud2`] point.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct PointField {
+    pub name: String,
+    /// Byte offset of the field in a point.
+    pub offset: u32,
+    /// One of the `PointField::*` datatype constants.
+    pub datatype: u8,
+    /// Number of elements (1 for a scalar).
+    pub count: u32,
+}
+
+impl PointField {
+    pub const INT8: u8 = 1;
+    pub const UINT8: u8 = 2;
+    pub const INT16: u8 = 3;
+    pub const UINT16: u8 = 4;
+    pub const INT32: u8 = 5;
+    pub const UINT32: u8 = 6;
+    pub const FLOAT32: u8 = 7;
+    pub const FLOAT64: u8 = 8;
+}
+
+/// Smallest CDR size of a `PointField` (empty name: 4 + 1, then offset, datatype, count).
+const POINT_FIELD_MIN_SIZE: usize = 13;
+
+impl CdrCodec for PointField {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        w.write_string(&self.name);
+        w.write_u32(self.offset);
+        w.write_u8(self.datatype);
+        w.write_u32(self.count);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            name: r.read_string("PointField.name")?,
+            offset: r.read_u32()?,
+            datatype: r.read_u8()?,
+            count: r.read_u32()?,
+        })
+    }
+}
+
+impl RosMessage for PointField {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/PointField";
+    const DDS_TYPE_NAME: &'static str = "sensor_msgs::msg::dds_::PointField_";
+    const TYPE_HASH: Option<&'static str> =
+        Some("RIHS01_5c6a4750728c2bcfbbf7037225b20b02d4429634732146b742dee1726637ef01");
+
+    fn definition() -> String {
+        definitions::POINT_FIELD.full_text()
+    }
+}
+
+/// `sensor_msgs/msg/PointCloud2`: `height` rows of `width` points (`height > 1`: organised, one
+/// point per pixel), each `point_step` bytes laid out as `fields` says; rows are `row_step` bytes.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PointCloud2 {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    #[serde(with = "super::octets")]
+    pub data: Vec<u8>,
+    /// True when no point is invalid (NaN).
+    pub is_dense: bool,
+}
+
+impl CdrCodec for PointCloud2 {
+    fn write_cdr(&self, w: &mut CdrWriter) {
+        self.header.write_cdr(w);
+        w.write_u32(self.height);
+        w.write_u32(self.width);
+        w.write_seq(&self.fields);
+        w.write_bool(self.is_bigendian);
+        w.write_u32(self.point_step);
+        w.write_u32(self.row_step);
+        w.write_octets(&self.data);
+        w.write_bool(self.is_dense);
+    }
+
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            header: Header::read_cdr(r)?,
+            height: r.read_u32()?,
+            width: r.read_u32()?,
+            fields: r.read_seq("PointCloud2.fields", POINT_FIELD_MIN_SIZE)?,
+            is_bigendian: r.read_bool("PointCloud2.is_bigendian")?,
+            point_step: r.read_u32()?,
+            row_step: r.read_u32()?,
+            data: r.read_octets("PointCloud2.data")?,
+            is_dense: r.read_bool("PointCloud2.is_dense")?,
+        })
+    }
+}
+
+impl RosMessage for PointCloud2 {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/PointCloud2";
+    const DDS_TYPE_NAME: &'static str = "sensor_msgs::msg::dds_::PointCloud2_";
+    const TYPE_HASH: Option<&'static str> =
+        Some("RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5");
+
+    fn definition() -> String {
+        definitions::POINT_CLOUD2.full_text()
+    }
+
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::with_capacity(self.data.len() + self.header.frame_id.len() + 256);
+        self.write_cdr(&mut w);
+        w.into_bytes()
+    }
+}

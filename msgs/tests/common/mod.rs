@@ -14,7 +14,7 @@ use serde_json::Value;
 use sssmnet_msgs::builtin_interfaces::Time;
 use sssmnet_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use sssmnet_msgs::rosgraph_msgs::Clock;
-use sssmnet_msgs::sensor_msgs::{CameraInfo, Image, RegionOfInterest};
+use sssmnet_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest};
 use sssmnet_msgs::std_msgs::Header;
 use sssmnet_msgs::stereo_msgs::DisparityImage;
 use sssmnet_msgs::RosMessage;
@@ -39,6 +39,45 @@ pub fn for_each_type(c: &mut impl PerType) {
     c.check(diagnostic_statuses());
     c.check(diagnostic_arrays());
     c.check(clocks());
+    c.check(compressed_images());
+    c.check(point_fields());
+    c.check(point_clouds());
+}
+
+pub fn compressed_images() -> Vec<CompressedImage> {
+    vec![
+        CompressedImage {
+            header: Header::new(Time { sec: 7, nanosec: 8 }, "left"),
+            format: "rgb8; jpeg compressed bgr8".into(),
+            data: vec![0xff, 0xd8, 0xff, 0xe0, 1, 2, 3],
+        },
+        CompressedImage { format: "mono8; jpeg compressed ".into(), ..CompressedImage::default() },
+    ]
+}
+
+pub fn point_fields() -> Vec<PointField> {
+    vec![
+        PointField { name: "x".into(), offset: 0, datatype: PointField::FLOAT32, count: 1 },
+        PointField { name: "rgb".into(), offset: 12, datatype: PointField::FLOAT32, count: 1 },
+        PointField::default(),
+    ]
+}
+
+pub fn point_clouds() -> Vec<PointCloud2> {
+    vec![
+        PointCloud2 {
+            header: Header::new(Time { sec: 9, nanosec: 10 }, "left_camera_optical_frame"),
+            height: 1,
+            width: 2,
+            fields: point_fields(),
+            is_bigendian: false,
+            point_step: 16,
+            row_step: 32,
+            data: (0u8..32).collect(),
+            is_dense: true,
+        },
+        PointCloud2::default(),
+    ]
 }
 
 pub fn times() -> Vec<Time> {

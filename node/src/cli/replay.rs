@@ -72,7 +72,7 @@ pub fn run(args: Args) -> Result<()> {
     let opts = ReplayOptions {
         bag: args.bag,
         out: args.out,
-        topics: Topics::under(&args.namespace),
+        topics: transport_topics(Topics::under(&args.namespace), &settings.image_transport),
         settings,
         sync,
         queue_size,
@@ -107,4 +107,14 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// With `image_transport: compressed`, the images are read from `<image topic>/compressed`
+/// (image_transport's naming); the camera_info topics stay.
+fn transport_topics(mut topics: Topics, image_transport: &str) -> Topics {
+    if image_transport == "compressed" {
+        topics.left_image.push_str("/compressed");
+        topics.right_image.push_str("/compressed");
+    }
+    topics
 }

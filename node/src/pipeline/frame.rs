@@ -76,7 +76,7 @@ pub struct Inference {
 pub fn infer(model: &Model, frame: &PreparedFrame, options: &OutputOptions) -> Result<Inference, FrameError> {
     let (raw, confidence) = model.predict_images(&frame.left, &frame.right)?;
     let max_search = model.config().output_max_disparity();
-    let messages = frame_messages(&frame.header, &frame.geometry, &raw, &confidence, max_search, options)
+    let messages = frame_messages(&frame.header, &frame.left, &frame.geometry, &raw, &confidence, max_search, options)
         .map_err(|source| FrameError::Image { side: "output", source })?;
     Ok(Inference { raw, confidence, messages })
 }

@@ -192,7 +192,12 @@ fn inference_loop(shared: &Shared, mut model: Model) {
                     outputs.pop_front();
                     lock(&shared.stats).dropped_outputs += 1;
                 }
-                outputs.push_back(FrameOutput { disparity: m.disparity, depth: m.depth, confidence: m.confidence });
+                outputs.push_back(FrameOutput {
+                    disparity: m.disparity,
+                    depth: m.depth,
+                    confidence: m.confidence,
+                    points: m.points,
+                });
                 drop(outputs);
                 let mut st = lock(&shared.stats);
                 st.frames_out += 1;

@@ -3,8 +3,9 @@
 //! and [`super::frame::infer`]. Every rejected message is counted with its reason in the
 //! synchronizer's [`DropCounters`], which `/diagnostics` and the replay summary report.
 
+use sssmnet_msgs::compressed::decompress;
 use sssmnet_msgs::image::validate_rgb_input;
-use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use sssmnet_msgs::RosMessage;
 
 use crate::drops::{DropCounters, DropReason};
@@ -67,6 +68,8 @@ pub struct FramePair {
 pub struct FrameProcessor {
     sync: StereoSynchronizer<ReceivedImage, CameraInfo>,
     validate_on_receive: bool,
+    /// Image records are `sensor_msgs/CompressedImage` (image_transport `compressed`).
+    compressed: bool,
 }
 
 impl FrameProcessor {
@@ -74,12 +77,24 @@ impl FrameProcessor {
     /// (counted once; its partner then goes as `no_partner`); the replay lets it pair and counts both
     /// images of the pair when the conversion refuses it (every pair of the bag is accounted for).
     pub fn new(policy: SyncPolicy, queue_size: usize, validate_on_receive: bool) -> Self {
-        Self { sync: StereoSynchronizer::new(policy, queue_size), validate_on_receive }
+        Self { sync: StereoSynchronizer::new(policy, queue_size), validate_on_receive, compressed: false }
+    }
+
+    /// With `image_transport` `compressed`, image records given to [`Self::push_cdr`] are
+    /// `sensor_msgs/CompressedImage` and are decoded here (a failure counts as `decode`).
+    pub fn with_transport(mut self, image_transport: &str) -> Self {
+        self.compressed = image_transport == "compressed";
+        self
     }
 
     /// A message as CDR bytes (the replay's bag records); an undecodable one is counted.
     pub fn push_cdr(&mut self, topic: InputTopic, data: &[u8], log_time_ns: u64) -> Result<Vec<FramePair>, String> {
-        let message = if topic.is_image() {
+        let message = if topic.is_image() && self.compressed {
+            CompressedImage::decode(data)
+                .map_err(|e| e.to_string())
+                .and_then(|c| decompress(&c).map_err(|e| e.to_string()))
+                .map(InputMessage::Image)
+        } else if topic.is_image() {
             Image::decode(data).map(InputMessage::Image).map_err(|e| e.to_string())
         } else {
             CameraInfo::decode(data).map(|i| InputMessage::Info(Box::new(i))).map_err(|e| e.to_string())

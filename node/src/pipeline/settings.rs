@@ -35,6 +35,8 @@ pub struct PipelineSettings {
     pub approximate_sync_tolerance_seconds: f64,
     /// Per-input synchronizer queue length.
     pub queue_size: usize,
+    /// `raw` or `compressed` (image_transport's plugin names).
+    pub image_transport: String,
     pub checkpoint_dir: String,
     pub checkpoint_interval_s: f64,
 }
@@ -44,7 +46,13 @@ impl Default for PipelineSettings {
         Self {
             online_enabled: true,
             online: OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..OnlineConfig::default() },
-            output: OutputOptions { publish_depth: true, publish_confidence: false, confidence_threshold: 0.0 },
+            output: OutputOptions {
+                publish_depth: true,
+                publish_confidence: false,
+                confidence_threshold: 0.0,
+                publish_point_cloud: false,
+                point_cloud_max_range: 0.0,
+            },
             preset: "fast".into(),
             weights: String::new(),
             refinement: true,
@@ -53,6 +61,7 @@ impl Default for PipelineSettings {
             approximate_sync: false,
             approximate_sync_tolerance_seconds: 0.0,
             queue_size: 5,
+            image_transport: "raw".into(),
             checkpoint_dir: String::new(),
             checkpoint_interval_s: 300.0,
         }

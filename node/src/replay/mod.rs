@@ -34,6 +34,7 @@ pub struct Topics {
     pub disparity: String,
     pub depth: String,
     pub confidence: String,
+    pub points: String,
     pub ground_truth: String,
     pub ground_truth_right: String,
 }
@@ -51,6 +52,7 @@ impl Topics {
             disparity: t("disparity"),
             depth: t("depth"),
             confidence: t("confidence"),
+            points: t("points2"),
             ground_truth: t("disparity_gt"),
             ground_truth_right: t("right/disparity_gt"),
         }
@@ -114,7 +116,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     if let Some(dir) = &opts.report_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let mut input = FrameProcessor::new(opts.sync, opts.queue_size, false);
+    let mut input =
+        FrameProcessor::new(opts.sync, opts.queue_size, false).with_transport(&opts.settings.image_transport);
     let mut progress = progress::Progress::new(reader.topic(&opts.topics.left_image).and_then(|t| t.message_count));
     let (mut frames_in, mut damage) = (0u64, None);
     // A read error that is not damage (e.g. an unsupported chunk compression): the rest of the bag

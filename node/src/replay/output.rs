@@ -4,7 +4,7 @@ use std::collections::HashMap;
 
 use anyhow::{Context, Result};
 use sssmnet_msgs::bag::{BagMessage, BagReader, BagWriter, QosProfile, TopicId, WriterOptions};
-use sssmnet_msgs::sensor_msgs::Image;
+use sssmnet_msgs::sensor_msgs::{Image, PointCloud2};
 use sssmnet_msgs::stereo_msgs::DisparityImage;
 use sssmnet_msgs::RosMessage;
 
@@ -17,6 +17,7 @@ pub(super) struct OutputBag {
     disparity: TopicId,
     depth: Option<TopicId>,
     confidence: Option<TopicId>,
+    points: Option<TopicId>,
 }
 
 impl OutputBag {
@@ -48,7 +49,13 @@ impl OutputBag {
         )?;
         let depth = image_topic(&mut writer, &opts.topics.depth, output.publish_depth)?;
         let confidence = image_topic(&mut writer, &opts.topics.confidence, output.publish_confidence)?;
-        Ok(Self { writer, inputs, disparity, depth, confidence })
+        let points = if output.publish_point_cloud {
+            let (name, def) = (&opts.topics.points, PointCloud2::definition());
+            Some(writer.add_topic(name, PointCloud2::TYPE_NAME, &def, &qos, PointCloud2::TYPE_HASH)?)
+        } else {
+            None
+        };
+        Ok(Self { writer, inputs, disparity, depth, confidence, points })
     }
 
     pub fn copy_input(&mut self, msg: &BagMessage) -> Result<()> {
@@ -65,6 +72,9 @@ impl OutputBag {
             if let (Some(id), Some(image)) = (id, image) {
                 self.writer.write(id, log_time, stamp, &image.encode())?;
             }
+        }
+        if let (Some(id), Some(points)) = (self.points, &m.points) {
+            self.writer.write(id, log_time, stamp, &points.encode())?;
         }
         Ok(())
     }

@@ -24,4 +24,6 @@ pub struct FrameOutput {
     pub disparity: sssmnet_msgs::stereo_msgs::DisparityImage,
     pub depth: Option<sssmnet_msgs::sensor_msgs::Image>,
     pub confidence: Option<sssmnet_msgs::sensor_msgs::Image>,
+    /// Published on `points2` when present and `publish_point_cloud` is set.
+    pub points: Option<sssmnet_msgs::sensor_msgs::PointCloud2>,
 }

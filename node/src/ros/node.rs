@@ -17,9 +17,10 @@ use ros2_client::{
     Context, MessageInfo, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, ReadResult,
 };
 use rustdds::Topic;
+use sssmnet_msgs::compressed::decompress;
 use sssmnet_msgs::diagnostic_msgs::DiagnosticArray;
 use sssmnet_msgs::rosgraph_msgs::Clock;
-use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image, PointCloud2};
 use sssmnet_msgs::stereo_msgs::DisparityImage;
 
 use super::args::RosArgs;
@@ -44,6 +45,7 @@ pub const RIGHT_INFO: &str = "right/camera_info";
 pub const DISPARITY: &str = "disparity";
 pub const DEPTH: &str = "depth";
 pub const CONFIDENCE: &str = "confidence";
+pub const POINTS: &str = "points2";
 pub const DIAGNOSTICS: &str = "/diagnostics";
 pub const CLOCK: &str = "/clock";
 
@@ -113,18 +115,37 @@ pub async fn run_node_until(
         let parsed = Name::parse(&resolved).map_err(|e| anyhow::anyhow!("topic name {resolved}: {e:?}"))?;
         node.create_topic(&parsed, ty, q).with_context(|| format!("cannot create topic {resolved}"))
     };
-    let t_left = topic(&mut node, LEFT_IMAGE, type_name::<Image>(), &sub_qos)?;
-    let t_right = topic(&mut node, RIGHT_IMAGE, type_name::<Image>(), &sub_qos)?;
+    // image_transport: the transport's topic is the resolved base name plus `/<transport>`.
+    let compressed = PipelineSettings::from_params(&store)?.image_transport == "compressed";
+    let compressed_topic = |node: &mut Node, name: &str| -> anyhow::Result<Topic> {
+        let resolved = format!("{}/compressed", args.resolve(name)?);
+        let parsed = Name::parse(&resolved).map_err(|e| anyhow::anyhow!("topic name {resolved}: {e:?}"))?;
+        node.create_topic(&parsed, type_name::<CompressedImage>(), &sub_qos)
+            .with_context(|| format!("cannot create topic {resolved}"))
+    };
+    let (mut raw_images, mut compressed_images) = (None, None);
+    if compressed {
+        let t_left = compressed_topic(&mut node, LEFT_IMAGE)?;
+        let t_right = compressed_topic(&mut node, RIGHT_IMAGE)?;
+        let left = node.create_subscription::<CompressedImage>(&t_left, Some(sub_qos.clone()))?;
+        let right = node.create_subscription::<CompressedImage>(&t_right, Some(sub_qos.clone()))?;
+        compressed_images = Some((left, right));
+    } else {
+        let t_left = topic(&mut node, LEFT_IMAGE, type_name::<Image>(), &sub_qos)?;
+        let t_right = topic(&mut node, RIGHT_IMAGE, type_name::<Image>(), &sub_qos)?;
+        let left = node.create_subscription::<Image>(&t_left, Some(sub_qos.clone()))?;
+        let right = node.create_subscription::<Image>(&t_right, Some(sub_qos.clone()))?;
+        raw_images = Some((left, right));
+    }
     let t_left_info = topic(&mut node, LEFT_INFO, type_name::<CameraInfo>(), &sub_qos)?;
     let t_right_info = topic(&mut node, RIGHT_INFO, type_name::<CameraInfo>(), &sub_qos)?;
-    let left = node.create_subscription::<Image>(&t_left, Some(sub_qos.clone()))?;
-    let right = node.create_subscription::<Image>(&t_right, Some(sub_qos.clone()))?;
     let left_info = node.create_subscription::<CameraInfo>(&t_left_info, Some(sub_qos.clone()))?;
     let right_info = node.create_subscription::<CameraInfo>(&t_right_info, Some(sub_qos.clone()))?;
 
     let t_disparity = topic(&mut node, DISPARITY, type_name::<DisparityImage>(), &pub_qos)?;
     let t_depth = topic(&mut node, DEPTH, type_name::<Image>(), &pub_qos)?;
     let t_confidence = topic(&mut node, CONFIDENCE, type_name::<Image>(), &pub_qos)?;
+    let t_points = topic(&mut node, POINTS, type_name::<PointCloud2>(), &pub_qos)?;
     let t_diagnostics = topic(&mut node, DIAGNOSTICS, type_name::<DiagnosticArray>(), &qos::events())?;
     let t_clock = topic(&mut node, CLOCK, type_name::<Clock>(), &qos::clock())?;
     let disparity = node.create_publisher::<DisparityImage>(&t_disparity, Some(pub_qos.clone()))?;
@@ -145,8 +166,11 @@ pub async fn run_node_until(
         confidence: None,
         publish_depth: false,
         publish_confidence: false,
+        points: None,
+        publish_points: false,
         t_depth,
         t_confidence,
+        t_points,
         t_clock,
         diagnostics_pub,
         param_events,
@@ -172,12 +196,19 @@ pub async fn run_node_until(
         args.resolve(DISPARITY)?,
     );
 
-    let mut inputs = stream::select_all([
-        left.async_stream().map(Input::LeftImage).boxed_local(),
-        right.async_stream().map(Input::RightImage).boxed_local(),
+    let mut input_streams = vec![
         left_info.async_stream().map(Input::LeftInfo).boxed_local(),
         right_info.async_stream().map(Input::RightInfo).boxed_local(),
-    ]);
+    ];
+    if let Some((left, right)) = &raw_images {
+        input_streams.push(left.async_stream().map(Input::LeftImage).boxed_local());
+        input_streams.push(right.async_stream().map(Input::RightImage).boxed_local());
+    }
+    if let Some((left, right)) = &compressed_images {
+        input_streams.push(left.async_stream().map(Input::LeftCompressed).boxed_local());
+        input_streams.push(right.async_stream().map(Input::RightCompressed).boxed_local());
+    }
+    let mut inputs = stream::select_all(input_streams);
     let mut requests = stream::select_all(
         services
             .endpoints
@@ -226,6 +257,14 @@ enum Input {
     RightImage(ReadResult<(Image, MessageInfo)>),
     LeftInfo(ReadResult<(CameraInfo, MessageInfo)>),
     RightInfo(ReadResult<(CameraInfo, MessageInfo)>),
+    LeftCompressed(ReadResult<(CompressedImage, MessageInfo)>),
+    RightCompressed(ReadResult<(CompressedImage, MessageInfo)>),
+}
+
+/// A compressed image decoded (a failure is the line that counts it as undecodable).
+fn decoded(read: ReadResult<(CompressedImage, MessageInfo)>) -> Result<InputMessage, String> {
+    let (msg, _) = read.map_err(|e| format!("{e:?}"))?;
+    decompress(&msg).map(InputMessage::Image).map_err(|e| e.to_string())
 }
 
 struct Runtime {
@@ -240,8 +279,11 @@ struct Runtime {
     confidence: Option<Publisher<Image>>,
     publish_depth: bool,
     publish_confidence: bool,
+    points: Option<Publisher<PointCloud2>>,
+    publish_points: bool,
     t_depth: Topic,
     t_confidence: Topic,
+    t_points: Topic,
     t_clock: Topic,
     diagnostics_pub: Publisher<DiagnosticArray>,
     param_events: Publisher<raw::ParameterEvent>,
@@ -269,16 +311,23 @@ impl Runtime {
     }
 
     fn on_input(&mut self, input: Input) {
+        let debug = |e: ros2_client::ReadError| format!("{e:?}");
         let (topic, read) = match input {
-            Input::LeftImage(r) => (InputTopic::LeftImage, r.map(|(m, _)| InputMessage::Image(m))),
-            Input::RightImage(r) => (InputTopic::RightImage, r.map(|(m, _)| InputMessage::Image(m))),
-            Input::LeftInfo(r) => (InputTopic::LeftInfo, r.map(|(m, _)| InputMessage::Info(Box::new(m)))),
-            Input::RightInfo(r) => (InputTopic::RightInfo, r.map(|(m, _)| InputMessage::Info(Box::new(m)))),
+            Input::LeftImage(r) => (InputTopic::LeftImage, r.map(|(m, _)| InputMessage::Image(m)).map_err(debug)),
+            Input::RightImage(r) => (InputTopic::RightImage, r.map(|(m, _)| InputMessage::Image(m)).map_err(debug)),
+            Input::LeftInfo(r) => {
+                (InputTopic::LeftInfo, r.map(|(m, _)| InputMessage::Info(Box::new(m))).map_err(debug))
+            }
+            Input::RightInfo(r) => {
+                (InputTopic::RightInfo, r.map(|(m, _)| InputMessage::Info(Box::new(m))).map_err(debug))
+            }
+            Input::LeftCompressed(r) => (InputTopic::LeftImage, decoded(r)),
+            Input::RightCompressed(r) => (InputTopic::RightImage, decoded(r)),
         };
         // Live, receive times are not needed (outputs carry the input stamp).
         let pushed = match read {
             Ok(message) => self.frames.push(topic, message, 0),
-            Err(e) => Err(self.frames.undecodable(topic, &format!("{e:?}"))),
+            Err(e) => Err(self.frames.undecodable(topic, &e)),
         };
         match pushed {
             Ok(pairs) => {
@@ -320,6 +369,11 @@ impl Runtime {
                     self.limit_output.warn(|| format!("{fqn}: cannot publish confidence: {e:?}"));
                 }
             }
+            if let (Some(cloud), Some(p), true) = (out.points, &self.points, self.publish_points) {
+                if let Err(e) = p.publish(cloud) {
+                    self.limit_output.warn(|| format!("{fqn}: cannot publish points2: {e:?}"));
+                }
+            }
             self.outputs += 1;
         }
     }
@@ -358,7 +412,7 @@ impl Runtime {
             for (name, value) in &changes {
                 log::info!("{}: parameter {name} = {value}", self.fqn);
                 let applied = match name.as_str() {
-                    "publish_depth" | "publish_confidence" => self.configure_outputs(node),
+                    "publish_depth" | "publish_confidence" | "publish_point_cloud" => self.configure_outputs(node),
                     "use_sim_time" => self.configure_clock(node),
                     _ => Ok(()),
                 };
@@ -375,6 +429,10 @@ impl Runtime {
     fn configure_outputs(&mut self, node: &mut Node) -> anyhow::Result<()> {
         self.publish_depth = self.store.get_bool("publish_depth")?;
         self.publish_confidence = self.store.get_bool("publish_confidence")?;
+        self.publish_points = self.store.get_bool("publish_point_cloud")?;
+        if self.publish_points && self.points.is_none() {
+            self.points = Some(node.create_publisher(&self.t_points, Some(self.pub_qos.clone()))?);
+        }
         if self.publish_depth && self.depth.is_none() {
             self.depth = Some(node.create_publisher(&self.t_depth, Some(self.pub_qos.clone()))?);
         }
