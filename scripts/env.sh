@@ -26,8 +26,10 @@ if [ "$(installed_torch)" != "$TORCH_VERSION" ]; then
     "$VENV/bin/pip" install -q nvidia-cuda-runtime nvidia-cuda-cupti
   fi
 fi
-# Python tools used only by tests and dev scripts (independent DDS peer, bag writers, OpenCV SGBM).
-if ! "$VENV/bin/python" -c "import numpy, cyclonedds, mcap, mcap_ros2, rosbags, cv2, PIL" 2>/dev/null; then
+# Python tools used only by tests and dev scripts (independent DDS peer, bag writers, OpenCV SGBM,
+# colcon with colcon-ros-cargo and cargo-ament-build for the ROS 2 package's build test).
+if ! "$VENV/bin/python" -c "import numpy, cyclonedds, mcap, mcap_ros2, rosbags, cv2, PIL, colcon_core, colcon_ros_cargo" 2>/dev/null \
+  || [ ! -x "$VENV/bin/cargo-ament-build" ]; then
   echo "[setup] installing the Python test tools"
   "$VENV/bin/pip" install -q -r "$ROOT/scripts/requirements-dev.txt"
 fi

@@ -51,3 +51,14 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Node { args } => node::run(args),
     }
 }
+
+/// The `sssmnet` program: `node` takes ROS 2 arguments (`--ros-args -r ... -p ...`), which are
+/// not clap's; everything else is a clap subcommand.
+pub fn main() -> anyhow::Result<()> {
+    use clap::Parser;
+    let argv: Vec<String> = std::env::args().collect();
+    if argv.get(1).map(String::as_str) == Some("node") {
+        return node::run(argv[2..].to_vec());
+    }
+    run(Cli::parse())
+}
