@@ -382,3 +382,45 @@ fn parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints() {
     println!("trainer: {outcomes:?}, checkpoint {}, {:.1}s", files[0].display(), t0.elapsed().as_secs_f64());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `image_transport: compressed` and `publish_point_cloud: true` (issue 13): a Cyclone camera
+/// publishes PNG `CompressedImage`s as image_transport's compressed plugin does; the Cyclone
+/// consumer gets `disparity` and `points2` for each frame and checks (e2e_outputs.py) that every
+/// point reprojects to its pixel with depth f*T/d.
+#[test]
+fn compressed_camera_gets_disparity_and_point_cloud() {
+    if std::env::var_os(CHILD_ENV).is_none() {
+        run_in_netns("compressed_camera_gets_disparity_and_point_cloud", CHILD_ENV);
+        return;
+    }
+    let dir = work_dir("outputs");
+    let s = scene(&dir, 185, 125);
+    let (weights, _) = weights(&dir);
+    let domain = random_domain();
+    let ros_args: Vec<String> = [
+        "-p",
+        &format!("model.weights:={}", weights.display()),
+        "-p",
+        "online_learning.enabled:=false",
+        "-p",
+        "device:=cpu",
+        "-p",
+        "image_transport:=compressed",
+        "-p",
+        "publish_point_cloud:=true",
+        "-r",
+        "__ns:=/stereo",
+    ]
+    .map(String::from)
+    .into();
+    let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
+    let mut args = camera_args(&s, domain);
+    args.extend(["--frames".into(), "2".into()]);
+    let (ok, stdout) = run_peer("e2e_outputs.py", &args);
+    node.assert_running();
+    let status = node.terminate(Duration::from_secs(60));
+    assert!(ok, "e2e_outputs.py: {stdout}\nnode log:\n{}", node.log());
+    assert_eq!(status.code(), Some(0), "exit status after SIGTERM: {status}\n{}", node.log());
+    assert!(node.log().contains("/compressed"), "the node names the compressed topics:\n{}", node.log());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -186,8 +186,9 @@ pub async fn run_node_until(
     };
     rt.configure_outputs(&mut node)?;
     rt.configure_clock(&mut node)?;
+    let suffix = if compressed { "/compressed" } else { "" };
     log::info!(
-        "{fqn}: listening on {}, {}, {}, {} ({:?}); publishing {}",
+        "{fqn}: listening on {}{suffix}, {}{suffix}, {}, {} ({:?}); publishing {}",
         args.resolve(LEFT_IMAGE)?,
         args.resolve(RIGHT_IMAGE)?,
         args.resolve(LEFT_INFO)?,
