@@ -44,6 +44,10 @@ pub struct Args {
     device: String,
     #[arg(long)]
     threads: Option<usize>,
+    /// Runs of the compressed-input decoding (image_transport `compressed`: JPEG and PNG of one
+    /// image at the size; 0 skips them).
+    #[arg(long, default_value_t = 5)]
+    decode_runs: usize,
     /// Time a batch-1 left-view pass instead of the product's batched two-view pass.
     #[arg(long)]
     left_only: bool,
@@ -100,6 +104,7 @@ pub fn run(args: Args) -> Result<()> {
         matcher::match_pair(&cpu_left, &cpu_right, &labeller)?;
         matcher_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
+    let decode = decode_times(&cpu_left, args.decode_runs)?;
     // One online step as the node's trainer takes it: its crop, its loss, labels of the crop.
     let (ch, cw) =
         (online.max_crop.0.min(args.height as usize) as i64, online.max_crop.1.min(args.width as usize) as i64);
@@ -130,8 +135,36 @@ pub fn run(args: Args) -> Result<()> {
                     "paths": labeller.paths, "threads": labeller.threads},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
                        "note": "the online learner's step: both views, its loss with proxy labels, Adam"},
+        "decode": decode,
         "peak_rss_mib": common::peak_rss_mib(),
     });
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
+}
+
+/// Decoding one `CompressedImage` per input image as the node does with `image_transport:
+/// compressed`, for JPEG (quality 90) and PNG of `image`. Random pixels: JPEG's worst case; PNG
+/// stores them uncompressed, so natural images decode slower than this PNG figure.
+fn decode_times(image: &RgbImage, runs: usize) -> Result<serde_json::Value> {
+    use sssmnet_msgs::compressed::{compress, decompress, Codec};
+    use sssmnet_msgs::sensor_msgs::Image;
+    use sssmnet_msgs::std_msgs::Header;
+    let bytes: Vec<u8> = image.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+    let raw = Image::from_rgb8(Header::default(), image.width as u32, image.height as u32, &bytes)?;
+    let mut out = serde_json::Map::new();
+    for (name, codec) in [("jpeg", Codec::Jpeg), ("png", Codec::Png)] {
+        let msg = compress(&raw, codec, 90)?;
+        let mut ms = Vec::new();
+        for _ in 0..runs {
+            let t = Instant::now();
+            decompress(&msg)?;
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        out.insert(
+            name.into(),
+            json!({"median_ms": common::median(&mut ms), "runs": runs, "bytes": msg.data.len(), "format": msg.format}),
+        );
+    }
+    out.insert("note".into(), json!("one image (the node decodes two per frame), random pixels (JPEG's worst case; PNG stores them uncompressed), one thread"));
+    Ok(serde_json::Value::Object(out))
 }
