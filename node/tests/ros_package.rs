@@ -190,6 +190,9 @@ fn colcon_build_installs_executable_launch_and_parameter_files_and_ament_index()
     std::fs::create_dir_all(ws.join("build")).unwrap();
     // colcon's build folder of the package (cargo's --target-dir) is the repository's target dir.
     std::os::unix::fs::symlink(&target_dir, ws.join("build").join(PACKAGE)).unwrap();
+    // The package's binary is uplifted to the same target/release/sssmnet as the repository's own
+    // (the same program, built from ros/): put the repository's back afterwards.
+    let _restore = RestoreFile::save(&target_dir.join("release/sssmnet"));
     let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
     let out = Command::new(&colcon)
         .current_dir(&ws)
@@ -230,4 +233,29 @@ fn colcon_build_installs_executable_launch_and_parameter_files_and_ament_index()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     check_launch_files(&prefix.join("share").join(PACKAGE), &executables);
+}
+
+/// Restores a file's bytes (and permissions) when dropped, even when the test fails.
+struct RestoreFile {
+    path: PathBuf,
+    saved: Option<(Vec<u8>, std::fs::Permissions)>,
+}
+
+impl RestoreFile {
+    fn save(path: &Path) -> Self {
+        let saved = std::fs::read(path).ok().zip(std::fs::metadata(path).ok().map(|m| m.permissions()));
+        RestoreFile { path: path.to_path_buf(), saved }
+    }
+}
+
+impl Drop for RestoreFile {
+    fn drop(&mut self) {
+        if let Some((bytes, perms)) = &self.saved {
+            // A new inode: the colcon build hard-linked its own binary at this path.
+            let tmp = self.path.with_extension("restore");
+            if std::fs::write(&tmp, bytes).is_ok() && std::fs::set_permissions(&tmp, perms.clone()).is_ok() {
+                let _ = std::fs::rename(&tmp, &self.path);
+            }
+        }
+    }
 }
