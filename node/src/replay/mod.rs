@@ -36,6 +36,7 @@ pub struct Topics {
     pub disparity: String,
     pub depth: String,
     pub confidence: String,
+    pub points: String,
     pub ground_truth: String,
     pub ground_truth_right: String,
 }
@@ -53,6 +54,7 @@ impl Topics {
             disparity: t("disparity"),
             depth: t("depth"),
             confidence: t("confidence"),
+            points: t("points2"),
             ground_truth: t("disparity_gt"),
             ground_truth_right: t("right/disparity_gt"),
         }
@@ -60,8 +62,8 @@ impl Topics {
 
     /// The topics this replay writes: never copied from the input bag, whatever is enabled (a
     /// bag recorded next to a running depth node, or a replay's own output, holds them).
-    pub fn outputs(&self) -> [&str; 3] {
-        [&self.disparity, &self.depth, &self.confidence]
+    pub fn outputs(&self) -> [&str; 4] {
+        [&self.disparity, &self.depth, &self.confidence, &self.points]
     }
 
     /// Which input `topic` is, if any.
@@ -182,7 +184,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     if let Some(dir) = &opts.report_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let mut input = FrameProcessor::new(opts.sync, opts.queue_size, false);
+    let mut input =
+        FrameProcessor::new(opts.sync, opts.queue_size, false).with_transport(&opts.settings.image_transport);
     let mut progress = progress::Progress::new(reader.topic(&opts.topics.left_image).and_then(|t| t.message_count));
     let (mut frames_in, mut damage) = (0u64, None);
     // A read error that is not damage (e.g. an unsupported chunk compression): the rest of the bag

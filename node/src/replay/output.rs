@@ -1,6 +1,6 @@
 //! The output bag of a replay: the input bag's messages copied, plus the node's outputs.
 //!
-//! Copied: every topic of the input bag except the replay's own output topics (`disparity`,
+//! Copied: every topic of the input bag except the replay's own output topics (`disparity`, `points2`,
 //! `depth`, `confidence`, whether enabled or not): the output bag must hold one disparity per pair,
 //! this run's, as a second replay of it or a bag recorded beside a running depth node would
 //! otherwise interleave two estimators' messages on one topic with the same stamps. A topic
@@ -13,7 +13,7 @@ use std::collections::{BTreeMap, HashMap};
 
 use anyhow::{Context, Result};
 use sssmnet_msgs::bag::{BagMessage, BagReader, BagWriter, QosProfile, TopicId, WriterOptions};
-use sssmnet_msgs::sensor_msgs::Image;
+use sssmnet_msgs::sensor_msgs::{Image, PointCloud2};
 use sssmnet_msgs::stereo_msgs::DisparityImage;
 use sssmnet_msgs::RosMessage;
 
@@ -29,6 +29,7 @@ pub(super) struct OutputBag {
     disparity: TopicId,
     depth: Option<TopicId>,
     confidence: Option<TopicId>,
+    points: Option<TopicId>,
 }
 
 impl OutputBag {
@@ -75,7 +76,13 @@ impl OutputBag {
         )?;
         let depth = image_topic(&mut writer, &opts.topics.depth, output.publish_depth)?;
         let confidence = image_topic(&mut writer, &opts.topics.confidence, output.publish_confidence)?;
-        Ok(Self { writer, inputs, passed_over, disparity, depth, confidence })
+        let points = if output.publish_point_cloud {
+            let (name, def) = (&opts.topics.points, PointCloud2::definition());
+            Some(writer.add_topic(name, PointCloud2::TYPE_NAME, &def, &qos, PointCloud2::TYPE_HASH)?)
+        } else {
+            None
+        };
+        Ok(Self { writer, inputs, passed_over, disparity, depth, confidence, points })
     }
 
     pub fn copy_input(&mut self, msg: &BagMessage) -> Result<()> {
@@ -92,6 +99,9 @@ impl OutputBag {
             if let (Some(id), Some(image)) = (id, image) {
                 self.writer.write(id, log_time, stamp, &image.encode())?;
             }
+        }
+        if let (Some(id), Some(points)) = (self.points, &m.points) {
+            self.writer.write(id, log_time, stamp, &points.encode())?;
         }
         Ok(())
     }
