@@ -39,7 +39,7 @@ impl StereoBackend for SupersedingBackend {
             let image = Image::from_mono_f32(pair.left.header.clone(), w, h, &vec![1.0; (w * h) as usize]).unwrap();
             let disparity =
                 DisparityImage { header: pair.left.header.clone(), image, f: 50.0, t: 0.1, ..Default::default() };
-            self.out.lock().unwrap().push(FrameOutput { disparity, depth: None, confidence: None });
+            self.out.lock().unwrap().push(FrameOutput { disparity, depth: None, confidence: None, points: None });
         }
     }
     fn try_next_output(&self) -> Option<FrameOutput> {
