@@ -10,8 +10,8 @@ use tch::Device;
 
 /// Measured on the shipped weights: see weights/README.md (bad-3 over all pixels with ground
 /// truth, Motorcycle 741x500, no adaptation), plus margin.
-const MAX_BAD3: f64 = 31.0;
-const MAX_EPE: f64 = 8.0;
+const MAX_BAD3: f64 = 17.0;
+const MAX_EPE: f64 = 3.2;
 
 #[test]
 fn shipped_fast_weights_beat_the_measured_bound_on_motorcycle() {

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """OpenCV SGBM-3way baseline (what stereo_image_proc runs), with hole filling.
 
-    sgbm.py bench                      time SGBM at 1242x375 (KITTI size) and 741x500 on Motorcycle
+    sgbm.py bench                      time SGBM at 1242x375 (KITTI size), 741x500 and 450x375 on Motorcycle
     sgbm.py eval DIR.. [--scale S]     bad-0.5/1/2/3, EPE over non-occluded pixels (Middlebury
                                        convention), JSON on stdout; disparity PNGs with --out
     sgbm.py labels DIR.. [--scale S]   SGBM's own confident pixels (its left-right check, uniqueness
@@ -121,7 +121,7 @@ def main():
         root = os.path.join(os.path.dirname(__file__), '..', '..', '..', 'shared', 'data', 'motorcycle')
         l = cv2.imread(os.path.join(root, 'left.png')); r = cv2.imread(os.path.join(root, 'right.png'))
         res = {}
-        for name, (w, h) in {'1242x375': (1242, 375), '741x500': (741, 500)}.items():
+        for name, (w, h) in {'1242x375': (1242, 375), '741x500': (741, 500), '450x375': (450, 375)}.items():
             li, ri = cv2.resize(l, (w, h), interpolation=cv2.INTER_AREA), cv2.resize(r, (w, h), interpolation=cv2.INTER_AREA)
             sgbm(li, ri, a.num_disp)
             ts = []

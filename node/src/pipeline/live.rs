@@ -12,22 +12,22 @@
 //!   valid checkpoint of `checkpoint.dir` is resumed.
 
 use std::collections::VecDeque;
-use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::online::OnlineLearner;
 use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
-use super::checkpoints;
 pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
+use super::health::{health, HealthInputs, HealthPrev};
+pub use super::health::{weights_finite, SUPERSEDED_WARN_SHARE, TRAINER_STALL_S};
 use super::settings::PipelineSettings;
+use super::trainer_thread::trainer_loop;
 use crate::drops::{DropCounters, DropReason};
 use crate::params::ParamValue;
 use crate::ros::backend::{FrameOutput, StereoBackend};
@@ -40,72 +40,64 @@ const OUTPUT_QUEUE: usize = 4;
 const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
 
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking holder leaves the data usable (plain values): keep going rather than cascade.
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[derive(Debug, Default, Clone)]
-struct Stats {
-    latencies_ms: VecDeque<f64>,
-    frames_out: u64,
+pub(super) struct Stats {
+    pub(super) latencies_ms: VecDeque<f64>,
+    pub(super) frames_out: u64,
     /// Pairs lost after the synchronizer: superseded in the hand-off, or not convertible.
-    drops: DropCounters,
-    dropped_outputs: u64,
-    train_frames_dropped: u64,
-    train_frames_non_finite: u64,
-    inference_errors: u64,
-    steps: u64,
-    last_loss: f64,
-    loss_mean: f64,
-    rollbacks: u64,
-    trainer_panics: u64,
-    swaps: u64,
-    buffer_frames: usize,
-    buffer_bytes: usize,
-    train_frames_too_small: u64,
-    proxy_label_density: f64,
-    proxy_label_errors: u64,
-    last_checkpoint: String,
-    last_checkpoint_error: String,
+    pub(super) drops: DropCounters,
+    pub(super) dropped_outputs: u64,
+    pub(super) train_frames_dropped: u64,
+    pub(super) train_frames_non_finite: u64,
+    pub(super) inference_errors: u64,
+    pub(super) steps: u64,
+    pub(super) last_loss: f64,
+    pub(super) loss_mean: f64,
+    pub(super) rollbacks: u64,
+    pub(super) trainer_panics: u64,
+    pub(super) swaps: u64,
+    pub(super) buffer_frames: usize,
+    pub(super) buffer_bytes: usize,
+    pub(super) train_frames_too_small: u64,
+    pub(super) proxy_label_density: f64,
+    pub(super) proxy_label_errors: u64,
+    pub(super) last_checkpoint: String,
+    pub(super) last_checkpoint_error: String,
     /// The last checkpoint attempt failed (cleared by the next success).
-    checkpoint_failing: bool,
-    checkpoint_failures: u64,
+    pub(super) checkpoint_failing: bool,
+    pub(super) checkpoint_failures: u64,
     /// Swaps refused because the trainer's weights were not finite.
-    weight_swaps_refused: u64,
+    pub(super) weight_swaps_refused: u64,
     /// Input pixels that were not finite, replaced before inference.
-    input_pixels_non_finite: u64,
+    pub(super) input_pixels_non_finite: u64,
     /// When the trainer last took a step (or was enabled), and frames handed to it since.
-    last_step_at: Option<Instant>,
-    frames_since_step: u64,
+    pub(super) last_step_at: Option<Instant>,
+    pub(super) frames_since_step: u64,
 }
 
-struct Shared {
-    input: Mutex<Option<Pair>>,
-    input_cv: Condvar,
-    outputs: Mutex<VecDeque<FrameOutput>>,
-    new_weights: Mutex<Option<Model>>,
-    train_frames: Mutex<VecDeque<PreparedFrame>>,
-    train_cv: Condvar,
-    enabled: AtomicBool,
-    shutdown: AtomicBool,
+pub(super) struct Shared {
+    pub(super) input: Mutex<Option<Pair>>,
+    pub(super) input_cv: Condvar,
+    pub(super) outputs: Mutex<VecDeque<FrameOutput>>,
+    pub(super) new_weights: Mutex<Option<Model>>,
+    pub(super) train_frames: Mutex<VecDeque<PreparedFrame>>,
+    pub(super) train_cv: Condvar,
+    pub(super) enabled: AtomicBool,
+    pub(super) shutdown: AtomicBool,
     /// The parameters as last applied; `online_version` counts changes of `online`.
-    settings: Mutex<PipelineSettings>,
-    online_version: AtomicU64,
-    stats: Mutex<Stats>,
+    pub(super) settings: Mutex<PipelineSettings>,
+    pub(super) online_version: AtomicU64,
+    pub(super) stats: Mutex<Stats>,
     /// False once the trainer thread has ended (it ends only at shutdown, unless it died).
-    trainer_alive: AtomicBool,
-    faults: Mutex<Vec<Fault>>,
+    pub(super) trainer_alive: AtomicBool,
+    pub(super) faults: Mutex<Vec<Fault>>,
     /// The counters at the previous health report, for "since the last report".
-    health_prev: Mutex<HealthPrev>,
-}
-
-#[derive(Debug, Default, Clone, Copy)]
-struct HealthPrev {
-    rollbacks: u64,
-    panics: u64,
-    swaps_refused: u64,
-    non_finite_frames: u64,
+    pub(super) health_prev: Mutex<HealthPrev>,
 }
 
 /// Faults the fault-injection tests provoke inside the pipeline's threads (not for production
@@ -119,77 +111,6 @@ pub enum Fault {
     NanTrainerWeights,
     /// The next weights handed to inference are NaN.
     NanSwapWeights,
-}
-
-/// No training step for this long, while frames are being handed to the trainer, is a stall.
-pub const TRAINER_STALL_S: f64 = 120.0;
-/// More than this share of the pairs of a report period superseded is reported as a warning.
-pub const SUPERSEDED_WARN_SHARE: f64 = 0.5;
-
-/// Whether every weight of `model` is finite.
-pub fn weights_finite(model: &Model) -> bool {
-    tch::no_grad(|| model.vs.variables().values().all(|t| t.isfinite().all().int64_value(&[]) != 0))
-}
-
-/// The facts the health of the pipeline is judged on.
-#[derive(Debug, Clone, Default)]
-pub struct HealthInputs {
-    pub online_enabled: bool,
-    pub trainer_alive: bool,
-    pub shutting_down: bool,
-    pub new_panics: u64,
-    pub new_rollbacks: u64,
-    pub new_swaps_refused: u64,
-    pub new_non_finite_frames: u64,
-    pub checkpoint_failing: bool,
-    pub last_checkpoint_error: String,
-    /// Seconds since the last step (or since learning was enabled), with frames waiting for it.
-    pub stalled_for_s: Option<f64>,
-}
-
-/// Levels as diagnostic_updater users read them: ERROR when something the operator relies on has
-/// stopped (online learning dead, adapted weights not being saved), WARN when the pipeline
-/// recovered from a fault or runs degraded, nothing when all is well.
-pub fn health(h: &HealthInputs) -> Vec<(u8, String)> {
-    use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus as D;
-    let mut out = Vec::new();
-    if h.online_enabled && !h.trainer_alive && !h.shutting_down {
-        out.push((D::ERROR, "online learning stopped: the trainer thread ended".to_string()));
-    }
-    if h.checkpoint_failing {
-        out.push((D::ERROR, format!("checkpoint failed: {}", h.last_checkpoint_error)));
-    }
-    if h.new_panics > 0 {
-        out.push((D::WARN, format!("trainer panicked {} time(s) since the last report (step skipped)", h.new_panics)));
-    }
-    if h.new_swaps_refused > 0 {
-        out.push((
-            D::WARN,
-            format!("{} weight swap(s) refused: the trainer's weights were not finite", h.new_swaps_refused),
-        ));
-    }
-    if h.new_rollbacks > 0 {
-        out.push((
-            D::WARN,
-            format!(
-                "trainer rolled back {} time(s) since the last report (loss spiked or not finite)",
-                h.new_rollbacks
-            ),
-        ));
-    }
-    if h.new_non_finite_frames > 0 {
-        out.push((
-            D::WARN,
-            format!(
-                "{} frame(s) with non-finite pixels since the last report (not trained on)",
-                h.new_non_finite_frames
-            ),
-        ));
-    }
-    if let Some(s) = h.stalled_for_s.filter(|s| h.online_enabled && *s >= TRAINER_STALL_S) {
-        out.push((D::WARN, format!("online learning enabled but no training step for {s:.0} s")));
-    }
-    out
 }
 
 /// The node's [`StereoBackend`]: threads start in [`LiveBackend::start`] and stop on drop or
@@ -272,7 +193,7 @@ impl LiveBackend {
     }
 }
 
-fn take_fault(shared: &Shared, fault: Fault) -> bool {
+pub(super) fn take_fault(shared: &Shared, fault: Fault) -> bool {
     let mut faults = lock(&shared.faults);
     match faults.iter().position(|f| *f == fault) {
         Some(i) => {
@@ -375,153 +296,6 @@ fn inference_loop(shared: &Shared, mut model: Model) {
             st.last_step_at.get_or_insert_with(Instant::now);
             drop(st);
             shared.train_cv.notify_all();
-        }
-    }
-}
-
-fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
-    let mut version = 0;
-    let mut last_checkpoint = Instant::now();
-    let mut checkpointer = checkpoints::Checkpointer::default();
-    while !shared.shutdown.load(Ordering::SeqCst) {
-        if !shared.enabled.load(Ordering::SeqCst) {
-            let q = lock(&shared.train_frames);
-            let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(100));
-            maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
-            continue;
-        }
-        let v = shared.online_version.load(Ordering::SeqCst);
-        if v != version {
-            version = v;
-            learner.reconfigure(lock(&shared.settings).online.clone());
-        }
-        let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
-        for f in frames {
-            // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
-            // shutdown the rest are left, so that SIGINT after a flood ends within one of them.
-            if shared.shutdown.load(Ordering::SeqCst) {
-                break;
-            }
-            // Admission runs the loss and the matcher on the frame: as guarded as a step.
-            match catch_unwind(AssertUnwindSafe(|| {
-                learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns)
-            })) {
-                Ok(Ok(_)) => {}
-                Ok(Err(e)) => log::warn!("replay buffer: frame at {} ns not admitted: {e}", f.stamp_ns),
-                Err(_) => {
-                    lock(&shared.stats).trainer_panics += 1;
-                    log::error!("admitting the frame at {} ns panicked; frame skipped", f.stamp_ns);
-                }
-            }
-        }
-        // The flag is read again right before the step: a pause takes effect at once.
-        if !shared.enabled.load(Ordering::SeqCst) || shared.shutdown.load(Ordering::SeqCst) {
-            continue;
-        }
-        if take_fault(shared, Fault::NanTrainerWeights) {
-            tch::no_grad(|| {
-                for (_, mut t) in learner.model().vs.variables() {
-                    let _ = t.fill_(f64::NAN);
-                }
-            });
-        }
-        let inject_panic = take_fault(shared, Fault::TrainerPanic);
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
-            if inject_panic {
-                panic!("injected trainer panic");
-            }
-            learner.step()
-        }));
-        let mut panicked = false;
-        match outcome {
-            Ok(Ok(StepOutcome::Idle)) => {
-                let q = lock(&shared.train_frames);
-                let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(50));
-            }
-            Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => {
-                match Model::new(learner.model().config(), learner.model().device(), 0)
-                    .and_then(|mut m| m.copy_weights_from(learner.model()).map(|_| m))
-                {
-                    Ok(m) => {
-                        if take_fault(shared, Fault::NanSwapWeights) {
-                            tch::no_grad(|| {
-                                for (_, mut t) in m.vs.variables() {
-                                    let _ = t.fill_(f64::NAN);
-                                }
-                            });
-                        }
-                        *lock(&shared.new_weights) = Some(m)
-                    }
-                    Err(e) => log::error!("cannot copy weights for the swap: {e}"),
-                }
-            }
-            Ok(Ok(StepOutcome::Trained { .. })) => {}
-            Ok(Ok(StepOutcome::RolledBack { loss })) => {
-                log::warn!("loss {loss} spiked: rolled back to the last good weights")
-            }
-            Ok(Err(e)) => log::warn!("training step failed: {e}"),
-            Err(_) => {
-                panicked = true;
-                log::error!("training step panicked; continuing");
-            }
-        }
-        let mut st = lock(&shared.stats);
-        st.trainer_panics += panicked as u64;
-        let c = learner.counters;
-        if c.steps != st.steps {
-            st.last_step_at = Some(Instant::now());
-            st.frames_since_step = 0;
-        }
-        st.steps = c.steps;
-        st.last_loss = c.last_loss;
-        st.loss_mean = c.loss_mean;
-        st.rollbacks = c.rollbacks;
-        st.swaps = c.swaps;
-        st.buffer_frames = learner.buffer.len();
-        st.buffer_bytes = learner.buffer.bytes();
-        st.train_frames_too_small = learner.buffer.counters.too_small;
-        st.proxy_label_density = c.last_label_density;
-        st.proxy_label_errors = c.label_errors;
-        drop(st);
-        maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
-    }
-    maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
-}
-
-fn maybe_checkpoint(
-    shared: &Shared,
-    learner: &OnlineLearner,
-    checkpointer: &mut checkpoints::Checkpointer,
-    last: &mut Instant,
-    force: bool,
-) {
-    let (dir, interval) = {
-        let s = lock(&shared.settings);
-        (s.checkpoint_dir.clone(), s.checkpoint_interval_s)
-    };
-    let due = interval > 0.0 && last.elapsed().as_secs_f64() >= interval;
-    if dir.is_empty() || !(due || force) || learner.counters.steps == 0 {
-        return;
-    }
-    *last = Instant::now();
-    // Weights that are not finite are never saved: the next step rolls them back, and a resume
-    // must not load them.
-    let result = if weights_finite(learner.model()) {
-        checkpointer.save(learner.model(), Path::new(&dir)).map_err(|e| e.to_string())
-    } else {
-        Err("the weights are not finite (the trainer rolls them back); not saved".to_string())
-    };
-    let mut st = lock(&shared.stats);
-    match result {
-        Ok(path) => {
-            st.last_checkpoint = path.display().to_string();
-            st.checkpoint_failing = false;
-        }
-        Err(e) => {
-            log::error!("checkpoint in {dir} failed: {e}");
-            st.last_checkpoint_error = e;
-            st.checkpoint_failing = true;
-            st.checkpoint_failures += 1;
         }
     }
 }
@@ -636,41 +410,5 @@ impl StereoBackend for LiveBackend {
         };
         *prev = now;
         health(&inputs)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus as D;
-
-    fn healthy() -> HealthInputs {
-        HealthInputs { online_enabled: true, trainer_alive: true, ..Default::default() }
-    }
-
-    #[test]
-    fn health_levels_and_messages() {
-        assert!(health(&healthy()).is_empty());
-        let stalled = HealthInputs { stalled_for_s: Some(TRAINER_STALL_S + 5.0), ..healthy() };
-        assert_eq!(health(&stalled), vec![(D::WARN, "online learning enabled but no training step for 125 s".into())]);
-        // Not a stall while learning is off, or before the threshold.
-        assert!(health(&HealthInputs { online_enabled: false, ..stalled.clone() }).is_empty());
-        assert!(health(&HealthInputs { stalled_for_s: Some(10.0), ..healthy() }).is_empty());
-        let dead = HealthInputs { trainer_alive: false, ..healthy() };
-        assert_eq!(health(&dead)[0], (D::ERROR, "online learning stopped: the trainer thread ended".into()));
-        assert!(health(&HealthInputs { shutting_down: true, ..dead }).is_empty());
-        let failing = HealthInputs {
-            checkpoint_failing: true,
-            last_checkpoint_error: "/x: No space left on device".into(),
-            new_panics: 2,
-            ..healthy()
-        };
-        assert_eq!(
-            health(&failing),
-            vec![
-                (D::ERROR, "checkpoint failed: /x: No space left on device".into()),
-                (D::WARN, "trainer panicked 2 time(s) since the last report (step skipped)".into()),
-            ]
-        );
     }
 }

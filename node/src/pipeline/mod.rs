@@ -4,6 +4,8 @@
 pub mod checkpoints;
 pub mod convert;
 pub mod frame;
+pub mod health;
 pub mod live;
 pub mod processor;
 pub mod settings;
+mod trainer_thread;

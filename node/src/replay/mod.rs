@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use sssmnet::Model;
 use sssmnet_msgs::bag::{BagReader, ReadOptions};
-use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use sssmnet_msgs::RosMessage;
 
 use crate::drops::DropCounters;
@@ -138,9 +138,19 @@ fn writable(path: &std::path::Path) -> Result<()> {
 
 /// Whether a message of type `schema_name` can be the input `topic` (an empty type: a channel
 /// without a schema, read as the input).
-pub(crate) fn type_fits(topic: InputTopic, schema_name: &str) -> bool {
-    let want = if topic.is_image() { Image::TYPE_NAME } else { CameraInfo::TYPE_NAME };
-    schema_name.is_empty() || schema_name == want
+/// Whether a message of `schema_name` on input `topic` is what the replay reads there: images in
+/// the transport's type (`sensor_msgs/Image`, or `CompressedImage` with `image_transport:
+/// compressed`), camera infos as such.
+pub(crate) fn type_fits(opts: &ReplayOptions, topic: InputTopic, schema_name: &str) -> bool {
+    schema_name.is_empty() || schema_name == input_type(opts, topic)
+}
+
+fn input_type(opts: &ReplayOptions, topic: InputTopic) -> &'static str {
+    match (topic.is_image(), opts.settings.image_transport.as_str()) {
+        (true, "compressed") => CompressedImage::TYPE_NAME,
+        (true, _) => Image::TYPE_NAME,
+        (false, _) => CameraInfo::TYPE_NAME,
+    }
 }
 
 /// What a replay did.
@@ -154,7 +164,9 @@ pub struct ReplayOutcome {
     pub damage: Option<String>,
 }
 
-pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
+/// Opens the bag after the checks that must fail before the first frame: it is MCAP, the summary
+/// path is writable, and both image topics are there in the input type.
+fn open_checked(opts: &ReplayOptions) -> Result<BagReader> {
     // A damaged chunk costs its own messages only; a cut last chunk gives what was written before
     // the cut when truncation is allowed.
     let read_options =
@@ -167,18 +179,22 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     for path in reader.file_paths() {
         ensure_mcap(path)?;
     }
-    // Where the run's results go is checked before the first frame, not after the last.
     if let Some(path) = &opts.summary {
         writable(path)?;
     }
     for t in [&opts.topics.left_image, &opts.topics.right_image] {
         anyhow::ensure!(
-            reader.topics().iter().any(|i| &i.name == t && type_fits(InputTopic::LeftImage, &i.schema_name)),
+            reader.topics().iter().any(|i| &i.name == t && type_fits(opts, InputTopic::LeftImage, &i.schema_name)),
             "bag {} has no topic {t} of type {}",
             opts.bag.display(),
-            Image::TYPE_NAME
+            input_type(opts, InputTopic::LeftImage)
         );
     }
+    Ok(reader)
+}
+
+pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
+    let reader = open_checked(opts)?;
     let mut runner = FrameRunner::new(opts, model, &reader)?;
     let mut out = OutputBag::create(&reader, opts)?;
     if let Some(dir) = &opts.report_dir {
@@ -206,7 +222,7 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         out.copy_input(&msg)?;
         let Some(topic) = opts.topics.input(&msg.topic) else { continue };
         // One topic with two types (`ros2 bag record -a`): only the input's type is read.
-        if !type_fits(topic, &msg.schema_name) {
+        if !type_fits(opts, topic, &msg.schema_name) {
             continue;
         }
         frames_in += u64::from(topic == InputTopic::LeftImage);

@@ -42,7 +42,7 @@ impl OutputBag {
         let outputs = opts.topics.outputs();
         // Input topics of the input's type first, so that they win over a second type.
         let mut order: Vec<_> = reader.topics().iter().collect();
-        order.sort_by_key(|t| !opts.topics.input(&t.name).is_some_and(|i| super::type_fits(i, &t.schema_name)));
+        order.sort_by_key(|t| !opts.topics.input(&t.name).is_some_and(|i| super::type_fits(opts, i, &t.schema_name)));
         let mut copied: HashMap<&str, &str> = HashMap::new();
         for t in order {
             if outputs.contains(&t.name.as_str()) {

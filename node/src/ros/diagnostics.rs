@@ -18,27 +18,15 @@ pub struct Snapshot {
     pub outputs: u64,
 }
 
-/// Builds the status from the counters at the start (`prev`) and end (`now`) of a period of
-/// `period_s` seconds.
-pub fn status(
-    name: &str,
-    policy: SyncPolicy,
-    prev: &Snapshot,
-    now: &Snapshot,
-    period_s: f64,
-    backend: Vec<KeyValue>,
-) -> DiagnosticStatus {
-    status_with_health(name, policy, prev, now, period_s, backend, Vec::new())
-}
-
 /// Pairs of the period superseded in the hand-off to inference (drops count 2 images a pair).
 fn superseded_pairs(prev: &Snapshot, now: &Snapshot) -> u64 {
     now.drops.get(DropReason::Superseded).saturating_sub(prev.drops.get(DropReason::Superseded)) / 2
 }
 
-/// [`status`] with the backend's health: the level is the worst of the input side's and the
-/// backend's, and the message lists every problem, worst first.
-pub fn status_with_health(
+/// Builds the status from the counters at the start (`prev`) and end (`now`) of a period of
+/// `period_s` seconds, with the backend's values and health: the level is the worst of the input
+/// side's and the backend's, and the message lists every problem, worst first.
+pub fn status(
     name: &str,
     policy: SyncPolicy,
     prev: &Snapshot,
@@ -142,7 +130,7 @@ mod tests {
     #[test]
     fn rates_drops_and_levels() {
         let prev = Snapshot::default();
-        let s = status("sssmnet", SyncPolicy::Exact, &prev, &prev, 1.0, vec![]);
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &prev, 1.0, vec![], vec![]);
         assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "waiting for images"));
 
         let mut now = Snapshot::default();
@@ -151,7 +139,7 @@ mod tests {
         now.stats.pairs = 28;
         now.outputs = 10;
         now.drops.add(DropReason::NoPartner, 4);
-        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![KeyValue::new("model", "fast")]);
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![KeyValue::new("model", "fast")], vec![]);
         assert_eq!(s.level, DiagnosticStatus::WARN);
         assert!(s.message.contains("no_partner: 4"), "{}", s.message);
         assert_eq!(value(&s, "input_pair_rate_hz"), "14.00");
@@ -164,48 +152,49 @@ mod tests {
         let mut later = now;
         later.stats.left_images += 30;
         later.stats.right_images += 30;
-        let s = status("sssmnet", SyncPolicy::Exact, &now, &later, 1.0, vec![]);
+        let s = status("sssmnet", SyncPolicy::Exact, &now, &later, 1.0, vec![], vec![]);
         assert_eq!(s.level, DiagnosticStatus::WARN);
         assert_eq!(s.message, "no synchronized pair yet");
         later.stats.pairs += 30;
-        let s = status("sssmnet", SyncPolicy::ApproximateNearest, &now, &later, 1.0, vec![]);
+        let s = status("sssmnet", SyncPolicy::ApproximateNearest, &now, &later, 1.0, vec![], vec![]);
         assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "ok"));
+    }
+
+    /// A report period in which `pairs` synchronized pairs arrived.
+    fn period(pairs: u64) -> (Snapshot, Snapshot) {
+        let mut prev = Snapshot::default();
+        prev.stats.left_images = 1;
+        let mut now = prev;
+        now.stats.left_images += pairs;
+        now.stats.right_images += pairs;
+        now.stats.pairs += pairs;
+        (prev, now)
     }
 
     #[test]
     fn superseded_pairs_warn_only_at_a_high_share() {
-        let mut prev = Snapshot::default();
-        prev.stats.left_images = 1;
-        let mut now = prev;
-        now.stats.left_images += 60;
-        now.stats.right_images += 60;
-        now.stats.pairs += 60;
+        let (prev, mut now) = period(60);
         now.drops.add(DropReason::Superseded, 2 * 20); // a third of the pairs: by design
-        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![]);
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![], vec![]);
         assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "ok"));
         assert_eq!(value(&s, "drops_superseded"), "40");
         now.drops.add(DropReason::Superseded, 2 * 30); // 50 of 60
-        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![]);
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 2.0, vec![], vec![]);
         assert_eq!(s.level, DiagnosticStatus::WARN);
         assert!(s.message.contains("keeps up with 10 of 60 pairs: 50 superseded"), "{}", s.message);
     }
 
     #[test]
     fn backend_health_sets_the_level_and_says_what_happened() {
-        let mut prev = Snapshot::default();
-        prev.stats.left_images = 1;
-        let mut now = prev;
-        now.stats.left_images += 30;
-        now.stats.right_images += 30;
-        now.stats.pairs += 30;
+        let (prev, now) = period(30);
         let health = vec![
             (DiagnosticStatus::WARN, "trainer panicked 1 time(s)".to_string()),
             (DiagnosticStatus::ERROR, "checkpoint failed: read-only".to_string()),
         ];
-        let s = status_with_health("sssmnet", SyncPolicy::Exact, &prev, &now, 1.0, vec![], health);
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 1.0, vec![], health);
         assert_eq!(s.level, DiagnosticStatus::ERROR);
         assert_eq!(s.message, "checkpoint failed: read-only; trainer panicked 1 time(s)");
-        let s = status_with_health("sssmnet", SyncPolicy::Exact, &prev, &now, 1.0, vec![], vec![]);
+        let s = status("sssmnet", SyncPolicy::Exact, &prev, &now, 1.0, vec![], vec![]);
         assert_eq!((s.level, s.message.as_str()), (DiagnosticStatus::OK, "ok"));
     }
 }

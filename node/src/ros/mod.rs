@@ -12,6 +12,7 @@ mod participant;
 pub mod qos;
 pub mod ratelimit;
 pub mod rpc;
+mod runtime;
 
 pub use args::RosArgs;
 pub use backend::{FrameOutput, StereoBackend};

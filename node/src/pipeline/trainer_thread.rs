@@ -1,0 +1,164 @@
+//! The trainer thread: admits the frames inference hands it to the online learner's replay buffer,
+//! steps while `online_learning.enabled` is true (each admission and step guarded: a panic or a
+//! non-finite loss is caught, counted and rolled back), hands finite weights to inference every
+//! `online_learning.steps_per_swap` steps, and checkpoints.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::Path;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::Model;
+
+use super::checkpoints;
+use super::frame::PreparedFrame;
+use super::health::weights_finite;
+use super::live::{lock, take_fault, Fault, Shared};
+
+pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
+    let mut version = 0;
+    let mut last_checkpoint = Instant::now();
+    let mut checkpointer = checkpoints::Checkpointer::default();
+    while !shared.shutdown.load(Ordering::SeqCst) {
+        if !shared.enabled.load(Ordering::SeqCst) {
+            let q = lock(&shared.train_frames);
+            let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(100));
+            maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
+            continue;
+        }
+        let v = shared.online_version.load(Ordering::SeqCst);
+        if v != version {
+            version = v;
+            learner.reconfigure(lock(&shared.settings).online.clone());
+        }
+        let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
+        for f in frames {
+            // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
+            // shutdown the rest are left, so that SIGINT after a flood ends within one of them.
+            if shared.shutdown.load(Ordering::SeqCst) {
+                break;
+            }
+            // Admission runs the loss and the matcher on the frame: as guarded as a step.
+            match catch_unwind(AssertUnwindSafe(|| {
+                learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns)
+            })) {
+                Ok(Ok(_)) => {}
+                Ok(Err(e)) => log::warn!("replay buffer: frame at {} ns not admitted: {e}", f.stamp_ns),
+                Err(_) => {
+                    lock(&shared.stats).trainer_panics += 1;
+                    log::error!("admitting the frame at {} ns panicked; frame skipped", f.stamp_ns);
+                }
+            }
+        }
+        // The flag is read again right before the step: a pause takes effect at once.
+        if !shared.enabled.load(Ordering::SeqCst) || shared.shutdown.load(Ordering::SeqCst) {
+            continue;
+        }
+        if take_fault(shared, Fault::NanTrainerWeights) {
+            tch::no_grad(|| {
+                for (_, mut t) in learner.model().vs.variables() {
+                    let _ = t.fill_(f64::NAN);
+                }
+            });
+        }
+        let inject_panic = take_fault(shared, Fault::TrainerPanic);
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            if inject_panic {
+                panic!("injected trainer panic");
+            }
+            learner.step()
+        }));
+        let mut panicked = false;
+        match outcome {
+            Ok(Ok(StepOutcome::Idle)) => {
+                let q = lock(&shared.train_frames);
+                let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(50));
+            }
+            Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => {
+                match Model::new(learner.model().config(), learner.model().device(), 0)
+                    .and_then(|mut m| m.copy_weights_from(learner.model()).map(|_| m))
+                {
+                    Ok(m) => {
+                        if take_fault(shared, Fault::NanSwapWeights) {
+                            tch::no_grad(|| {
+                                for (_, mut t) in m.vs.variables() {
+                                    let _ = t.fill_(f64::NAN);
+                                }
+                            });
+                        }
+                        *lock(&shared.new_weights) = Some(m)
+                    }
+                    Err(e) => log::error!("cannot copy weights for the swap: {e}"),
+                }
+            }
+            Ok(Ok(StepOutcome::Trained { .. })) => {}
+            Ok(Ok(StepOutcome::RolledBack { loss })) => {
+                log::warn!("loss {loss} spiked: rolled back to the last good weights")
+            }
+            Ok(Err(e)) => log::warn!("training step failed: {e}"),
+            Err(_) => {
+                panicked = true;
+                log::error!("training step panicked; continuing");
+            }
+        }
+        let mut st = lock(&shared.stats);
+        st.trainer_panics += panicked as u64;
+        let c = learner.counters;
+        if c.steps != st.steps {
+            st.last_step_at = Some(Instant::now());
+            st.frames_since_step = 0;
+        }
+        st.steps = c.steps;
+        st.last_loss = c.last_loss;
+        st.loss_mean = c.loss_mean;
+        st.rollbacks = c.rollbacks;
+        st.swaps = c.swaps;
+        st.buffer_frames = learner.buffer.len();
+        st.buffer_bytes = learner.buffer.bytes();
+        st.train_frames_too_small = learner.buffer.counters.too_small;
+        st.proxy_label_density = c.last_label_density;
+        st.proxy_label_errors = c.label_errors;
+        drop(st);
+        maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
+    }
+    maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
+}
+
+fn maybe_checkpoint(
+    shared: &Shared,
+    learner: &OnlineLearner,
+    checkpointer: &mut checkpoints::Checkpointer,
+    last: &mut Instant,
+    force: bool,
+) {
+    let (dir, interval) = {
+        let s = lock(&shared.settings);
+        (s.checkpoint_dir.clone(), s.checkpoint_interval_s)
+    };
+    let due = interval > 0.0 && last.elapsed().as_secs_f64() >= interval;
+    if dir.is_empty() || !(due || force) || learner.counters.steps == 0 {
+        return;
+    }
+    *last = Instant::now();
+    // Weights that are not finite are never saved: the next step rolls them back, and a resume
+    // must not load them.
+    let result = if weights_finite(learner.model()) {
+        checkpointer.save(learner.model(), Path::new(&dir)).map_err(|e| e.to_string())
+    } else {
+        Err("the weights are not finite (the trainer rolls them back); not saved".to_string())
+    };
+    let mut st = lock(&shared.stats);
+    match result {
+        Ok(path) => {
+            st.last_checkpoint = path.display().to_string();
+            st.checkpoint_failing = false;
+        }
+        Err(e) => {
+            log::error!("checkpoint in {dir} failed: {e}");
+            st.last_checkpoint_error = e;
+            st.checkpoint_failing = true;
+            st.checkpoint_failures += 1;
+        }
+    }
+}
