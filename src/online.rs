@@ -252,3 +252,22 @@ impl OnlineLearner {
         Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0), proxy))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::NetConfig;
+    use tch::{Device, Kind};
+
+    #[test]
+    fn frames_too_small_for_the_loss_are_refused_not_a_panic() {
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let mut learner = OnlineLearner::new(&model, OnlineConfig::default()).unwrap();
+        for (h, w) in [(1, 1), (1, 64), (4000, 1), (8, 640)] {
+            let t = Tensor::rand([1, 3, h, w], (Kind::Float, Device::Cpu));
+            assert_eq!(learner.observe(&t, &t, 0).unwrap(), Admission::TooSmall, "{h}x{w}");
+        }
+        assert_eq!(learner.buffer.counters.too_small, 4);
+        assert!(matches!(learner.step().unwrap(), StepOutcome::Idle));
+    }
+}
