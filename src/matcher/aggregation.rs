@@ -82,16 +82,16 @@ impl Buffers {
     }
 }
 
-/// What one sweep aggregates: the cost volume [v][u][d] and the settings.
+/// What the aggregation works on: the cost volume [v][u][d] (`levels` per pixel) and its settings.
 #[derive(Clone, Copy)]
-struct Problem<'a> {
-    cost: &'a [u8],
-    width: usize,
-    height: usize,
-    levels: usize,
-    paths: Paths,
-    p1: u16,
-    p2: u16,
+pub struct Problem<'a> {
+    pub cost: &'a [u8],
+    pub width: usize,
+    pub height: usize,
+    pub levels: usize,
+    pub paths: Paths,
+    pub p1: u16,
+    pub p2: u16,
 }
 
 /// One sweep over the image: `forward` in raster order (paths from the left, above, above-left and
@@ -170,20 +170,10 @@ impl Aggregated {
     }
 }
 
-/// Aggregates `cost` ([v][u][d], `levels` per pixel) along `paths`; `threads` > 1 runs the two
+/// Aggregates the problem's cost along its paths; `threads` > 1 runs the two
 /// sweeps in parallel.
-#[allow(clippy::too_many_arguments)]
-pub fn aggregate(
-    cost: &[u8],
-    width: usize,
-    height: usize,
-    levels: usize,
-    paths: Paths,
-    p1: u16,
-    p2: u16,
-    threads: usize,
-) -> Aggregated {
-    let problem = Problem { cost, width, height, levels, paths, p1, p2 };
+pub fn aggregate(problem: Problem, threads: usize) -> Aggregated {
+    let Problem { width, height, levels, .. } = problem;
     let n = width * height * levels;
     let (mut forward, mut backward) = (vec![0u16; n], vec![0u16; n]);
     if threads > 1 {
@@ -233,7 +223,8 @@ mod tests {
         // A 1-row image: the vertical paths see a single pixel each (L = C), so S = L_left + L_right + 2C.
         let (w, levels, p1, p2) = (12, 5, 3, 20);
         let cost: Vec<u8> = (0..w * levels).map(|i| ((i * 37) % 17) as u8).collect();
-        let agg = aggregate(&cost, w, 1, levels, Paths::Four, p1, p2, 2);
+        let problem = Problem { cost: &cost, width: w, height: 1, levels, paths: Paths::Four, p1, p2 };
+        let agg = aggregate(problem, 2);
         let per_pixel: Vec<Vec<u16>> = cost.chunks(levels).map(|c| c.iter().map(|&v| v as u16).collect()).collect();
         let from_left = reference_row(&per_pixel, p1, p2);
         let mut reversed = per_pixel.clone();
@@ -253,7 +244,8 @@ mod tests {
         // With a constant cost every path's L is that constant: S = 8 C.
         let (w, h, levels) = (7, 5, 4);
         let cost = vec![9u8; w * h * levels];
-        let agg = aggregate(&cost, w, h, levels, Paths::Eight, 2, 10, 1);
+        let problem = Problem { cost: &cost, width: w, height: h, levels, paths: Paths::Eight, p1: 2, p2: 10 };
+        let agg = aggregate(problem, 1);
         assert!((0..w * h).all(|i| agg.pixel(i).iter().all(|&s| s == 72)));
     }
 }

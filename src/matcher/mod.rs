@@ -117,7 +117,9 @@ pub fn match_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<
     let (cl, cr) = (census::transform(&grey(left), w, h, threads), census::transform(&grey(right), w, h, threads));
     let levels = cfg.levels.min(w);
     let cost = census::cost_volume(&cl, &cr, w, h, levels, threads);
-    let s = aggregation::aggregate(&cost, w, h, levels, cfg.paths, cfg.p1, cfg.p2, threads);
+    let problem =
+        aggregation::Problem { cost: &cost, width: w, height: h, levels, paths: cfg.paths, p1: cfg.p1, p2: cfg.p2 };
+    let s = aggregation::aggregate(problem, threads);
     drop(cost);
     let mut dl = selection::left_winners(&s, w, h, cfg.uniqueness, threads);
     let mut dr = selection::right_winners(&s, w, h, cfg.uniqueness, threads);
