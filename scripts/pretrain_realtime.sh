@@ -25,7 +25,7 @@ fi
 save_state() {
   if [ -f "$run/state.json" ]; then
     mkdir -p "$saved"
-    cp "$run/latest.safetensors" "$run/optimizer.safetensors" "$run/log.csv" "$saved"/
+    cp "$run/latest.safetensors" "$run/optimizer.safetensors" "$run/log.csv" "$run/curves.png" "$saved"/
     cp "$run/state.json" "$saved"/  # last: it names a complete set
   fi
 }

@@ -272,6 +272,19 @@ pub fn run(args: Args) -> Result<()> {
     );
     let log_path = args.out.join("log.csv");
     let new_log = !log_path.exists() || !args.resume;
+    if !new_log {
+        // Rows logged after the checkpoint resumed from were not kept: they are logged again.
+        let text = std::fs::read_to_string(&log_path)?;
+        let kept: Vec<&str> = text
+            .lines()
+            .enumerate()
+            .filter(|(i, l)| {
+                *i == 0 || l.split(',').next().and_then(|v| v.parse::<u64>().ok()).is_some_and(|k| k <= start_step)
+            })
+            .map(|(_, l)| l)
+            .collect();
+        std::fs::write(&log_path, kept.join("\n") + "\n")?;
+    }
     let mut log =
         std::fs::OpenOptions::new().create(true).append(!new_log).write(true).truncate(new_log).open(&log_path)?;
     if new_log {
