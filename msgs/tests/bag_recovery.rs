@@ -89,18 +89,7 @@ fn chunk_offsets(bytes: &[u8]) -> Vec<usize> {
 
 fn read(path: &Path, options: &ReadOptions) -> (Vec<BagMessage>, Vec<BagError>) {
     let bag = BagReader::open_with(path, options).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut messages = Vec::new();
-    let mut errors = Vec::new();
-    for item in bag.messages() {
-        match item {
-            Ok(m) => {
-                assert!(errors.is_empty(), "message after an error: {errors:?}");
-                messages.push(m);
-            }
-            Err(e) => errors.push(e),
-        }
-    }
-    (messages, errors)
+    bag_common::read_all(&bag)
 }
 
 fn scratch(name: &str) -> PathBuf {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{for_each_type, PerType, Sample};
+use common::{for_each_type, Noise, PerType, Sample};
 use sssmnet_msgs::builtin_interfaces::Time;
 use sssmnet_msgs::cdr::{CdrError, CdrReader, CdrWriter, CDR_LE};
 use sssmnet_msgs::diagnostic_msgs::DiagnosticArray;
@@ -138,22 +138,6 @@ fn absurd_sequence_counts_fail_before_allocating() {
         DiagnosticArray::decode(&arr),
         Err(CdrError::SequenceTooLong { field: "DiagnosticArray.status", count: u32::MAX, remaining: 16, .. })
     ));
-}
-
-/// xorshift64*: deterministic, dependency-free noise for the fuzz-style tests.
-struct Noise(u64);
-
-impl Noise {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
 }
 
 struct NeverPanics;

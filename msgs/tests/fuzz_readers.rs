@@ -14,75 +14,23 @@
 //! Allocations are counted by this binary's global allocator; the two tests take turns. A longer,
 //! coverage-guided run: `msgs/fuzz/` (cargo-fuzz, not part of the workspace).
 
+mod alloc_counter;
 mod bag_common;
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use common::{for_each_type, PerType, Sample};
+use alloc_counter::peak_of;
+use common::{for_each_type, Noise, PerType, Sample};
 use sssmnet_msgs::bag::{BagError, BagReader, BagWriter, Compression, QosProfile, ReadOptions, WriterOptions};
 
-struct Counting;
-
-static CURRENT: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
 static TURN: Mutex<()> = Mutex::new(());
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let p = System.alloc(layout);
-        if !p.is_null() {
-            let now = CURRENT.fetch_add(layout.size(), Ordering::SeqCst) + layout.size();
-            PEAK.fetch_max(now, Ordering::SeqCst);
-        }
-        p
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        System.dealloc(ptr, layout);
-        CURRENT.fetch_sub(layout.size(), Ordering::SeqCst);
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let p = System.realloc(ptr, layout, new_size);
-        if !p.is_null() {
-            let now = CURRENT.fetch_add(new_size, Ordering::SeqCst) + new_size;
-            PEAK.fetch_max(now, Ordering::SeqCst);
-            CURRENT.fetch_sub(layout.size(), Ordering::SeqCst);
-        }
-        p
-    }
-}
-
-#[global_allocator]
-static ALLOCATOR: Counting = Counting;
 
 /// Runs `f`, returning its result and the most it had allocated at once; a panic fails with `what`.
 fn guarded<T>(what: &dyn Fn() -> String, f: impl FnOnce() -> T) -> (T, usize) {
-    let base = CURRENT.load(Ordering::SeqCst);
-    PEAK.store(base, Ordering::SeqCst);
-    let out = std::panic::catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|_| panic!("{}: panicked", what()));
-    (out, PEAK.load(Ordering::SeqCst).saturating_sub(base))
-}
-
-/// xorshift64*: deterministic noise.
-struct Noise(u64);
-
-impl Noise {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
+    peak_of(|| std::panic::catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|_| panic!("{}: panicked", what())))
 }
 
 const MIB: usize = 1 << 20;

@@ -271,3 +271,20 @@ pub fn assert_same_bytes(label: &str, ours: &[u8], theirs: &[u8]) {
         );
     }
 }
+
+/// xorshift64*: deterministic, dependency-free noise for the fuzz-style tests.
+pub struct Noise(pub u64);
+
+impl Noise {
+    pub fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    /// Uniform in 0..n (0 for n = 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
