@@ -9,7 +9,7 @@ use crate::config::{LossConfig, OptimConfig, Optimizer};
 use crate::error::Result;
 use crate::matcher::SgmConfig;
 use crate::model::Model;
-use crate::proxy::ProxyLabels;
+use crate::proxy::{labeller_for, ProxyLabels};
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::trainer::{Rng, StepReport, Trainer};
 
@@ -165,8 +165,7 @@ impl OnlineLearner {
         };
         let loss = if self.config.novelty_gate { Some(self.trainer.evaluate_loss(left, right)?.total) } else { None };
         let want_labels = self.config.loss.w_proxy > 0.0;
-        let mut matcher = self.config.matcher.clone();
-        matcher.levels = matcher.levels.min(self.trainer.model.config().output_max_disparity() as usize + 1);
+        let matcher = labeller_for(&self.config.matcher, self.trainer.model.config());
         let counters = &mut self.counters;
         Ok(self.buffer.offer(frame, loss, |f| {
             if !want_labels {

@@ -4,6 +4,7 @@
 
 use tch::{Kind, Tensor};
 
+use crate::config::NetConfig;
 use crate::error::Result;
 use crate::image_io::{DisparityMap, RgbImage};
 use crate::matcher::{self, SgmConfig};
@@ -13,6 +14,12 @@ use crate::matcher::{self, SgmConfig};
 pub struct ProxyLabels {
     pub left: Tensor,
     pub right: Tensor,
+}
+
+/// `matcher` with its disparity range capped at what `net` can output: labels beyond it could
+/// never be matched by the network, only pull it to its limit.
+pub fn labeller_for(matcher: &SgmConfig, net: &NetConfig) -> SgmConfig {
+    SgmConfig { levels: matcher.levels.min(net.output_max_disparity() as usize + 1), ..matcher.clone() }
 }
 
 fn to_tensor(map: &DisparityMap) -> Tensor {

@@ -8,9 +8,9 @@ use anyhow::Result;
 use serde_json::json;
 use sssmnet::config::Optimizer;
 use sssmnet::image_io::RgbImage;
-use sssmnet::matcher::{self, SgmConfig};
+use sssmnet::matcher;
 use sssmnet::online::OnlineConfig;
-use sssmnet::proxy::ProxyLabels;
+use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
 
@@ -90,10 +90,7 @@ pub fn run(args: Args) -> Result<()> {
     let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
     let online = OnlineConfig::default();
-    let labeller = SgmConfig {
-        levels: online.matcher.levels.min(model.config().output_max_disparity() as usize + 1),
-        ..online.matcher.clone()
-    };
+    let labeller = labeller_for(&online.matcher, model.config());
     let (cpu_left, cpu_right) = (
         RgbImage::from_tensor(&left.to_device(tch::Device::Cpu))?,
         RgbImage::from_tensor(&right.to_device(tch::Device::Cpu))?,

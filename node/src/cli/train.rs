@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use sssmnet::dataset::{self, StereoSample};
 use sssmnet::matcher::SgmConfig;
 use sssmnet::metrics;
-use sssmnet::proxy::ProxyLabels;
+use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::trainer::{random_crop, Rng};
 use sssmnet::{checkpoint, LossConfig, Model, OptimConfig, Trainer};
 use tch::Tensor;
@@ -198,10 +198,10 @@ pub fn run(args: Args) -> Result<()> {
     common::set_threads(args.threads);
     let device = common::device(&args.device)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let latest = args.out.join("latest.safetensors");
-    let state_path = args.out.join("state.json");
+    let files = RunFiles::in_dir(&args.out);
+    let (latest, state_path) = (&files.latest, &files.state);
     let resumed = if args.resume && latest.exists() {
-        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state_path)?)?;
+        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(state_path)?)?;
         Some(state)
     } else {
         None
@@ -209,7 +209,7 @@ pub fn run(args: Args) -> Result<()> {
     let (model, start_step) = if let Some(state) = &resumed {
         let step = state["step"].as_u64().context("state.json has no step")?;
         println!("resuming from {} at step {step}", latest.display());
-        (checkpoint::load(&latest, device)?, step)
+        (checkpoint::load(latest, device)?, step)
     } else if let Some(w) = &args.weights {
         (common::load_model(Some(w), None, device)?, 0)
     } else {
@@ -246,18 +246,16 @@ pub fn run(args: Args) -> Result<()> {
     };
     let mut trainer = Trainer::new(model, loss, optim)?;
     trainer.step = start_step;
-    let optimizer_path = args.out.join("optimizer.safetensors");
     // Older runs saved no optimiser state and derived the generator from the step.
     let mut rng = match resumed.as_ref().and_then(|s| s["rng"].as_u64()) {
         Some(state) => {
-            trainer.load_optimizer_state(&checkpoint::load_tensors(&optimizer_path)?)?;
+            trainer.load_optimizer_state(&checkpoint::load_tensors(&files.optimizer)?)?;
             Rng::new(state)
         }
         None => Rng::new(args.seed.wrapping_add(start_step.wrapping_mul(7919))),
     };
 
-    let matcher =
-        SgmConfig { levels: trainer.model.config().output_max_disparity() as usize + 1, ..SgmConfig::default() };
+    let matcher = labeller_for(&SgmConfig::default(), trainer.model.config());
     let samples = load_all(&args.data, &args.scale, (args.w_proxy > 0.0).then_some(&matcher))?;
     let eval = load_eval(&args.eval, args.eval_scale)?;
     println!(
@@ -352,19 +350,36 @@ pub fn run(args: Args) -> Result<()> {
             log.flush()?;
         }
         if step % args.checkpoint_every == 0 || step == args.steps {
-            save(&trainer, &rng, &args.out, step, &latest, &state_path)?;
+            save(&trainer, &rng, &args.out, step, &files)?;
         }
     }
     Ok(())
 }
 
+/// The files a run resumes from, in its output folder.
+struct RunFiles {
+    latest: PathBuf,
+    optimizer: PathBuf,
+    state: PathBuf,
+}
+
+impl RunFiles {
+    fn in_dir(out: &Path) -> Self {
+        Self {
+            latest: out.join("latest.safetensors"),
+            optimizer: out.join("optimizer.safetensors"),
+            state: out.join("state.json"),
+        }
+    }
+}
+
 /// Everything a later session needs to continue the run exactly: weights, optimiser moments,
 /// step and the generator's state (state.json is written last: it names a complete set).
-fn save(trainer: &Trainer, rng: &Rng, out: &Path, step: u64, latest: &Path, state: &Path) -> Result<()> {
+fn save(trainer: &Trainer, rng: &Rng, out: &Path, step: u64, files: &RunFiles) -> Result<()> {
     checkpoint::save(&trainer.model, &out.join(format!("step{step:06}.safetensors")))?;
-    checkpoint::save(&trainer.model, latest)?;
-    checkpoint::save_tensors(&trainer.optimizer_state(), &out.join("optimizer.safetensors"))?;
-    std::fs::write(state, serde_json::json!({"step": step, "rng": rng.state()}).to_string())?;
+    checkpoint::save(&trainer.model, &files.latest)?;
+    checkpoint::save_tensors(&trainer.optimizer_state(), &files.optimizer)?;
+    std::fs::write(&files.state, serde_json::json!({"step": step, "rng": rng.state()}).to_string())?;
     plot_curves(out)
 }
 
