@@ -10,23 +10,26 @@
 //!
 //!     cargo test --release -p sssmnet-node --test fault_injection -- --test-threads=1
 
+mod live_common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use sssmnet::checkpoint;
 use sssmnet::image_io::{load_rgb, RgbImage};
-use sssmnet::{checkpoint, Model, NetConfig};
 use sssmnet_msgs::builtin_interfaces::Time;
 use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::std_msgs::Header;
-use sssmnet_node::params::{ParamStore, ParamValue};
+use sssmnet_node::params::ParamValue;
 use sssmnet_node::pipeline::checkpoints::Checkpointer;
 use sssmnet_node::pipeline::live::{resume_from_checkpoints, weights_finite, Fault, LiveBackend};
-use sssmnet_node::pipeline::settings::PipelineSettings;
-use sssmnet_node::ros::{FrameOutput, StereoBackend};
+use sssmnet_node::ros::StereoBackend;
 use sssmnet_node::sync::{stamp_ns, SyncedPair};
+
+use live_common::{diag, model, non_finite_count, settings, wait_output, TIMEOUT};
 
 const W: usize = 185;
 const H: usize = 125;
@@ -34,7 +37,6 @@ const FULL_W: f64 = 741.0;
 const FOCAL: f64 = 995.0;
 const BASELINE: f64 = 0.193;
 const CX_OFFSET: f64 = 31.1;
-const TIMEOUT: Duration = Duration::from_secs(120);
 
 type Pair = SyncedPair<Image, CameraInfo>;
 
@@ -95,48 +97,15 @@ fn good_pair(k: i32) -> Pair {
     rgb_pair(k, W, H, small())
 }
 
-fn settings(online: bool) -> PipelineSettings {
-    let mut s = PipelineSettings::from_params(&ParamStore::new()).unwrap();
-    s.online_enabled = online;
-    s.device = "cpu".into();
-    s.online.steps_per_swap = 2;
-    s
-}
-
-fn model(seed: i64) -> Model {
-    Model::new(&NetConfig::preset("fast").unwrap(), tch::Device::Cpu, seed).unwrap()
-}
-
-fn diag(b: &LiveBackend, key: &str) -> String {
-    b.diagnostics().into_iter().find(|kv| kv.key == key).unwrap_or_else(|| panic!("diagnostics have no `{key}`")).value
-}
-
 fn diag_u64(b: &LiveBackend, key: &str) -> u64 {
     diag(b, key).parse().unwrap()
-}
-
-fn non_finite(img: &Image) -> usize {
-    img.data.chunks_exact(4).filter(|c| !f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()).count()
-}
-
-fn wait_output(b: &LiveBackend, k: i32) -> FrameOutput {
-    let end = Instant::now() + TIMEOUT;
-    while Instant::now() < end {
-        while let Some(o) = b.try_next_output() {
-            if o.disparity.header.stamp.sec - 1000 == k {
-                return o;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    panic!("no output for frame {k} within {TIMEOUT:?}: {:?}", b.diagnostics());
 }
 
 /// Submits frame k and checks its output is a finite disparity: inference goes on.
 fn round_trip(b: &LiveBackend, k: i32) {
     b.submit(good_pair(k));
     let o = wait_output(b, k);
-    assert_eq!(non_finite(&o.disparity.image), 0, "frame {k}: non-finite disparity ({:?})", b.diagnostics());
+    assert_eq!(non_finite_count(&o.disparity.image), 0, "frame {k}: non-finite disparity ({:?})", b.diagnostics());
 }
 
 /// Feeds frames until `done` holds; returns the next frame number.
@@ -228,7 +197,7 @@ fn a_few_nan_pixels_do_not_blank_the_output() {
     b.submit(make_pair(0, grey(l, &left_bad), grey(r, &[5, 70 * W + 100, 71 * W + 100])));
     let o = wait_output(&b, 0);
     let d = &o.disparity.image;
-    assert_eq!(non_finite(d), left_bad.len(), "only the left pixels without input are invalid");
+    assert_eq!(non_finite_count(d), left_bad.len(), "only the left pixels without input are invalid");
     for &i in &left_bad {
         let c = &d.data[4 * i..4 * i + 4];
         assert!(f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_nan(), "pixel {i} has a disparity");

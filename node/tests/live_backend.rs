@@ -13,20 +13,23 @@
 //! The weights are a freshly initialised `fast` network: these tests are about the threads, the
 //! accounting and the guards, not accuracy (`node_e2e.rs` checks that).
 
+mod live_common;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use sssmnet::image_io::{load_rgb, RgbImage};
-use sssmnet::{checkpoint, Model, NetConfig};
+use sssmnet::{checkpoint, Model};
 use sssmnet_msgs::builtin_interfaces::Time;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::std_msgs::Header;
-use sssmnet_node::params::{ParamStore, ParamValue};
+use sssmnet_node::params::ParamValue;
 use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
-use sssmnet_node::pipeline::settings::PipelineSettings;
 use sssmnet_node::ros::{FrameOutput, StereoBackend};
 use sssmnet_node::sync::{stamp_ns, SyncedPair};
+
+use live_common::{diag, model, non_finite_count, settings, stamp_of, wait_output, TIMEOUT};
 
 const W: usize = 185;
 const H: usize = 125;
@@ -35,9 +38,6 @@ const FULL_W: f64 = 741.0;
 const FOCAL: f64 = 995.0;
 const BASELINE: f64 = 0.193;
 const CX_OFFSET: f64 = 31.1;
-/// Generous: two shared CPU cores, a long training run beside us.
-const TIMEOUT: Duration = Duration::from_secs(120);
-
 type Pair = SyncedPair<Image, CameraInfo>;
 
 fn data_dir() -> PathBuf {
@@ -116,40 +116,6 @@ fn nan_pair(k: i32) -> Pair {
     make_pair(k, grey(l), grey(r))
 }
 
-fn settings(online: bool) -> PipelineSettings {
-    let mut s = PipelineSettings::from_params(&ParamStore::new()).unwrap();
-    s.online_enabled = online;
-    s.device = "cpu".into();
-    s.online.steps_per_swap = 2;
-    s
-}
-
-fn model(seed: i64) -> Model {
-    Model::new(&NetConfig::preset("fast").unwrap(), tch::Device::Cpu, seed).unwrap()
-}
-
-fn diag(b: &LiveBackend, key: &str) -> String {
-    b.diagnostics().into_iter().find(|kv| kv.key == key).unwrap_or_else(|| panic!("diagnostics have no `{key}`")).value
-}
-
-fn stamp_of(o: &FrameOutput) -> i32 {
-    o.disparity.header.stamp.sec - 1000
-}
-
-/// Waits for the output of the pair with stamp 1000 + k s (earlier ones are discarded).
-fn wait_output(b: &LiveBackend, k: i32) -> FrameOutput {
-    let end = Instant::now() + TIMEOUT;
-    while Instant::now() < end {
-        while let Some(o) = b.try_next_output() {
-            if stamp_of(&o) == k {
-                return o;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    panic!("no output for frame {k} within {TIMEOUT:?}: {:?}", b.diagnostics());
-}
-
 /// Submits frame k, waits for its output and checks it is a full-size, finite disparity.
 fn round_trip(b: &LiveBackend, k: i32) -> FrameOutput {
     b.submit(good_pair(k));
@@ -220,11 +186,6 @@ fn toggling_online_learning_pauses_the_trainer_not_inference() {
         b.trainer_steps(),
         t0.elapsed().as_secs_f64()
     );
-}
-
-/// Whether every sample of a 32FC1 image is finite, and how many are not.
-fn non_finite_count(img: &Image) -> usize {
-    img.data.chunks_exact(4).filter(|c| !f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()).count()
 }
 
 #[test]
