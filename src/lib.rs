@@ -15,6 +15,7 @@ pub mod metrics;
 pub mod model;
 pub mod online;
 pub mod optimizer;
+pub mod profile;
 pub mod proxy;
 pub mod refinement;
 pub mod regularizer;

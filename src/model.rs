@@ -15,6 +15,7 @@ use crate::cost_volume;
 use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
 use crate::image_io::{DisparityMap, RgbImage};
+use crate::profile::Laps;
 use crate::refinement::Refinement;
 use crate::regularizer::ResTdm;
 use crate::soft_argmin;
@@ -79,18 +80,21 @@ impl SsSMnet {
     pub fn normalize(image: &Tensor) -> Tensor {
         let dims = [1i64, 2, 3];
         let mean = image.mean_dim(dims.as_slice(), true, Kind::Float);
-        let std = image.std_dim(dims.as_slice(), false, true);
-        (image - mean) / (std + 1e-3)
+        let centred = image - mean;
+        // Two passes of means instead of `std_dim`, whose CPU kernel (Welford, one thread) takes
+        // ten times as long on a full-size batch; the result is the same population deviation.
+        let std = centred.square().mean_dim(dims.as_slice(), true, Kind::Float).sqrt();
+        centred / (std + 1e-3)
     }
 
     /// Left-view disparity for left/right images [B, 3, H, W] in [0, 1].
     pub fn forward(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
-        self.forward_refining(left, right, left.size()[0])
+        self.forward_refining(left, right, left.size()[0], &mut Laps::off())
     }
 
     /// `forward`, with the refinement applied to the first `refine` items of the batch only (the
     /// others keep the volume's estimate): inference needs the left view refined, not the right.
-    fn forward_refining(&self, left: &Tensor, right: &Tensor, refine: i64) -> Result<Prediction> {
+    fn forward_refining(&self, left: &Tensor, right: &Tensor, refine: i64, laps: &mut Laps) -> Result<Prediction> {
         let (b, c, h, w) = left.size4().map_err(|e| Error::Input(format!("left image: {e}")))?;
         if c != 3 || right.size() != left.size() {
             return Err(Error::Input(format!(
@@ -110,7 +114,9 @@ impl SsSMnet {
             }
         };
         let both = Tensor::cat(&[pad(&Self::normalize(left)), pad(&Self::normalize(right))], 0);
+        laps.mark(|| "normalise and pad".into());
         let pyramid = self.features.forward_pyramid(&both);
+        laps.mark(|| "features".into());
         let feats = pyramid.last().expect("final features");
         let (f_left, f_right) = (feats.narrow(0, 0, b), feats.narrow(0, b, b));
         let levels = self.config.volume_disparities();
@@ -119,10 +125,13 @@ impl SsSMnet {
         } else {
             cost_volume::left_right(&f_left, &f_right, levels)
         };
+        laps.mark(|| "cost volume".into());
         let cost = self.regularizer.forward(&volume);
+        laps.mark(|| "regulariser".into());
         let prob = soft_argmin::probabilities(&cost);
         let disp_levels = soft_argmin::expectation(&prob);
         let conf = soft_argmin::confidence(&prob, &disp_levels);
+        laps.mark(|| "soft argmin".into());
         let factor = self.config.feature.downsample as f64;
         let crop = |t: Tensor| t.narrow(2, 0, h).narrow(3, 0, w);
         let coarse = disp_levels * factor;
@@ -136,6 +145,7 @@ impl SsSMnet {
                 intermediate.push(crop(upsample_to(&estimate, hp, wp)));
                 let level = &pyramid[stage.downsample().trailing_zeros() as usize - 1];
                 estimate = stage.forward(&level.narrow(0, 0, n), &level.narrow(0, b, n), &estimate);
+                laps.mark(|| format!("stage 1/{}", stage.downsample()));
             }
             let refined = upsample_to(&estimate, hp, wp);
             disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
@@ -143,18 +153,21 @@ impl SsSMnet {
         if let Some(r) = self.refinement.as_ref().filter(|_| n > 0) {
             let refined = r.forward(&both.narrow(0, 0, n), &both.narrow(0, b, n), &disparity.narrow(0, 0, n));
             disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
+            laps.mark(|| "refinement".into());
         }
-        Ok(Prediction {
+        let prediction = Prediction {
             disparity: crop(disparity),
             confidence: crop(upsample_to(&conf, hp, wp)),
             probabilities: prob,
             intermediate,
-        })
+        };
+        laps.mark(|| "upsample and crop".into());
+        Ok(prediction)
     }
 
     /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
     pub fn forward_stereo(&self, left: &Tensor, right: &Tensor) -> Result<(Prediction, Prediction)> {
-        self.forward_stereo_refining(left, right, Views::Both)
+        self.forward_stereo_refining(left, right, Views::Both, &mut Laps::off())
     }
 
     /// `forward_stereo` with the refinement applied to the left view only (`Views::Left`) or to
@@ -164,6 +177,7 @@ impl SsSMnet {
         left: &Tensor,
         right: &Tensor,
         refine: Views,
+        laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
         let b = left.size()[0];
         let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);
@@ -173,7 +187,8 @@ impl SsSMnet {
             Views::Left => b,
             Views::None => 0,
         };
-        let p = self.forward_refining(&refs, &targets, n)?;
+        laps.mark(|| "mirror".into());
+        let p = self.forward_refining(&refs, &targets, n, laps)?;
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);
@@ -242,7 +257,20 @@ impl Model {
     pub fn predict(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
         let d = self.device();
         let views = if self.refine_inference { Views::Left } else { Views::None };
-        tch::no_grad(|| self.net.forward_stereo_refining(&left.to_device(d), &right.to_device(d), views)).map(|p| p.0)
+        tch::no_grad(|| {
+            self.net.forward_stereo_refining(&left.to_device(d), &right.to_device(d), views, &mut Laps::off())
+        })
+        .map(|p| p.0)
+    }
+
+    /// `predict`, timed module by module (see `profile`).
+    pub fn profile(&self, left: &Tensor, right: &Tensor) -> Result<Laps> {
+        let d = self.device();
+        let views = if self.refine_inference { Views::Left } else { Views::None };
+        let (left, right) = (left.to_device(d), right.to_device(d));
+        let mut laps = Laps::on(d);
+        tch::no_grad(|| self.net.forward_stereo_refining(&left, &right, views, &mut laps))?;
+        Ok(laps)
     }
 
     /// Both views' predictions without autograd.

@@ -11,7 +11,6 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::config::StageConfig;
-use crate::warp::{warp, Lookup};
 
 /// Disparities enter the convolutions divided by this, to be of the order of the other inputs.
 const DISPARITY_SCALE: f64 = 16.0;
@@ -45,14 +44,26 @@ impl ResidualStage {
     }
 
     /// The local cost volume: [B, 2r + 1, H, W] correlations (mean over channels) around `d`
-    /// (pixels at the features' resolution, u - d lookup).
+    /// (pixels at the features' resolution, u - d lookup), as `warp` would sample them (bilinear,
+    /// border padding). The offsets are whole pixels, so all 2r + 1 lookups share one fractional
+    /// part a: with x = u - d = i + a, f(x - k) = (1 - a) f[i - k] + a f[i - k + 1]. The
+    /// correlations with the 2r + 2 whole-pixel taps f[i + m] are gathered once and blended,
+    /// instead of 2r + 1 bilinear warps of every channel (a third of a 1/2 stage's time).
     pub fn local_volume(reference: &Tensor, target: &Tensor, d: &Tensor, radius: i64) -> Tensor {
-        let slices: Vec<Tensor> = (-radius..=radius)
-            .map(|k| {
-                let (warped, _) = warp(target, &(d + k as f64), Lookup::Left);
-                (reference * warped).mean_dim([1i64].as_slice(), true, Kind::Float)
+        let (b, c, h, w) = reference.size4().expect("local_volume: features must be [B, C, H, W]");
+        let u = Tensor::arange(w, (Kind::Float, d.device())).view([1, 1, 1, w]);
+        let x = u - d;
+        let i = x.floor();
+        let a = &x - &i;
+        let i = i.clamp(-(radius + 1) as f64, (w + radius) as f64).to_kind(Kind::Int64);
+        let taps: Vec<Tensor> = (-radius..=radius + 1)
+            .map(|m| {
+                let index = (&i + m).clamp(0, w - 1).expand([b, c, h, w], false);
+                (reference * target.gather(3, &index, false)).mean_dim([1i64].as_slice(), true, Kind::Float)
             })
             .collect();
+        let tap = |m: i64| &taps[(m + radius) as usize];
+        let slices: Vec<Tensor> = (-radius..=radius).map(|k| tap(-k) * (1.0 - &a) + tap(1 - k) * &a).collect();
         Tensor::cat(&slices, 1)
     }
 
@@ -72,5 +83,38 @@ impl ResidualStage {
             x = (block.forward(&x) + &x).leaky_relu();
         }
         (d + self.output.forward(&x)).relu() * s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::warp::{warp, Lookup};
+    use tch::Device;
+
+    /// The definition: one bilinear warp of the target per offset.
+    fn by_warping(reference: &Tensor, target: &Tensor, d: &Tensor, radius: i64) -> Tensor {
+        let slices: Vec<Tensor> = (-radius..=radius)
+            .map(|k| {
+                let (warped, _) = warp(target, &(d + k as f64), Lookup::Left);
+                (reference * warped).mean_dim([1i64].as_slice(), true, Kind::Float)
+            })
+            .collect();
+        Tensor::cat(&slices, 1)
+    }
+
+    #[test]
+    fn local_volume_is_the_bilinear_warp_at_each_offset() {
+        tch::manual_seed(3);
+        let o = (Kind::Float, Device::Cpu);
+        let (reference, target) = (Tensor::randn([2, 5, 6, 17], o), Tensor::randn([2, 5, 6, 17], o));
+        // Disparities inside and beyond both borders, whole and fractional.
+        let d = Tensor::rand([2, 1, 6, 17], o) * 24.0 - 4.0;
+        let d = Tensor::cat(&[d.narrow(3, 0, 15), Tensor::full([2, 1, 6, 2], 3.0, o)], 3);
+        let fast = ResidualStage::local_volume(&reference, &target, &d, 2);
+        let slow = by_warping(&reference, &target, &d, 2);
+        assert_eq!(fast.size(), [2, 5, 6, 17]);
+        let diff = (&fast - &slow).abs().max().double_value(&[]);
+        assert!(diff < 1e-4, "largest difference {diff}");
     }
 }

@@ -54,6 +54,30 @@ pub struct Args {
     /// Time inference without the refinement (`model.refinement: false`).
     #[arg(long)]
     no_refinement: bool,
+    /// Also time the inference pass module by module (median over `runs`).
+    #[arg(long)]
+    profile: bool,
+}
+
+/// Median wall and CPU milliseconds of each module of `Model::predict` over `runs` passes, in
+/// pass order.
+fn profile_inference(model: &Model, left: &Tensor, right: &Tensor, runs: usize) -> Result<serde_json::Value> {
+    let mut laps: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    for _ in 0..runs.max(1) {
+        for (i, lap) in model.profile(left, right)?.laps().iter().enumerate() {
+            if laps.len() <= i {
+                laps.push((lap.name.clone(), Vec::new(), Vec::new()));
+            }
+            laps[i].1.push(lap.wall.as_secs_f64() * 1e3);
+            laps[i].2.push(lap.cpu.as_secs_f64() * 1e3);
+        }
+    }
+    Ok(laps
+        .into_iter()
+        .map(|(name, mut wall, mut cpu)| {
+            json!({"module": name, "median_ms": common::median(&mut wall), "median_cpu_ms": common::median(&mut cpu)})
+        })
+        .collect())
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -87,6 +111,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let infer_peak = common::peak_rss_mib();
+    let profile = if args.profile { profile_inference(&model, &left, &right, args.runs)? } else { json!(null) };
     let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
     let online = OnlineConfig::default();
@@ -128,6 +153,7 @@ pub fn run(args: Args) -> Result<()> {
         "threads": tch::get_num_threads(),
         "size": [args.width, args.height],
         "inference": {"both_views": !args.left_only, "refinement": !args.no_refinement && model_has_refinement, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
+        "inference_profile": profile,
         "matcher": {"median_ms": common::median(&mut matcher_ms), "runs": matcher_ms.len(), "levels": labeller.levels,
                     "paths": labeller.paths, "threads": labeller.threads},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],

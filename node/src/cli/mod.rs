@@ -1,5 +1,6 @@
 //! Subcommands. Each one is a thin edge over the learning core: it parses, loads, reports.
 
+mod allocator;
 mod bench;
 mod common;
 mod eval;
@@ -56,6 +57,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 /// not clap's; everything else is a clap subcommand.
 pub fn main() -> anyhow::Result<()> {
     use clap::Parser;
+    allocator::keep_tensor_buffers();
     let argv: Vec<String> = std::env::args().collect();
     if argv.get(1).map(String::as_str) == Some("node") {
         return node::run(argv[2..].to_vec());
