@@ -2,6 +2,8 @@
 //! Cyclone DDS peers (PyPI `cyclonedds`, `node/tests/py/`) talk to it.
 //! * `parameter_services_both_layouts`: list/get/get_types/describe/set/set_atomically in the
 //!   rmw_cyclonedds layout and in the plain (rmw_fastrtps) layout, and /parameter_events.
+//! * `parameter_services_in_discovery_info`: the services' request readers and reply writers are
+//!   the node's in `ros_discovery_info`, where `ros2 node info` and `ros2 service list` look.
 //! * `topics_sync_and_diagnostics`: images and camera_infos in, `disparity`/`depth` out stamped
 //!   with the input stamps, drops by reason on /diagnostics.
 //!
@@ -149,6 +151,21 @@ fn parameter_services_both_layouts() {
     }
     // Refused and atomic-refused changes never reach the backend.
     assert!(changes.iter().all(|(n, _)| n == "online_learning.learning_rate"), "{changes:?}");
+}
+
+#[test]
+fn parameter_services_in_discovery_info() {
+    if std::env::var_os(CHILD_ENV).is_none() {
+        run_in_netns("parameter_services_in_discovery_info", CHILD_ENV);
+        return;
+    }
+    let (domain, stop, node) =
+        start_node(Arc::new(RecordingBackend::default()), &["--ros-args", "-r", "__ns:=/stereo"]);
+    let args = ["--domain", &domain.to_string(), "--node", "/stereo/sssmnet"].map(String::from);
+    let (ok, stdout) = run_peer("discovery_info_peer.py", &args);
+    stop.send(()).ok();
+    node.join().expect("node thread").expect("node ran cleanly");
+    assert!(ok, "{stdout}");
 }
 
 #[test]

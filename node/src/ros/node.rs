@@ -146,7 +146,7 @@ pub async fn run_node_until(
     let disparity = node.create_publisher::<DisparityImage>(&t_disparity, Some(pub_qos.clone()))?;
     let diagnostics_pub = node.create_publisher::<DiagnosticArray>(&t_diagnostics, None)?;
     let param_events = node.create_publisher::<raw::ParameterEvent>(&context.get_parameter_events_topic(), None)?;
-    let services = ParamServices::new(&dp, &fqn, &(&qos::services()).into())?;
+    let services = ParamServices::new(&mut node, &dp, &fqn, &(&qos::services()).into())?;
 
     let settings = PipelineSettings::from_params(&store)?;
     let (policy, queue_size) = (settings.sync_policy(), settings.queue_size);

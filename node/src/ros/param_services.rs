@@ -10,6 +10,9 @@
 //!
 //! Replies to a client whose reply reader we have not discovered yet would be lost (volatile
 //! writer), so such replies wait (up to [`REPLY_MATCH_TIMEOUT`]) until the reader matches.
+//!
+//! The endpoints are announced as the node's in `ros_discovery_info` (ros2-client lists only what
+//! its Node API created), so that `ros2 service list` and `ros2 node info` show the services.
 
 use std::cell::RefCell;
 use std::collections::BTreeSet;
@@ -17,9 +20,11 @@ use std::time::{Duration, Instant};
 
 use ros2_client::parameters::raw;
 use ros2_client::rcl_interfaces as rcl;
+use ros2_client::{Gid, Node};
 use rustdds::no_key::{DataWriter, DeserializedCacheChange, SimpleDataReader};
 use rustdds::{
-    DataWriterStatus, DomainParticipant, QosPolicies, StatusEvented, Timestamp, TopicKind, WriteOptionsBuilder, GUID,
+    DataWriterStatus, DomainParticipant, QosPolicies, RTPSEntity, StatusEvented, Timestamp, TopicKind,
+    WriteOptionsBuilder, GUID,
 };
 use serde::Serialize;
 
@@ -122,8 +127,14 @@ fn prefix_of(guid: &GUID) -> [u8; 12] {
 }
 
 impl ParamServices {
-    /// Creates the endpoints `rq/<fqn>/<service>Request` and `rr/<fqn>/<service>Reply`.
-    pub fn new(dp: &DomainParticipant, node_fqn: &str, qos: &QosPolicies) -> Result<Self, ServiceError> {
+    /// Creates the endpoints `rq/<fqn>/<service>Request` and `rr/<fqn>/<service>Reply` on `dp` (the
+    /// participant of `node`) and announces them as `node`'s.
+    pub fn new(
+        node: &mut Node,
+        dp: &DomainParticipant,
+        node_fqn: &str,
+        qos: &QosPolicies,
+    ) -> Result<Self, ServiceError> {
         let err = |e: &dyn std::fmt::Display| ServiceError::Create(e.to_string());
         let publisher = dp.create_publisher(qos).map_err(|e| err(&e))?;
         let subscriber = dp.create_subscriber(qos).map_err(|e| err(&e))?;
@@ -143,6 +154,10 @@ impl ParamServices {
                 publisher.create_datawriter_no_key::<RawReply, RawAdapter<RawReply>>(&rr, None).map_err(|e| err(&e))?;
             endpoints.push(Endpoint { kind, reader, writer, matched: RefCell::new(BTreeSet::new()) });
         }
+        node.announce_endpoints(
+            endpoints.iter().map(|e| Gid::from(e.reader.guid())),
+            endpoints.iter().map(|e| Gid::from(e.writer.guid())),
+        );
         Ok(ParamServices {
             endpoints,
             pending: RefCell::new(Vec::new()),
