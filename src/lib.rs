@@ -8,6 +8,7 @@ pub mod cost_volume;
 pub mod dataset;
 pub mod error;
 pub mod features;
+pub mod guidance;
 pub mod image_io;
 pub mod losses;
 pub mod matcher;

@@ -14,8 +14,10 @@ use crate::config::{NetConfig, VolumeMode};
 use crate::cost_volume;
 use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
+use crate::guidance::{self, GuidanceConfig};
 use crate::image_io::{DisparityMap, RgbImage};
 use crate::profile::Laps;
+use crate::proxy::ProxyLabels;
 use crate::refinement::Refinement;
 use crate::regularizer::ResTdm;
 use crate::soft_argmin;
@@ -89,12 +91,20 @@ impl SsSMnet {
 
     /// Left-view disparity for left/right images [B, 3, H, W] in [0, 1].
     pub fn forward(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
-        self.forward_refining(left, right, left.size()[0], &mut Laps::off())
+        self.forward_refining(left, right, left.size()[0], None, &mut Laps::off())
     }
 
     /// `forward`, with the refinement applied to the first `refine` items of the batch only (the
     /// others keep the volume's estimate): inference needs the left view refined, not the right.
-    fn forward_refining(&self, left: &Tensor, right: &Tensor, refine: i64, laps: &mut Laps) -> Result<Prediction> {
+    /// `guide`: hints [B, 1, H, W] (pixels, NaN without one) that modulate the volume.
+    fn forward_refining(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        refine: i64,
+        guide: Option<(&Tensor, &GuidanceConfig)>,
+        laps: &mut Laps,
+    ) -> Result<Prediction> {
         let (b, c, h, w) = left.size4().map_err(|e| Error::Input(format!("left image: {e}")))?;
         if c != 3 || right.size() != left.size() {
             return Err(Error::Input(format!(
@@ -113,6 +123,7 @@ impl SsSMnet {
                 t.replication_pad2d([0, wp - w, 0, hp - h])
             }
         };
+        let factor = self.config.feature.downsample;
         let both = Tensor::cat(&[pad(&Self::normalize(left)), pad(&Self::normalize(right))], 0);
         laps.mark(|| "normalise and pad".into());
         let pyramid = self.features.forward_pyramid(&both);
@@ -125,14 +136,24 @@ impl SsSMnet {
         } else {
             cost_volume::left_right(&f_left, &f_right, levels)
         };
+        // Guidance (see `guidance`): the hints padded like the images, and at the volume's size.
+        let guide = guide.map(|(labels, cfg)| {
+            let labels = labels.pad([0, wp - w, 0, hp - h], "constant", f64::NAN);
+            let (hints, has) = guidance::hints_at(&labels, factor, cfg);
+            (labels, hints, has, cfg)
+        });
         laps.mark(|| "cost volume".into());
         let cost = self.regularizer.forward(&volume);
         laps.mark(|| "regulariser".into());
         let prob = soft_argmin::probabilities(&cost);
+        let prob = match &guide {
+            Some((_, hints, has, cfg)) => guidance::reweigh(&prob, hints, has, cfg),
+            None => prob,
+        };
         let disp_levels = soft_argmin::expectation(&prob);
         let conf = soft_argmin::confidence(&prob, &disp_levels);
         laps.mark(|| "soft argmin".into());
-        let factor = self.config.feature.downsample as f64;
+        let factor = factor as f64;
         let crop = |t: Tensor| t.narrow(2, 0, h).narrow(3, 0, w);
         let coarse = disp_levels * factor;
         let n = refine.clamp(0, b);
@@ -150,7 +171,10 @@ impl SsSMnet {
             let refined = upsample_to(&estimate, hp, wp);
             disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
         }
-        if let Some(r) = self.refinement.as_ref().filter(|_| n > 0) {
+        if let Some((labels, ..)) = &guide {
+            disparity = guidance::take_hints(&disparity, labels);
+        }
+        if let Some(r) = self.refinement.as_ref().filter(|_| n > 0 && guide.is_none()) {
             let refined = r.forward(&both.narrow(0, 0, n), &both.narrow(0, b, n), &disparity.narrow(0, 0, n));
             disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
             laps.mark(|| "refinement".into());
@@ -167,7 +191,7 @@ impl SsSMnet {
 
     /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
     pub fn forward_stereo(&self, left: &Tensor, right: &Tensor) -> Result<(Prediction, Prediction)> {
-        self.forward_stereo_refining(left, right, Views::Both, &mut Laps::off())
+        self.forward_stereo_refining(left, right, Views::Both, None, &mut Laps::off())
     }
 
     /// `forward_stereo` with the refinement applied to the left view only (`Views::Left`) or to
@@ -177,6 +201,7 @@ impl SsSMnet {
         left: &Tensor,
         right: &Tensor,
         refine: Views,
+        guide: Option<(&ProxyLabels, &GuidanceConfig)>,
         laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
         let b = left.size()[0];
@@ -188,7 +213,10 @@ impl SsSMnet {
             Views::None => 0,
         };
         laps.mark(|| "mirror".into());
-        let p = self.forward_refining(&refs, &targets, n, laps)?;
+        // The right view's hints go with its mirrored problem.
+        let hints = guide.map(|(labels, _)| Tensor::cat(&[labels.left.shallow_clone(), labels.right.flip([3])], 0));
+        let guide = hints.as_ref().zip(guide.map(|g| g.1));
+        let p = self.forward_refining(&refs, &targets, n, guide, laps)?;
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);
@@ -255,22 +283,39 @@ impl Model {
     /// Left-view inference without autograd. It runs the batched two-view pass: on CPU that is
     /// faster than the left view alone (a batch of one small volume leaves oneDNN's conv3d path).
     pub fn predict(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
-        let d = self.device();
-        let views = if self.refine_inference { Views::Left } else { Views::None };
-        tch::no_grad(|| {
-            self.net.forward_stereo_refining(&left.to_device(d), &right.to_device(d), views, &mut Laps::off())
-        })
-        .map(|p| p.0)
+        self.infer(left, right, None, &mut Laps::off())
+    }
+
+    /// `predict` guided by sparse hints (`guidance`): the semi-global matcher's labels of the pair.
+    pub fn predict_guided(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        hints: &ProxyLabels,
+        cfg: &GuidanceConfig,
+    ) -> Result<Prediction> {
+        let hints = hints.to_device(self.device());
+        self.infer(left, right, Some((&hints, cfg)), &mut Laps::off())
     }
 
     /// `predict`, timed module by module (see `profile`).
     pub fn profile(&self, left: &Tensor, right: &Tensor) -> Result<Laps> {
+        let mut laps = Laps::on(self.device());
+        self.infer(left, right, None, &mut laps)?;
+        Ok(laps)
+    }
+
+    fn infer(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        guide: Option<(&ProxyLabels, &GuidanceConfig)>,
+        laps: &mut Laps,
+    ) -> Result<Prediction> {
         let d = self.device();
         let views = if self.refine_inference { Views::Left } else { Views::None };
         let (left, right) = (left.to_device(d), right.to_device(d));
-        let mut laps = Laps::on(d);
-        tch::no_grad(|| self.net.forward_stereo_refining(&left, &right, views, &mut laps))?;
-        Ok(laps)
+        tch::no_grad(|| self.net.forward_stereo_refining(&left, &right, views, guide, laps)).map(|p| p.0)
     }
 
     /// Both views' predictions without autograd.

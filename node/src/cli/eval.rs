@@ -7,8 +7,11 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde_json::json;
 use sssmnet::dataset;
+use sssmnet::guidance::GuidanceConfig;
+use sssmnet::image_io::{DisparityMap, RgbImage};
 use sssmnet::metrics::{self, Evaluation};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
+use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::{LossConfig, Model};
 
 use sssmnet_node::replay::report;
@@ -70,6 +73,10 @@ pub struct Args {
     /// Score inference without the refinement (`model.refinement: false`); adaptation still trains it.
     #[arg(long)]
     no_refinement: bool,
+    /// Guided inference (Poggi et al., CVPR 2019): the semi-global matcher's confident disparities
+    /// of the pair sharpen the cost volume around them (`guidance`).
+    #[arg(long)]
+    guided: bool,
     /// Write each pair's disparity, ground truth and error PNGs here.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -81,6 +88,17 @@ fn row(name: &str, e: &Evaluation) -> String {
         "{name:<28} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>6.3} {:>6.2} | {:>6.2} {:>6.2} {:>6.3}",
         n.bad_0_5, n.bad_1, n.bad_2, n.bad_3, n.epe, n.d1, a.bad_1, a.bad_3, a.epe
     )
+}
+
+/// The left disparity of a pair, guided by the matcher's labels of it when `guided`.
+fn predict(model: &Model, left: &RgbImage, right: &RgbImage, guided: bool) -> Result<DisparityMap> {
+    if !guided {
+        return Ok(model.predict_images(left, right)?.0);
+    }
+    let labels =
+        ProxyLabels::from_images(left, right, &labeller_for(&OnlineConfig::default().matcher, model.config()))?;
+    let p = model.predict_guided(&left.to_tensor(), &right.to_tensor(), &labels, &GuidanceConfig::default())?;
+    Ok(DisparityMap::from_tensor(&p.disparity)?)
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -129,9 +147,9 @@ pub fn run(args: Args) -> Result<()> {
             let mut tuned = Model::new(base.config(), base.device(), 0)?;
             tuned.copy_weights_from(learner.model())?;
             tuned.set_inference_refinement(!args.no_refinement);
-            (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
+            (predict(&tuned, &sample.left, &sample.right, args.guided)?, adapt_s)
         } else {
-            (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
+            (predict(&base, &sample.left, &sample.right, args.guided)?, 0.0)
         };
         let e = metrics::evaluate_pair(&disparity, gt, sample.gt_right.as_ref());
         if let Some(dir) = &args.png {
