@@ -14,6 +14,8 @@
       max_disparity: 0  # RO; [0, 1024]
       # Run the full-resolution refinement at inference (more accurate, slower); false = the cost volume's estimate upsampled.
       refinement: true  # RO
+      # Guide each frame's inference by the semi-global matcher's confident disparities (Guided Stereo Matching): more accurate before adaptation, and the matcher's time added to each frame.
+      guided: false  # RO
     # Compute device; auto = CUDA if available, else CPU.
     device: "auto"  # RO; auto | cpu | cuda
     online_learning:

@@ -15,6 +15,8 @@
 
 use tch::{Kind, Tensor};
 
+use crate::matcher::SgmConfig;
+
 /// The modulation's gain k and width c (volume levels). The paper's k = 10, c = 1.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GuidanceConfig {
@@ -28,6 +30,15 @@ impl Default for GuidanceConfig {
     fn default() -> Self {
         Self { gain: 10.0, width: 1.0, min_coverage: 0.5 }
     }
+}
+
+/// Guided inference: where the hints come from and how they modulate.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Guidance {
+    /// The semi-global matcher that labels each pair (capped at the network's range, as for the
+    /// proxy term: `proxy::labeller_for`).
+    pub matcher: SgmConfig,
+    pub modulation: GuidanceConfig,
 }
 
 /// Hints at the volume's resolution: the mean of the labelled input pixels of each

@@ -14,10 +14,10 @@ use crate::config::{NetConfig, VolumeMode};
 use crate::cost_volume;
 use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
-use crate::guidance::{self, GuidanceConfig};
+use crate::guidance::{self, Guidance, GuidanceConfig};
 use crate::image_io::{DisparityMap, RgbImage};
 use crate::profile::Laps;
-use crate::proxy::ProxyLabels;
+use crate::proxy::{labeller_for, ProxyLabels};
 use crate::refinement::Refinement;
 use crate::regularizer::ResTdm;
 use crate::soft_argmin;
@@ -250,6 +250,8 @@ pub struct Model {
     pub net: SsSMnet,
     /// Whether `predict` runs the refinement (when the network has one); training always does.
     refine_inference: bool,
+    /// `predict_images` guided by the matcher's labels of each pair (`guidance`).
+    guidance: Option<Guidance>,
 }
 
 impl Model {
@@ -258,13 +260,19 @@ impl Model {
         tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let net = SsSMnet::new(&vs.root(), config)?;
-        Ok(Self { vs, net, refine_inference: true })
+        Ok(Self { vs, net, refine_inference: true, guidance: None })
     }
 
     /// Inference with or without the refinement: without it, the volume's estimate upsampled, at
     /// a fraction of the CPU time (the latency/accuracy trade of `model.refinement`).
     pub fn set_inference_refinement(&mut self, on: bool) {
         self.refine_inference = on;
+    }
+
+    /// Guided inference in `predict_images` (None: the network alone). It adds the semi-global
+    /// matcher's time to each frame's (BENCHMARKS.md).
+    pub fn set_guidance(&mut self, guidance: Option<Guidance>) {
+        self.guidance = guidance;
     }
 
     pub fn config(&self) -> &NetConfig {
@@ -335,7 +343,8 @@ impl Model {
 }
 
 impl Model {
-    /// Left-view disparity (pixels) and confidence maps of an image pair.
+    /// Left-view disparity (pixels) and confidence maps of an image pair, guided when the model
+    /// is (`set_guidance`).
     pub fn predict_images(&self, left: &RgbImage, right: &RgbImage) -> Result<(DisparityMap, DisparityMap)> {
         if (left.width, left.height) != (right.width, right.height) {
             return Err(Error::Input(format!(
@@ -343,7 +352,14 @@ impl Model {
                 left.width, left.height, right.width, right.height
             )));
         }
-        let p = self.predict(&left.to_tensor(), &right.to_tensor())?;
+        let (l, r) = (left.to_tensor(), right.to_tensor());
+        let p = match &self.guidance {
+            Some(g) => {
+                let labels = ProxyLabels::from_images(left, right, &labeller_for(&g.matcher, self.config()))?;
+                self.predict_guided(&l, &r, &labels, &g.modulation)?
+            }
+            None => self.predict(&l, &r)?,
+        };
         Ok((DisparityMap::from_tensor(&p.disparity)?, DisparityMap::from_tensor(&p.confidence)?))
     }
 }

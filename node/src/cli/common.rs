@@ -3,7 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use sssmnet::guidance::Guidance;
 use sssmnet::{checkpoint, Model, NetConfig};
+
+use sssmnet_node::pipeline::settings::PipelineSettings;
 use tch::Device;
 
 /// The weights shipped in the repository for a preset.
@@ -32,6 +35,18 @@ pub fn load_model(weights: Option<&Path>, preset: Option<&str>, device: Device) 
             checkpoint::describe_mismatch(model.config(), &expected)
         );
     }
+    Ok(model)
+}
+
+/// The pipeline's network as its settings describe it (`model.*`, `device`).
+pub fn load_pipeline_model(settings: &PipelineSettings) -> Result<Model> {
+    let device = device(&settings.device)?;
+    let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
+    let mut model = load_model(weights.as_deref(), Some(&settings.preset), device)?;
+    model.set_inference_refinement(settings.refinement);
+    model.set_guidance(
+        settings.guided.then(|| Guidance { matcher: settings.online.matcher.clone(), ..Default::default() }),
+    );
     Ok(model)
 }
 

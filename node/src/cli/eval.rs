@@ -7,11 +7,9 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde_json::json;
 use sssmnet::dataset;
-use sssmnet::guidance::GuidanceConfig;
-use sssmnet::image_io::{DisparityMap, RgbImage};
+use sssmnet::guidance::Guidance;
 use sssmnet::metrics::{self, Evaluation};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
-use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::{LossConfig, Model};
 
 use sssmnet_node::replay::report;
@@ -90,22 +88,13 @@ fn row(name: &str, e: &Evaluation) -> String {
     )
 }
 
-/// The left disparity of a pair, guided by the matcher's labels of it when `guided`.
-fn predict(model: &Model, left: &RgbImage, right: &RgbImage, guided: bool) -> Result<DisparityMap> {
-    if !guided {
-        return Ok(model.predict_images(left, right)?.0);
-    }
-    let labels =
-        ProxyLabels::from_images(left, right, &labeller_for(&OnlineConfig::default().matcher, model.config()))?;
-    let p = model.predict_guided(&left.to_tensor(), &right.to_tensor(), &labels, &GuidanceConfig::default())?;
-    Ok(DisparityMap::from_tensor(&p.disparity)?)
-}
-
 pub fn run(args: Args) -> Result<()> {
     common::set_threads(args.threads);
     let device = common::device(&args.device)?;
     let mut base = common::load_model(args.weights.as_deref(), args.preset.as_deref(), device)?;
     base.set_inference_refinement(!args.no_refinement);
+    let guidance = args.guided.then(|| Guidance { matcher: OnlineConfig::default().matcher, ..Default::default() });
+    base.set_guidance(guidance.clone());
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -147,9 +136,10 @@ pub fn run(args: Args) -> Result<()> {
             let mut tuned = Model::new(base.config(), base.device(), 0)?;
             tuned.copy_weights_from(learner.model())?;
             tuned.set_inference_refinement(!args.no_refinement);
-            (predict(&tuned, &sample.left, &sample.right, args.guided)?, adapt_s)
+            tuned.set_guidance(guidance.clone());
+            (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
         } else {
-            (predict(&base, &sample.left, &sample.right, args.guided)?, 0.0)
+            (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
         };
         let e = metrics::evaluate_pair(&disparity, gt, sample.gt_right.as_ref());
         if let Some(dir) = &args.png {

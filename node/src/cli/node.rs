@@ -50,10 +50,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     let mut store = ParamStore::new();
     args.apply_params(&mut store).context("invalid parameters")?;
     let settings = PipelineSettings::from_params(&store)?;
-    let device = common::device(&settings.device)?;
-    let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
-    let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
-    model.set_inference_refinement(settings.refinement);
+    let mut model = common::load_pipeline_model(&settings)?;
     let max_disp = settings.max_disparity;
     anyhow::ensure!(
         max_disp == 0 || max_disp == model.config().volume.max_disparity,
@@ -68,9 +65,10 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         }
     }
     log::info!(
-        "{} preset ({} parameters) on {device:?}; online learning {}",
+        "{} preset ({} parameters) on {:?}; online learning {}",
         model.config().preset,
         model.parameter_count(),
+        model.device(),
         if settings.online_enabled { "on" } else { "off" }
     );
     let backend = Arc::new(LiveBackend::start(model, &settings)?);

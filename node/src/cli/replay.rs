@@ -66,10 +66,7 @@ pub fn run(args: Args) -> Result<()> {
     let settings = PipelineSettings::from_params(&params)?;
     let sync = settings.sync_policy();
     let queue_size = settings.queue_size;
-    let device = common::device(&settings.device)?;
-    let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
-    let mut model = common::load_model(weights.as_deref(), Some(&settings.preset), device)?;
-    model.set_inference_refinement(settings.refinement);
+    let model = common::load_pipeline_model(&settings)?;
     let opts = ReplayOptions {
         bag: args.bag,
         out: args.out,

@@ -157,6 +157,8 @@ fn table() -> Vec<Decl> {
             "Maximum disparity of the cost volume in pixels; 0 = the preset's value.").read_only().int_range(0, 1024),
         d("model.refinement", Flag(|s| &mut s.refinement),
             "Run the full-resolution refinement at inference (more accurate, slower); false = the cost volume's estimate upsampled.").read_only(),
+        d("model.guided", Flag(|s| &mut s.guided),
+            "Guide each frame's inference by the semi-global matcher's confident disparities (Guided Stereo Matching): more accurate before adaptation, and the matcher's time added to each frame.").read_only(),
         d("device", Text(|s| &mut s.device), "Compute device; auto = CUDA if available, else CPU.")
             .read_only().choices(&["auto", "cpu", "cuda"]),
         d("online_learning.enabled", Flag(|s| &mut s.online_enabled),

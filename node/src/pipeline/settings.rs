@@ -28,6 +28,8 @@ pub struct PipelineSettings {
     pub weights: String,
     /// Run the refinement at inference (`model.refinement`).
     pub refinement: bool,
+    /// Guided inference (`model.guided`).
+    pub guided: bool,
     /// 0: the preset's; otherwise it must match the weights'.
     pub max_disparity: i64,
     pub device: String,
@@ -56,6 +58,7 @@ impl Default for PipelineSettings {
             preset: "fast".into(),
             weights: String::new(),
             refinement: true,
+            guided: false,
             max_disparity: 0,
             device: "auto".into(),
             approximate_sync: false,
