@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Speed, side by side in one run on this machine: `sssmnet bench` (inference, the matcher that
-# labels frames, one online training step at the node's crop) for the `fast` and `realtime`
-# presets at 1242x375 and 450x375, and OpenCV SGBM-3way (scripts/dev/sgbm.py bench) at the same
-# sizes; then the time of the paper's 100 online iterations on a 450x370 Middlebury scene. Writes
-# benchmarks/speed.json; BENCHMARKS.md quotes it. Run it on an otherwise idle machine.
+# labels frames, guided inference, one online training step at the node's crop; the inference
+# module by module) for the `fast` and `realtime` presets at 1242x375 and 450x375, and OpenCV
+# SGBM-3way (scripts/dev/sgbm.py bench) at the same sizes; then the time of the paper's 100 online
+# iterations on a 450x370 Middlebury scene. Writes benchmarks/speed.json; BENCHMARKS.md quotes it.
+# Run it on an otherwise idle machine.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 cargo build --release -p sssmnet-node --bin sssmnet
 out=benchmarks/speed.json
-bench() { ./target/release/sssmnet bench --threads 2 "$@"; }
+bench() { ./target/release/sssmnet bench --threads 2 --profile "$@"; }
 {
   echo '{"fast_1242x375":'; bench --weights weights/fast.safetensors --width 1242 --height 375
   echo ',"realtime_1242x375":'; bench --preset realtime --width 1242 --height 375

@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::Result;
 use serde_json::json;
 use sssmnet::config::Optimizer;
+use sssmnet::guidance::GuidanceConfig;
 use sssmnet::image_io::RgbImage;
 use sssmnet::matcher;
 use sssmnet::online::OnlineConfig;
@@ -40,6 +41,10 @@ pub struct Args {
     /// Runs of the semi-global matcher that labels admitted frames (0 skips them).
     #[arg(long, default_value_t = 3)]
     matcher_runs: usize,
+    /// Runs of guided inference (`model.guided`; the network's part, the matcher's is above; 0
+    /// skips them).
+    #[arg(long, default_value_t = 3)]
+    guided_runs: usize,
     #[arg(long, default_value = "auto")]
     device: String,
     #[arg(long)]
@@ -126,6 +131,17 @@ pub fn run(args: Args) -> Result<()> {
         matcher::match_pair(&cpu_left, &cpu_right, &labeller)?;
         matcher_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
+    let mut guided_ms = Vec::new();
+    if args.guided_runs > 0 {
+        let hints = ProxyLabels::from_images(&cpu_left, &cpu_right, &labeller)?;
+        for _ in 0..args.guided_runs {
+            let t = Instant::now();
+            let d = model.predict_guided(&left, &right, &hints, &GuidanceConfig::default())?.disparity;
+            let _ = d.double_value(&[0, 0, 0, 0]);
+            sync();
+            guided_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
     let decode = decode_times(&cpu_left, args.decode_runs)?;
     // One online step as the node's trainer takes it: its crop, its loss, labels of the crop.
     let (ch, cw) =
@@ -158,6 +174,8 @@ pub fn run(args: Args) -> Result<()> {
                     "paths": labeller.paths, "threads": labeller.threads},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
                        "note": "the online learner's step: both views, its loss with proxy labels, Adam"},
+        "guided_network": {"median_ms": common::median(&mut guided_ms), "runs": guided_ms.len(),
+                           "note": "guided inference without the matcher's time (add matcher.median_ms)"},
         "decode": decode,
         "peak_rss_mib": common::peak_rss_mib(),
     });
