@@ -14,7 +14,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, '..', 'shared', 'data', 'middlebury')
-BIN = os.path.join(ROOT, 'target', 'release', 'sssmnet')
+# SSSMNET_BIN: a copy of the program, so that a rebuild during a long run does not change it midway.
+BIN = os.environ.get('SSSMNET_BIN', os.path.join(ROOT, 'target', 'release', 'sssmnet'))
 SCALE = '0.6667'  # half size -> third size (../shared/README.md)
 
 def sssmnet_eval(scene, weights, steps, out, extra):

@@ -10,8 +10,9 @@
 //! network's answer, not to the feature volume before the 3D convolutions: weights trained without
 //! guidance turn an amplified feature volume into nonsense (BENCHMARKS.md), while the distribution
 //! takes it without retraining. At input resolution the hints then replace the estimate where
-//! there is one, and the refinement is skipped: trained on the network's own estimates, it moves
-//! sub-pixel-accurate hints off by a pixel or more.
+//! there is one, before the refinement and again after it: the refinement, trained on the
+//! network's own estimates, improves the pixels without a hint but moves sub-pixel-accurate hints
+//! off by a pixel or more.
 
 use tch::{Kind, Tensor};
 

@@ -174,10 +174,13 @@ impl SsSMnet {
         if let Some((labels, ..)) = &guide {
             disparity = guidance::take_hints(&disparity, labels);
         }
-        if let Some(r) = self.refinement.as_ref().filter(|_| n > 0 && guide.is_none()) {
+        if let Some(r) = self.refinement.as_ref().filter(|_| n > 0) {
             let refined = r.forward(&both.narrow(0, 0, n), &both.narrow(0, b, n), &disparity.narrow(0, 0, n));
             disparity = if n == b { refined } else { Tensor::cat(&[refined, disparity.narrow(0, n, b - n)], 0) };
             laps.mark(|| "refinement".into());
+            if let Some((labels, ..)) = &guide {
+                disparity = guidance::take_hints(&disparity, labels);
+            }
         }
         let prediction = Prediction {
             disparity: crop(disparity),
