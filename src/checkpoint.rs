@@ -8,6 +8,8 @@ use std::collections::HashMap;
 use std::fs::File;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::OnceLock;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use tch::{Device, Kind, Tensor};
@@ -39,12 +41,21 @@ pub fn save(model: &Model, path: &Path) -> Result<()> {
 /// operating system's error on failure and the previous file intact.
 pub fn save_tensors(named: &[(String, Tensor)], path: &Path) -> Result<()> {
     let bytes = safetensors_bytes(named).map_err(|reason| err(path, reason))?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes `bytes` to `path` atomically: to `<path>.tmp<PID>`, synced, renamed over `path`, the
+/// directory synced. On failure `path` is as it was and the temporary file is removed.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
     }
     let tmp = tmp_path(path);
-    let written = write_synced(&tmp, &bytes)
-        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e }));
+    let written = write_synced(&tmp, bytes).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+        reached(SaveStage::Renamed);
+        Ok(())
+    });
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
         return written;
@@ -53,14 +64,111 @@ pub fn save_tensors(named: &[(String, Tensor)], path: &Path) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         let _ = File::open(dir).and_then(|d| d.sync_all());
     }
+    reached(SaveStage::DirSynced);
     Ok(())
 }
 
 fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
     let io = |e| Error::Io { path: path.to_path_buf(), source: e };
     let mut file = File::create(path).map_err(io)?;
-    file.write_all(bytes).map_err(io)?;
-    file.sync_all().map_err(io)
+    reached(SaveStage::TempCreated);
+    // In two halves, so that a kill can leave a torn file behind (SaveStage::TempHalfWritten).
+    let (head, tail) = bytes.split_at(bytes.len() / 2);
+    file.write_all(head).map_err(io)?;
+    reached(SaveStage::TempHalfWritten);
+    file.write_all(tail).map_err(io)?;
+    reached(SaveStage::TempWritten);
+    file.sync_all().map_err(io)?;
+    reached(SaveStage::TempSynced);
+    Ok(())
+}
+
+/// Declares [`SaveStage`] and its list [`SaveStage::ALL`] from one list, so that no stage can be
+/// missing from what the tests iterate.
+macro_rules! save_stages {
+    ($($(#[$doc:meta])* $stage:ident = $name:literal,)*) => {
+        /// The stages of a save, in order: the points where the fault-injection tests kill the
+        /// process (see [`KILL_AT_ENV`]).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        pub enum SaveStage {
+            $($(#[$doc])* $stage,)*
+        }
+
+        impl SaveStage {
+            /// Every stage, in the order a save reaches them.
+            pub const ALL: &'static [SaveStage] = &[$(SaveStage::$stage,)*];
+
+            /// The name [`KILL_AT_ENV`] takes.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(SaveStage::$stage => $name,)*
+                }
+            }
+        }
+    };
+}
+
+save_stages! {
+    /// The temporary file is created, empty.
+    TempCreated = "temp-created",
+    /// Half of the bytes are in the temporary file.
+    TempHalfWritten = "temp-half-written",
+    /// Every byte is in the temporary file, not yet synced.
+    TempWritten = "temp-written",
+    /// The temporary file is synced, not yet renamed.
+    TempSynced = "temp-synced",
+    /// Renamed over the destination; the directory is not yet synced.
+    Renamed = "renamed",
+    /// The directory is synced: the file is complete and durable.
+    DirSynced = "dir-synced",
+    /// A [`CheckpointSeries`] has deleted one of the checkpoints it prunes (reached once per
+    /// deletion; the others are still there).
+    PrunedOne = "pruned-one",
+    /// A [`CheckpointSeries`] has pruned.
+    Pruned = "pruned",
+}
+
+impl SaveStage {
+    /// Whether every [`write_atomic`] reaches this stage (the others are a series' pruning).
+    pub fn in_every_write(self) -> bool {
+        match self {
+            SaveStage::TempCreated
+            | SaveStage::TempHalfWritten
+            | SaveStage::TempWritten
+            | SaveStage::TempSynced
+            | SaveStage::Renamed
+            | SaveStage::DirSynced => true,
+            SaveStage::PrunedOne | SaveStage::Pruned => false,
+        }
+    }
+}
+
+/// For the fault-injection tests only: `SSSMNET_CHECKPOINT_KILL_AT=<stage>[:<n>]` (a
+/// [`SaveStage::name`], n from 1, default 1) makes the process SIGKILL itself the n-th time a
+/// save reaches that stage. Read once per process; unset, a stage costs one atomic load.
+pub const KILL_AT_ENV: &str = "SSSMNET_CHECKPOINT_KILL_AT";
+
+fn reached(stage: SaveStage) {
+    static KILL_AT: OnceLock<Option<(SaveStage, usize)>> = OnceLock::new();
+    static COUNT: AtomicUsize = AtomicUsize::new(0);
+    let Some((at, n)) = *KILL_AT.get_or_init(kill_at_from_env) else { return };
+    if at == stage && COUNT.fetch_add(1, Ordering::SeqCst) + 1 == n {
+        // SAFETY: kill(2) with this process's own PID; nothing is borrowed.
+        unsafe { libc::kill(libc::getpid(), libc::SIGKILL) };
+    }
+}
+
+fn kill_at_from_env() -> Option<(SaveStage, usize)> {
+    let value = std::env::var(KILL_AT_ENV).ok()?;
+    let (name, n) = value.split_once(':').unwrap_or((&value, "1"));
+    let stage = SaveStage::ALL.iter().copied().find(|s| s.name() == name);
+    match (stage, n.parse::<usize>()) {
+        (Some(stage), Ok(n)) if n >= 1 => Some((stage, n)),
+        _ => {
+            eprintln!("warning: ignoring {KILL_AT_ENV}={value}: not <stage>[:<n>], n >= 1");
+            None
+        }
+    }
 }
 
 /// The safetensors encoding (https://huggingface.co/docs/safetensors): u64 header length, JSON
@@ -221,56 +329,38 @@ impl CheckpointSeries {
         self.dir.join(format!("{}_{stamp}.safetensors", self.prefix))
     }
 
-    /// `<prefix>_<digits>.safetensors`, and for `.tmp<PID>` files that PID.
-    fn parse_name<'a>(&self, name: &'a str) -> Option<(&'a str, Option<u32>)> {
-        let rest = name.strip_prefix(self.prefix.as_str())?.strip_prefix('_')?;
+    /// `<prefix>_<digits>.safetensors`.
+    fn is_checkpoint_name(&self, name: &str) -> bool {
+        let Some(rest) = name.strip_prefix(self.prefix.as_str()).and_then(|r| r.strip_prefix('_')) else {
+            return false;
+        };
         let digits = rest.len() - rest.trim_start_matches(|c: char| c.is_ascii_digit()).len();
-        if digits == 0 || digits > 39 {
-            return None;
-        }
-        let tail = rest[digits..].strip_prefix(".safetensors")?;
-        if tail.is_empty() {
-            return Some((name, None));
-        }
-        let pid = tail.strip_prefix(".tmp")?;
-        if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
-            return None;
-        }
-        Some((name, Some(pid.parse().ok()?)))
+        (1..=39).contains(&digits) && &rest[digits..] == ".safetensors"
     }
 
-    fn entries(&self) -> Vec<(PathBuf, Option<u32>)> {
+    /// This directory's files named like this series' checkpoints.
+    fn checkpoints(&self) -> Vec<PathBuf> {
         let Ok(entries) = std::fs::read_dir(&self.dir) else { return Vec::new() };
         entries
             .filter_map(|e| e.ok())
             .filter(|e| e.file_type().is_ok_and(|t| t.is_file() || t.is_symlink()))
-            .filter_map(|e| {
-                let name = e.file_name().into_string().ok()?;
-                let (_, pid) = self.parse_name(&name)?;
-                Some((e.path(), pid))
-            })
+            .filter(|e| e.file_name().to_str().is_some_and(|n| self.is_checkpoint_name(n)))
+            .map(|e| e.path())
             .collect()
     }
 
     /// Removes temporary files of saves whose process is gone (and this process's own, except
     /// `keep_tmp`, the one about to be written: this series saves one file at a time).
     fn remove_stale_tmp_files(&self, keep_tmp: &Path) {
-        let own = std::process::id();
-        for (path, pid) in self.entries() {
-            let Some(pid) = pid else { continue };
-            let stale = if pid == own { path != keep_tmp } else { !process_alive(pid, &path) };
-            if stale {
-                let _ = std::fs::remove_file(&path);
-            }
-        }
+        remove_stale_temp_files(&self.dir, |base| self.is_checkpoint_name(base), Some(keep_tmp));
     }
 
     fn prune(&mut self) {
         let mut adopted: Vec<(SystemTime, PathBuf)> = self
-            .entries()
+            .checkpoints()
             .into_iter()
-            .filter(|(path, pid)| pid.is_none() && !self.written.contains(path))
-            .filter_map(|(path, _)| {
+            .filter(|path| !self.written.contains(path))
+            .filter_map(|path| {
                 let modified = std::fs::symlink_metadata(&path).ok().filter(|m| m.is_file())?.modified().ok()?;
                 (modified < self.created && looks_complete(&path)).then_some((modified, path))
             })
@@ -282,9 +372,38 @@ impl CheckpointSeries {
         let excess = order.len().saturating_sub(self.keep);
         for path in order.iter().take(excess) {
             let _ = std::fs::remove_file(path);
+            reached(SaveStage::PrunedOne);
         }
         self.written.retain(|p| p.exists());
+        reached(SaveStage::Pruned);
     }
+}
+
+/// Removes the temporary files that [`write_atomic`] left in `dir` when its process was killed:
+/// `<base>.tmp<PID>` with `ours(base)`, whose process no longer runs or is this one (a PID reused,
+/// as in a restarted container), except `keep`.
+pub fn remove_stale_temp_files(dir: &Path, ours: impl Fn(&str) -> bool, keep: Option<&Path>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let own = std::process::id();
+    for entry in entries.filter_map(|e| e.ok()) {
+        let name = entry.file_name();
+        let Some((base, pid)) = name.to_str().and_then(temp_name) else { continue };
+        let path = entry.path();
+        let file = entry.file_type().is_ok_and(|t| t.is_file() || t.is_symlink());
+        let stale = if pid == own { keep != Some(path.as_path()) } else { !process_alive(pid, &path) };
+        if file && ours(base) && stale {
+            let _ = std::fs::remove_file(&path);
+        }
+    }
+}
+
+/// The base name and PID of a temporary file's name, `<base>.tmp<PID>`.
+fn temp_name(name: &str) -> Option<(&str, u32)> {
+    let (base, pid) = name.rsplit_once(".tmp")?;
+    if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    Some((base, pid.parse().ok()?))
 }
 
 /// Whether process `pid` still runs; where that cannot be known, a temporary file counts as

@@ -1,8 +1,9 @@
 //! Fault injection into the live pipeline (`LiveBackend`, no DDS): a trainer panic, NaN weights in
 //! the trainer and in the weights handed to inference, a checkpoint directory that is full,
-//! read-only or impossible, SIGKILL during saves, a few NaN input pixels, and shutdown after a
-//! flood. In every case inference goes on with finite outputs, nothing valid is lost, and the
-//! health the node publishes on `/diagnostics` (`StereoBackend::health`) says what happened.
+//! read-only or impossible, a few NaN input pixels, and shutdown after a flood (SIGKILL at each
+//! stage of a checkpoint save: `checkpoint_kill.rs`). In every case inference goes on with finite
+//! outputs, nothing valid is lost, and the health the node publishes on `/diagnostics`
+//! (`StereoBackend::health`) says what happened.
 //!
 //! The full and read-only directories are real file systems: the test re-runs itself in a user and
 //! mount namespace (`unshare -rm`) with a 16 KiB tmpfs and a read-only tmpfs. Images: Motorcycle
@@ -24,7 +25,6 @@ use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::std_msgs::Header;
 use sssmnet_node::params::ParamValue;
-use sssmnet_node::pipeline::checkpoints::Checkpointer;
 use sssmnet_node::pipeline::live::{resume_from_checkpoints, weights_finite, Fault, LiveBackend};
 use sssmnet_node::ros::StereoBackend;
 use sssmnet_node::sync::{stamp_ns, SyncedPair};
@@ -282,74 +282,6 @@ fn checkpoint_dir_full_read_only_or_impossible_is_an_error_until_a_save_succeeds
     b.shutdown();
     let mut m = model(3);
     assert!(resume_from_checkpoints(&good, &mut m).is_some());
-}
-
-// ------------------------------------------------------------------------------------------------
-// SIGKILL during saves.
-
-const SAVER_CHILD: &str = "SSSMNET_FI_SAVER_DIR";
-
-/// In the child: saves checkpoints into the directory as fast as it can, until killed.
-#[test]
-fn checkpoint_saver_child() {
-    let Some(dir) = std::env::var_os(SAVER_CHILD) else { return };
-    let dir = PathBuf::from(dir);
-    let m = model(1);
-    let mut series = Checkpointer::default();
-    loop {
-        series.save(&m, &dir).unwrap();
-    }
-}
-
-#[test]
-fn sigkill_during_saves_leaves_a_loadable_newest_checkpoint() {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fi_kill_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let exe = std::env::current_exe().unwrap();
-    let saved = model(1);
-    let names = |suffix: &str| -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(&dir)
-            .unwrap()
-            .filter_map(|e| e.ok()?.file_name().into_string().ok())
-            .filter(|n| n.ends_with(suffix) || (suffix == ".tmp" && n.contains(".tmp")))
-            .collect();
-        v.sort();
-        v
-    };
-    let mut tmp_seen = 0;
-    // Kill at delays spread over a save (a save of this model takes a few ms): every stage of the
-    // write, the sync, the rename and the pruning is hit in some round.
-    for round in 0..10u64 {
-        let before = names(".safetensors");
-        let mut child = Command::new(&exe)
-            .args(["checkpoint_saver_child", "--exact", "--test-threads=1"])
-            .env(SAVER_CHILD, &dir)
-            .spawn()
-            .unwrap();
-        // Once the child has completed a save (then the kill lands in one of the next ones).
-        let end = Instant::now() + TIMEOUT;
-        while names(".safetensors") == before {
-            assert!(Instant::now() < end, "the saver wrote nothing");
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        std::thread::sleep(Duration::from_micros(1_000 + round * 1_700));
-        child.kill().unwrap(); // SIGKILL
-        child.wait().unwrap();
-        tmp_seen = names(".tmp").len();
-        let newest = names(".safetensors").pop().expect("no complete checkpoint after a kill");
-        let mut m = model(5);
-        let resumed = resume_from_checkpoints(&dir, &mut m).expect("no loadable checkpoint after a kill");
-        assert_eq!(resumed, dir.join(&newest), "round {round}: the newest complete checkpoint was not resumed");
-        let v = (m.vs.variables(), saved.vs.variables());
-        assert!(v.0.iter().all(|(n, t)| v.1.get(n).is_some_and(|u| t.equal(u))), "round {round}: weights differ");
-    }
-    // A new series (a restarted node) removes the temporary files of the killed processes.
-    Checkpointer::default().save(&saved, &dir).unwrap();
-    assert!(names(".tmp").is_empty(), "temporary files of killed saves left: {:?}", names(".tmp"));
-    assert!(names(".safetensors").len() <= 3 + 10, "{:?}", names(".safetensors"));
-    println!("sigkill: {tmp_seen} temporary files of killed saves seen and removed");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 // ------------------------------------------------------------------------------------------------

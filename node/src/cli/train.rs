@@ -38,7 +38,7 @@ pub struct Args {
     /// Start from a random initialisation (the default when no --weights).
     #[arg(long)]
     from_scratch: bool,
-    /// Continue from OUT/latest.safetensors and its step count.
+    /// Continue from the last complete save in OUT (state.json and the files it names).
     #[arg(long)]
     resume: bool,
     #[arg(long, default_value = "runs/train")]
@@ -199,17 +199,12 @@ pub fn run(args: Args) -> Result<()> {
     let device = common::device(&args.device)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let files = RunFiles::in_dir(&args.out);
-    let (latest, state_path) = (&files.latest, &files.state);
-    let resumed = if args.resume && latest.exists() {
-        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(state_path)?)?;
-        Some(state)
-    } else {
-        None
-    };
-    let (model, start_step) = if let Some(state) = &resumed {
-        let step = state["step"].as_u64().context("state.json has no step")?;
-        println!("resuming from {} at step {step}", latest.display());
-        (checkpoint::load(latest, device)?, step)
+    // What a save killed midway left behind (a file under its final name is always complete).
+    checkpoint::remove_stale_temp_files(&args.out, RunFiles::is_saved, None);
+    let resumed = if args.resume && files.state.exists() { Some(SavedState::read(&args.out, &files)?) } else { None };
+    let (model, start_step) = if let Some(saved) = &resumed {
+        println!("resuming from {} at step {}", saved.weights.display(), saved.step);
+        (checkpoint::load(&saved.weights, device)?, saved.step)
     } else if let Some(w) = &args.weights {
         (common::load_model(Some(w), None, device)?, 0)
     } else {
@@ -247,13 +242,17 @@ pub fn run(args: Args) -> Result<()> {
     let mut trainer = Trainer::new(model, loss, optim)?;
     trainer.step = start_step;
     // Older runs saved no optimiser state and derived the generator from the step.
-    let mut rng = match resumed.as_ref().and_then(|s| s["rng"].as_u64()) {
-        Some(state) => {
-            trainer.load_optimizer_state(&checkpoint::load_tensors(&files.optimizer)?)?;
-            Rng::new(state)
+    let mut rng = match &resumed {
+        Some(SavedState { rng: Some(state), optimizer, .. }) => {
+            trainer.load_optimizer_state(&checkpoint::load_tensors(optimizer)?)?;
+            Rng::new(*state)
         }
-        None => Rng::new(args.seed.wrapping_add(start_step.wrapping_mul(7919))),
+        _ => Rng::new(args.seed.wrapping_add(start_step.wrapping_mul(7919))),
     };
+    // A kill after state.json and before the copies under the fixed names: finish that save.
+    if let Some(saved) = resumed.as_ref().filter(|s| s.weights != files.latest) {
+        write_fixed_names(&trainer, &args.out, &files, &saved.optimizer)?;
+    }
 
     let matcher = labeller_for(&SgmConfig::default(), trainer.model.config());
     let samples = load_all(&args.data, &args.scale, (args.w_proxy > 0.0).then_some(&matcher))?;
@@ -364,6 +363,11 @@ struct RunFiles {
 }
 
 impl RunFiles {
+    /// Whether `name` is a file that `save` writes.
+    fn is_saved(name: &str) -> bool {
+        name.ends_with(".safetensors") || name == "state.json"
+    }
+
     fn in_dir(out: &Path) -> Self {
         Self {
             latest: out.join("latest.safetensors"),
@@ -373,14 +377,64 @@ impl RunFiles {
     }
 }
 
+/// A save as state.json records it.
+struct SavedState {
+    step: u64,
+    /// The generator's state (runs saved before it was recorded have none, nor optimiser state).
+    rng: Option<u64>,
+    weights: PathBuf,
+    optimizer: PathBuf,
+}
+
+impl SavedState {
+    fn read(out: &Path, files: &RunFiles) -> Result<Self> {
+        let path = &files.state;
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let state: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+        // Runs saved before state.json named its files kept them under the fixed names only, as
+        // does a copy of latest, optimizer and state alone (scripts/pretrain_realtime.sh).
+        let file = |key: &str, fixed: &Path| match state[key].as_str().map(|n| out.join(n)) {
+            Some(named) if named.exists() => named,
+            _ => fixed.to_path_buf(),
+        };
+        Ok(SavedState {
+            step: state["step"].as_u64().with_context(|| format!("{} has no step", path.display()))?,
+            rng: state["rng"].as_u64(),
+            weights: file("weights", &files.latest),
+            optimizer: file("optimizer", &files.optimizer),
+        })
+    }
+}
+
 /// Everything a later session needs to continue the run exactly: weights, optimiser moments,
-/// step and the generator's state (state.json is written last: it names a complete set).
+/// step and the generator's state. Each file is written atomically and the set is committed by
+/// state.json, written after the files it names: a kill at any point leaves the previous set
+/// for `--resume` (tests/checkpoint_kill.rs).
 fn save(trainer: &Trainer, rng: &Rng, out: &Path, step: u64, files: &RunFiles) -> Result<()> {
-    checkpoint::save(&trainer.model, &out.join(format!("step{step:06}.safetensors")))?;
+    let weights = format!("step{step:06}.safetensors");
+    let optimizer = format!("optimizer_step{step:06}.safetensors");
+    checkpoint::save(&trainer.model, &out.join(&weights))?;
+    checkpoint::save_tensors(&trainer.optimizer_state(), &out.join(&optimizer))?;
+    let state = serde_json::json!({"step": step, "rng": rng.state(), "weights": weights, "optimizer": optimizer});
+    checkpoint::write_atomic(&files.state, state.to_string().as_bytes())?;
+    write_fixed_names(trainer, out, files, &out.join(&optimizer))?;
+    plot_curves(out)
+}
+
+/// The committed save under the names that `--weights` users and scripts read
+/// (latest.safetensors, optimizer.safetensors); the optimiser files of earlier saves are removed.
+fn write_fixed_names(trainer: &Trainer, out: &Path, files: &RunFiles, committed: &Path) -> Result<()> {
     checkpoint::save(&trainer.model, &files.latest)?;
     checkpoint::save_tensors(&trainer.optimizer_state(), &files.optimizer)?;
-    std::fs::write(&files.state, serde_json::json!({"step": step, "rng": rng.state()}).to_string())?;
-    plot_curves(out)
+    for entry in std::fs::read_dir(out)?.filter_map(|e| e.ok()) {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with("optimizer_step") && name.ends_with(".safetensors") && entry.path() != committed {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+    Ok(())
 }
 
 /// `curves.png` from `log.csv`: the training loss (red, mean of 25-step windows) and the
