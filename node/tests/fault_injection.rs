@@ -25,7 +25,7 @@ use sssmnet_msgs::diagnostic_msgs::DiagnosticStatus;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::std_msgs::Header;
 use sssmnet_node::params::ParamValue;
-use sssmnet_node::pipeline::live::{resume_from_checkpoints, weights_finite, Fault, LiveBackend};
+use sssmnet_node::pipeline::live::{resume_from_checkpoints, weights_finite, Fault, LiveBackend, SHUTDOWN_DEADLINE};
 use sssmnet_node::ros::StereoBackend;
 use sssmnet_node::sync::{stamp_ns, SyncedPair};
 
@@ -300,8 +300,26 @@ fn shutdown_after_a_flood_of_640x480_pairs_is_bounded() {
         std::thread::sleep(Duration::from_millis(33));
     }
     let t = Instant::now();
-    b.shutdown();
+    let finished = b.shutdown_within(SHUTDOWN_DEADLINE);
     let took = t.elapsed().as_secs_f64();
     println!("shutdown after {k} pairs: {took:.1} s ({:?})", b.diagnostics());
-    assert!(took < 12.0, "shutdown took {took:.1} s");
+    assert!(finished && took < 12.0, "shutdown took {took:.1} s (finished: {finished})");
+}
+
+#[test]
+fn shutdown_gives_up_at_its_deadline_on_a_step_that_does_not_end() {
+    let b = LiveBackend::start(model(0), &settings(true)).unwrap();
+    let k = feed_until(&b, 0, "first step", |b| b.trainer_steps() >= 1);
+    // The next step sleeps for a minute, deaf to the stop flag (a step on a starved CPU).
+    b.inject(Fault::SlowStep);
+    feed_until(&b, k, "the slow step", |b| !b.fault_pending(Fault::SlowStep));
+    let t = Instant::now();
+    let finished = b.shutdown_within(Duration::from_secs(2));
+    let took = t.elapsed().as_secs_f64();
+    assert!(!finished, "the trainer cannot have finished a minute-long step");
+    assert!((2.0..5.0).contains(&took), "shutdown took {took:.1} s with a 2 s deadline");
+    // Given up once, the backend is stopped: dropping it does not wait again.
+    let t = Instant::now();
+    drop(b);
+    assert!(t.elapsed() < Duration::from_secs(1), "drop waited {:?}", t.elapsed());
 }

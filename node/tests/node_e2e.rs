@@ -129,6 +129,22 @@ fn weights(dir: &Path) -> (PathBuf, bool) {
     (out.join("latest.safetensors"), false)
 }
 
+/// `--ros-args` for the node under /stereo on the CPU with `weights`, plus `-p` for each of
+/// `params` (`name:=value`).
+fn node_args(weights: &Path, params: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = ["-r", "__ns:=/stereo", "-p", "device:=cpu", "-p"].map(String::from).into();
+    args.push(format!("model.weights:={}", weights.display()));
+    params.iter().for_each(|p| args.extend(["-p".to_string(), p.to_string()]));
+    args
+}
+
+/// [`node_args`] with online learning on and checkpoints in `ckpt` every `interval_s`.
+fn learning_node_args(weights: &Path, ckpt: &Path, interval_s: &str) -> Vec<String> {
+    let dir = format!("checkpoint.dir:={}", ckpt.display());
+    let interval = format!("checkpoint.interval_s:={interval_s}");
+    node_args(weights, &["online_learning.enabled:=true", &dir, &interval])
+}
+
 /// The node as a child process; killed (SIGKILL) if a test fails before it is stopped.
 struct NodeProcess {
     child: Child,
@@ -167,15 +183,20 @@ impl NodeProcess {
 
     /// SIGTERM, then waits (at most `timeout`) for the exit.
     fn terminate(&mut self, timeout: Duration) -> ExitStatus {
+        self.signal("TERM", timeout).0
+    }
+
+    /// SIG`name`, then waits (at most `timeout`) for the exit; the status and how long it took.
+    fn signal(&mut self, name: &str, timeout: Duration) -> (ExitStatus, Duration) {
         self.assert_running();
-        let kill = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().expect("run kill");
-        assert!(kill.success());
-        let end = Instant::now() + timeout;
+        let t0 = Instant::now();
+        let kill = Command::new("kill").arg(format!("-{name}")).arg(self.child.id().to_string()).status();
+        assert!(kill.expect("run kill").success());
         loop {
             if let Some(status) = self.child.try_wait().unwrap() {
-                return status;
+                return (status, t0.elapsed());
             }
-            assert!(Instant::now() < end, "the node did not exit within {timeout:?} of SIGTERM:\n{}", self.log());
+            assert!(t0.elapsed() < timeout, "the node did not exit within {timeout:?} of SIG{name}:\n{}", self.log());
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -222,18 +243,7 @@ fn cyclone_camera_gets_an_accurate_disparity() {
     let s = scene(&dir, 370, 250);
     let (weights, trained) = weights(&dir);
     let domain = random_domain();
-    let ros_args: Vec<String> = [
-        "-p",
-        &format!("model.weights:={}", weights.display()),
-        "-p",
-        "online_learning.enabled:=false",
-        "-p",
-        "device:=cpu",
-        "-r",
-        "__ns:=/stereo",
-    ]
-    .map(String::from)
-    .into();
+    let ros_args = node_args(&weights, &["online_learning.enabled:=false"]);
     let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
     let frames = 2;
     let mut args = camera_args(&s, domain);
@@ -324,22 +334,7 @@ fn parameters_pause_and_resume_the_trainer_then_sigterm_checkpoints() {
     let (weights, _) = weights(&dir);
     let ckpt = dir.join("checkpoints");
     let domain = random_domain();
-    let ros_args: Vec<String> = [
-        "-p",
-        &format!("model.weights:={}", weights.display()),
-        "-p",
-        "online_learning.enabled:=true",
-        "-p",
-        &format!("checkpoint.dir:={}", ckpt.display()),
-        "-p",
-        "checkpoint.interval_s:=0.0",
-        "-p",
-        "device:=cpu",
-        "-r",
-        "__ns:=/stereo",
-    ]
-    .map(String::from)
-    .into();
+    let ros_args = learning_node_args(&weights, &ckpt, "0.0");
     let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
     let mut outcomes = Vec::new();
     for (phase, layout) in [("pause", "cyclone"), ("resume", "plain")] {
@@ -397,22 +392,10 @@ fn compressed_camera_gets_disparity_and_point_cloud() {
     let s = scene(&dir, 185, 125);
     let (weights, _) = weights(&dir);
     let domain = random_domain();
-    let ros_args: Vec<String> = [
-        "-p",
-        &format!("model.weights:={}", weights.display()),
-        "-p",
-        "online_learning.enabled:=false",
-        "-p",
-        "device:=cpu",
-        "-p",
-        "image_transport:=compressed",
-        "-p",
-        "publish_point_cloud:=true",
-        "-r",
-        "__ns:=/stereo",
-    ]
-    .map(String::from)
-    .into();
+    let ros_args = node_args(
+        &weights,
+        &["online_learning.enabled:=false", "image_transport:=compressed", "publish_point_cloud:=true"],
+    );
     let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
     let mut args = camera_args(&s, domain);
     args.extend(["--frames".into(), "2".into()]);
@@ -422,5 +405,71 @@ fn compressed_camera_gets_disparity_and_point_cloud() {
     assert!(ok, "e2e_outputs.py: {stdout}\nnode log:\n{}", node.log());
     assert_eq!(status.code(), Some(0), "exit status after SIGTERM: {status}\n{}", node.log());
     assert!(node.log().contains("/compressed"), "the node names the compressed topics:\n{}", node.log());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 11: one of four SIGINT shutdowns after a flood took over 30 s. The real node, learning
+/// online, flooded with 640x480 pairs at 30 Hz by a Cyclone camera (scripts/soak_peer.py), gets
+/// SIGINT in the middle of the flood: it exits within the bound, with status 0 and its final
+/// checkpoint when the trainer finished within the shutdown deadline (20 s), else with status 1
+/// and a log line naming what it gave up on.
+#[test]
+fn sigint_during_a_640x480_flood_with_online_learning_exits_within_30_s() {
+    if std::env::var_os(CHILD_ENV).is_none() {
+        run_in_netns("sigint_during_a_640x480_flood_with_online_learning_exits_within_30_s", CHILD_ENV);
+        return;
+    }
+    const BOUND: Duration = Duration::from_secs(30);
+    let dir = work_dir("flood");
+    let (weights, _) = weights(&dir);
+    let ckpt = dir.join("checkpoints");
+    let domain = random_domain();
+    let ros_args = learning_node_args(&weights, &ckpt, "600.0");
+    let mut node = NodeProcess::start(domain, &ros_args, dir.join("node.log"));
+    let py_dir = repo_root().join("node/tests/py");
+    let mut peer = Command::new(common::python())
+        .arg(repo_root().join("scripts/soak_peer.py"))
+        .args(["--domain", &domain.to_string(), "--node-pid", &node.child.id().to_string()])
+        .arg("--data")
+        .arg(repo_root().join("../shared/data/motorcycle"))
+        .args(["--duration", "120", "--rate", "30", "--width", "640", "--height", "480", "--every", "1"])
+        .args(["--capacity", "32"])
+        .env("CYCLONEDDS_URI", format!("file://{}", py_dir.join("cyclonedds-lo.xml").display()))
+        .env("PYTHONPATH", &py_dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start soak_peer.py");
+    // The peer prints a row a second once the flood runs (t_s rss sent outputs steps ...):
+    // SIGINT after 8 of them, once the trainer has stepped (so that there is a final checkpoint).
+    let mut rows = std::io::BufRead::lines(std::io::BufReader::new(peer.stdout.take().unwrap()));
+    let (mut flooding, mut steps) = (0, 0);
+    while flooding < 8 || steps == 0 {
+        let line = match rows.next() {
+            Some(Ok(line)) => line,
+            _ => panic!("the peer ended before the flood ({:?}):\n{}", peer.wait(), node.log()),
+        };
+        println!("[soak_peer.py] {line}");
+        if let Some(n) = line.split_whitespace().nth(4).and_then(|v| v.parse::<u64>().ok()) {
+            (flooding, steps) = (flooding + 1, n);
+        }
+    }
+    let (status, took) = node.signal("INT", BOUND);
+    let _ = peer.kill();
+    let _ = peer.wait();
+    let log = node.log();
+    assert!(log.contains("SIGINT: shutting down"), "{log}");
+    let checkpoints = checkpoints_in(&ckpt);
+    match status.code() {
+        Some(0) => {
+            assert!(log.contains("shutdown: pipeline stopped"), "{log}");
+            assert_eq!(checkpoints.len(), 1, "the final checkpoint: {checkpoints:?}\n{log}");
+            checkpoint::load(&checkpoints[0], tch::Device::Cpu).expect("the final checkpoint loads");
+        }
+        Some(1) => assert!(log.contains("shutdown: gave up after"), "{log}"),
+        _ => panic!("exit status after SIGINT: {status}\n{log}"),
+    }
+    let waited: Vec<&str> = log.lines().filter(|l| l.contains("shutdown: ")).collect();
+    println!("flood: exit {status} {:.1} s after SIGINT; {waited:?}", took.as_secs_f64());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use sssmnet_node::params::{self, ParamStore};
-use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
+use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend, SHUTDOWN_DEADLINE};
 use sssmnet_node::pipeline::settings::PipelineSettings;
 use sssmnet_node::ros::{run_node, RosArgs, StereoBackend};
 
@@ -75,7 +75,14 @@ pub fn run(argv: Vec<String>) -> Result<()> {
     );
     let backend = Arc::new(LiveBackend::start(model, &settings)?);
     let result = run_node(args, backend.clone() as Arc<dyn StereoBackend>);
-    // SIGINT/SIGTERM ends run_node; the trainer writes its final checkpoint here.
-    backend.shutdown();
+    // SIGINT/SIGTERM ended run_node, which told the backend to stop: the trainer finishes its
+    // admission or step and writes its final checkpoint, within the deadline.
+    if !backend.shutdown_within(SHUTDOWN_DEADLINE) {
+        // A thread is still inside libtorch: leave without running its exit-time destructors.
+        // What is on disk is complete (atomic writes; a killed save's temporary file is removed
+        // at the next start).
+        // SAFETY: _exit(2) ends the process; nothing of ours runs after it.
+        unsafe { libc::_exit(1) };
+    }
     result
 }

@@ -39,6 +39,7 @@ type Pair = SyncedPair<Image, CameraInfo>;
 const OUTPUT_QUEUE: usize = 4;
 const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
+const TRAINER_THREAD: &str = "sssmnet-trainer";
 
 pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking holder leaves the data usable (plain values): keep going rather than cascade.
@@ -98,7 +99,12 @@ pub(super) struct Shared {
     pub(super) faults: Mutex<Vec<Fault>>,
     /// The counters at the previous health report, for "since the last report".
     pub(super) health_prev: Mutex<HealthPrev>,
+    /// What the trainer thread is doing and since when, for the shutdown's log.
+    pub(super) trainer_doing: Mutex<(&'static str, Instant)>,
 }
+
+/// How long shutdown waits for the trainer's current admission or step and its final checkpoint.
+pub const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(20);
 
 /// Faults the fault-injection tests provoke inside the pipeline's threads (not for production
 /// use; each is taken once, by the next training step or weight swap).
@@ -111,6 +117,8 @@ pub enum Fault {
     NanTrainerWeights,
     /// The next weights handed to inference are NaN.
     NanSwapWeights,
+    /// The next training step takes a minute longer (a step on a starved CPU).
+    SlowStep,
 }
 
 /// The node's [`StereoBackend`]: threads start in [`LiveBackend::start`] and stop on drop or
@@ -138,13 +146,14 @@ impl LiveBackend {
             trainer_alive: AtomicBool::new(true),
             faults: Mutex::new(Vec::new()),
             health_prev: Mutex::new(HealthPrev::default()),
+            trainer_doing: Mutex::new(("starting", Instant::now())),
         });
         let learner = OnlineLearner::new(&model, settings.online.clone())?;
         let s1 = shared.clone();
         let inference =
             std::thread::Builder::new().name("sssmnet-inference".into()).spawn(move || inference_loop(&s1, model))?;
         let s2 = shared.clone();
-        let trainer = std::thread::Builder::new().name("sssmnet-trainer".into()).spawn(move || {
+        let trainer = std::thread::Builder::new().name(TRAINER_THREAD.into()).spawn(move || {
             // Whatever ends the thread (a panic outside the guarded calls included) is reported.
             struct Alive<'a>(&'a AtomicBool);
             impl Drop for Alive<'_> {
@@ -158,14 +167,58 @@ impl LiveBackend {
         Ok(Self { shared, threads: Mutex::new(vec![inference, trainer]) })
     }
 
-    /// Stops both threads; the trainer writes its final checkpoint first.
+    /// Stops both threads; the trainer writes its final checkpoint first. Waits at most
+    /// [`SHUTDOWN_DEADLINE`].
     pub fn shutdown(&self) {
-        self.shared.shutdown.store(true, Ordering::SeqCst);
-        self.shared.input_cv.notify_all();
-        self.shared.train_cv.notify_all();
-        for t in lock(&self.threads).drain(..) {
-            let _ = t.join();
+        self.shutdown_within(SHUTDOWN_DEADLINE);
+    }
+
+    /// [`LiveBackend::shutdown`], waiting at most `deadline` and logging what it waits for. False
+    /// when a thread was still running then: it is left behind (the caller should end the
+    /// process), and the trainer's final checkpoint may be missing; the last periodic one stands.
+    pub fn shutdown_within(&self, deadline: Duration) -> bool {
+        self.stop();
+        let mut threads = lock(&self.threads);
+        if threads.is_empty() {
+            return true;
         }
+        let t0 = Instant::now();
+        let mut report = t0 + Duration::from_secs(2);
+        while threads.iter().any(|t| !t.is_finished()) {
+            if t0.elapsed() >= deadline {
+                log::error!(
+                    "shutdown: gave up after {:.1} s waiting for {}; the final checkpoint is not written (last: `{}`)",
+                    t0.elapsed().as_secs_f64(),
+                    self.waiting_for(&threads),
+                    lock(&self.shared.stats).last_checkpoint
+                );
+                threads.clear(); // detached
+                return false;
+            }
+            if Instant::now() >= report {
+                log::info!("shutdown: waiting for {}", self.waiting_for(&threads));
+                report += Duration::from_secs(2);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        threads.drain(..).for_each(|t| drop(t.join()));
+        log::info!("shutdown: pipeline stopped in {:.1} s", t0.elapsed().as_secs_f64());
+        true
+    }
+
+    /// The threads still running, the trainer with what it is doing.
+    fn waiting_for(&self, threads: &[JoinHandle<()>]) -> String {
+        let running = threads.iter().filter(|t| !t.is_finished());
+        let names: Vec<String> = running
+            .map(|t| match t.thread().name() {
+                Some(TRAINER_THREAD) => {
+                    let (what, since) = *lock(&self.shared.trainer_doing);
+                    format!("the trainer ({what}, {:.1} s)", since.elapsed().as_secs_f64())
+                }
+                name => format!("the {} thread", name.unwrap_or("unnamed")),
+            })
+            .collect();
+        names.join(" and ")
     }
 
     /// Trainer steps taken so far.
@@ -190,6 +243,12 @@ impl LiveBackend {
     pub fn inject(&self, fault: Fault) {
         lock(&self.shared.faults).push(fault);
         self.shared.train_cv.notify_all();
+    }
+
+    /// Whether an injected fault has not been taken yet.
+    #[doc(hidden)]
+    pub fn fault_pending(&self, fault: Fault) -> bool {
+        lock(&self.shared.faults).contains(&fault)
     }
 }
 
@@ -308,6 +367,12 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 impl StereoBackend for LiveBackend {
+    fn stop(&self) {
+        self.shared.shutdown.store(true, Ordering::SeqCst);
+        self.shared.input_cv.notify_all();
+        self.shared.train_cv.notify_all();
+    }
+
     fn submit(&self, pair: Pair) {
         let replaced = lock(&self.shared.input).replace(pair).is_some();
         if replaced {

@@ -16,6 +16,11 @@ use super::frame::PreparedFrame;
 use super::health::weights_finite;
 use super::live::{lock, take_fault, Fault, Shared};
 
+/// What the trainer does now, for the shutdown's log.
+fn doing(shared: &Shared, what: &'static str) {
+    *lock(&shared.trainer_doing) = (what, Instant::now());
+}
+
 pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
     let mut version = 0;
     let mut last_checkpoint = Instant::now();
@@ -40,6 +45,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 break;
             }
             // Admission runs the loss and the matcher on the frame: as guarded as a step.
+            doing(shared, "admitting a frame");
             match catch_unwind(AssertUnwindSafe(|| {
                 learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns)
             })) {
@@ -63,12 +69,18 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             });
         }
         let inject_panic = take_fault(shared, Fault::TrainerPanic);
+        let slow = take_fault(shared, Fault::SlowStep);
+        doing(shared, "a training step");
         let outcome = catch_unwind(AssertUnwindSafe(|| {
             if inject_panic {
                 panic!("injected trainer panic");
             }
+            if slow {
+                std::thread::sleep(Duration::from_secs(60));
+            }
             learner.step()
         }));
+        doing(shared, "waiting for frames");
         let mut panicked = false;
         match outcome {
             Ok(Ok(StepOutcome::Idle)) => {
@@ -141,6 +153,7 @@ fn maybe_checkpoint(
         return;
     }
     *last = Instant::now();
+    doing(shared, "writing a checkpoint");
     // Weights that are not finite are never saved: the next step rolls them back, and a resume
     // must not load them.
     let result = if weights_finite(learner.model()) {
@@ -161,4 +174,6 @@ fn maybe_checkpoint(
             st.checkpoint_failures += 1;
         }
     }
+    drop(st);
+    doing(shared, "waiting for frames");
 }

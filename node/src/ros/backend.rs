@@ -20,6 +20,9 @@ pub trait StereoBackend: Send + Sync + 'static {
     fn drops(&self) -> crate::drops::DropCounters {
         crate::drops::DropCounters::default()
     }
+    /// The node is stopping (SIGINT/SIGTERM): called once its loop has ended, so that the backend
+    /// winds down while the DDS side closes; must not block.
+    fn stop(&self) {}
     /// What is wrong now, each as a diagnostic level (WARN, ERROR) with a message saying what
     /// happened; empty when all is well. Called once per /diagnostics period.
     fn health(&self) -> Vec<(u8, String)> {

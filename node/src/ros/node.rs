@@ -237,11 +237,14 @@ pub async fn run_node_until(
         }
     }
 
+    rt.backend.stop();
     // Count what is still queued, so the final counters add up.
     rt.frames.flush();
     log::info!("{fqn}: stopped; drops: {:?}", rt.frames.drops());
     drop(rt);
-    node.stop_spinner();
+    // Dropping the node stops its spinner (an explicit stop_spinner() first would make the drop's
+    // own stop request fail, logged as an error at every shutdown).
+    drop(node);
     if spin_thread.join().is_err() {
         log::warn!("{fqn}: spinner thread panicked");
     }
