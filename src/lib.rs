@@ -13,6 +13,7 @@ pub mod losses;
 pub mod matcher;
 pub mod metrics;
 pub mod model;
+pub mod modular;
 pub mod online;
 pub mod optimizer;
 pub mod proxy;

@@ -158,8 +158,9 @@ impl SsSMnet {
     }
 
     /// `forward_stereo` with the refinement applied to the left view only (`Views::Left`) or to
-    /// none (`Views::None`).
-    fn forward_stereo_refining(
+    /// none (`Views::None`; then the coarse-to-fine stages do not run either): modular adaptation
+    /// trains the earlier blocks on that output (`crate::modular`).
+    pub fn forward_stereo_refining(
         &self,
         left: &Tensor,
         right: &Tensor,
@@ -194,7 +195,7 @@ impl SsSMnet {
 
 /// Which views of a stereo pass get the refinement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Views {
+pub enum Views {
     Both,
     Left,
     None,

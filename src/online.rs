@@ -9,13 +9,39 @@ use crate::config::{LossConfig, OptimConfig, Optimizer};
 use crate::error::Result;
 use crate::matcher::SgmConfig;
 use crate::model::Model;
+use crate::modular::{blocks_of, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::trainer::{Rng, StepReport, Trainer};
 
+/// What a step trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AdaptMode {
+    /// The whole network on the loss of its output.
+    Full,
+    /// One block drawn per step, on its own output's loss (MADNet's modular adaptation,
+    /// [`crate::modular`]).
+    Modular,
+}
+
+impl AdaptMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AdaptMode::Full => "full",
+            AdaptMode::Modular => "modular",
+        }
+    }
+
+    /// `full` or `modular`.
+    pub fn parse(s: &str) -> Option<Self> {
+        [AdaptMode::Full, AdaptMode::Modular].into_iter().find(|m| m.as_str() == s)
+    }
+}
+
 /// Knobs of the online learner (the node's `online_learning.*` parameters).
 #[derive(Debug, Clone, PartialEq)]
 pub struct OnlineConfig {
+    pub mode: AdaptMode,
     pub learning_rate: f64,
     pub smoothness_weight: f64,
     pub steps_per_swap: u64,
@@ -41,6 +67,9 @@ pub struct OnlineConfig {
     pub matcher: SgmConfig,
 }
 
+/// Rate of the collapse guard's running mean of the loss.
+const GUARD_RATE: f64 = 0.05;
+
 /// Frames smaller than this (either side) are refused: the loss's 3x3 windows and reflection
 /// padding need a few pixels each way, and the matcher's census window 9x7.
 pub const MIN_FRAME_SIDE: i64 = 16;
@@ -48,6 +77,7 @@ pub const MIN_FRAME_SIDE: i64 = 16;
 impl Default for OnlineConfig {
     fn default() -> Self {
         Self {
+            mode: AdaptMode::Full,
             learning_rate: 1e-4,
             smoothness_weight: 0.01,
             steps_per_swap: 10,
@@ -90,6 +120,8 @@ pub struct OnlineCounters {
     pub label_errors: u64,
     /// Label density of the last labelled frame (fraction of left-view pixels).
     pub last_label_density: f64,
+    /// The block the last step trained (`full` outside modular mode).
+    pub last_block: &'static str,
 }
 
 pub struct OnlineLearner {
@@ -97,7 +129,11 @@ pub struct OnlineLearner {
     last_good: Model,
     pub buffer: ReplayBuffer,
     config: OnlineConfig,
-    guard: RunningStats,
+    /// The collapse guard's running loss, per block in modular mode (their losses differ in
+    /// scale), one for the whole network otherwise.
+    guards: Vec<RunningStats>,
+    blocks: Vec<Block>,
+    sampler: BlockSampler,
     rng: Rng,
     pub counters: OnlineCounters,
 }
@@ -110,14 +146,17 @@ impl OnlineLearner {
         let mut last_good = Model::new(initial.config(), initial.device(), 0)?;
         last_good.copy_weights_from(initial)?;
         let trainer = Self::make_trainer(model, &config)?;
+        let blocks = blocks_of(&trainer.model);
         Ok(Self {
             trainer,
             last_good,
             buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
             rng: Rng::new(config.seed),
             config,
-            guard: RunningStats::new(0.05),
-            counters: OnlineCounters::default(),
+            guards: vec![RunningStats::new(GUARD_RATE); blocks.len() + 1],
+            sampler: BlockSampler::new(blocks.len()),
+            blocks,
+            counters: OnlineCounters { last_block: AdaptMode::Full.as_str(), ..OnlineCounters::default() },
         })
     }
 
@@ -184,25 +223,37 @@ impl OnlineLearner {
         }))
     }
 
-    /// One training step on a mini-batch from the buffer.
+    /// One training step on a mini-batch from the buffer: the whole network, or in modular mode
+    /// one block drawn by the sampler.
     pub fn step(&mut self) -> Result<StepOutcome> {
         let Some((left, right, proxy)) = self.batch() else {
             return Ok(StepOutcome::Idle);
         };
-        let result = self.trainer.train_step(&left, &right, proxy.as_ref());
+        let block = (self.config.mode == AdaptMode::Modular && !self.blocks.is_empty())
+            .then(|| self.sampler.sample(&mut self.rng));
+        let result = match block {
+            Some(b) => self.trainer.train_block_step(&left, &right, proxy.as_ref(), &self.blocks[b]),
+            None => self.trainer.train_step(&left, &right, proxy.as_ref()),
+        };
         let loss = match &result {
             Ok(StepReport { terms, .. }) => terms.total,
             Err(_) => f64::NAN,
         };
         self.counters.last_loss = loss;
-        let spiked = self.guard.count >= 10 && loss > self.config.rollback_factor * self.guard.mean;
+        self.counters.last_block = block.map_or(AdaptMode::Full.as_str(), |b| self.blocks[b].name);
+        if let Some(b) = block {
+            self.sampler.update(b, loss);
+        }
+        // The guard of the full network is the last one.
+        let guard = &mut self.guards[block.unwrap_or(self.blocks.len())];
+        let spiked = guard.count >= 10 && loss > self.config.rollback_factor * guard.mean;
         if !loss.is_finite() || spiked {
             self.rollback()?;
             return Ok(StepOutcome::RolledBack { loss });
         }
-        self.guard.update(loss);
+        guard.update(loss);
         self.counters.steps += 1;
-        self.counters.loss_mean = self.guard.mean;
+        self.counters.loss_mean = guard.mean;
         let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
             // Weights that trained without a spike for a whole swap period become the fallback.
@@ -268,5 +319,45 @@ mod tests {
         }
         assert_eq!(learner.buffer.counters.too_small, 4);
         assert!(matches!(learner.step().unwrap(), StepOutcome::Idle));
+    }
+
+    fn snapshot(m: &Model) -> Vec<(String, Tensor)> {
+        let mut v: Vec<(String, Tensor)> = m.vs.variables().into_iter().map(|(n, t)| (n, t.copy())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+
+    #[test]
+    fn a_modular_step_changes_only_the_sampled_block() {
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let cfg = OnlineConfig { novelty_gate: false, max_crop: (32, 64), seed: 3, ..OnlineConfig::default() };
+        let mut learner = OnlineLearner::new(&model, cfg.clone()).unwrap();
+        tch::manual_seed(1);
+        let left = Tensor::rand([1, 3, 48, 96], (Kind::Float, Device::Cpu));
+        let right = left.roll([-2], [3]);
+        assert_eq!(learner.observe(&left, &right, 0).unwrap(), Admission::Admitted);
+        // A full step first: every variable then has a gradient and Adam moments, which alone
+        // would move a frozen variable on the next update.
+        assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+        learner.reconfigure(OnlineConfig { mode: AdaptMode::Modular, ..cfg });
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..8 {
+            let before = snapshot(learner.model());
+            assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+            let block = learner.counters.last_block;
+            let after = snapshot(learner.model());
+            let mut changed_in_block = 0;
+            for ((name, a), (_, b)) in before.iter().zip(&after) {
+                let owned = name == block || name.starts_with(&format!("{block}."));
+                let changed = !a.equal(b);
+                assert!(owned || !changed, "{name} changed in a step that trained {block}");
+                changed_in_block += usize::from(owned && changed);
+            }
+            assert!(changed_in_block > 0, "no variable of {block} changed");
+            seen.insert(block);
+            // Every variable is trainable again after the step.
+            assert!(learner.model().vs.variables().values().all(|t| t.requires_grad()));
+        }
+        assert!(seen.len() >= 2, "the sampler drew only {seen:?} in 8 steps");
     }
 }

@@ -46,7 +46,13 @@ impl Optim {
     /// Scales all gradients down so that their joint L2 norm is at most `max_norm`.
     pub fn clip_grad_norm(&mut self, max_norm: f64) {
         tch::no_grad(|| {
-            let grads: Vec<Tensor> = self.params.iter().map(|(_, p)| p.grad()).filter(|g| g.defined()).collect();
+            let grads: Vec<Tensor> = self
+                .params
+                .iter()
+                .filter(|(_, p)| p.requires_grad())
+                .map(|(_, p)| p.grad())
+                .filter(|g| g.defined())
+                .collect();
             let total: f64 = grads.iter().map(|g| g.pow_tensor_scalar(2).sum(Kind::Float).double_value(&[])).sum();
             let norm = total.sqrt();
             if norm > max_norm && norm.is_finite() {
@@ -64,8 +70,10 @@ impl Optim {
         let t = self.updates as i32;
         tch::no_grad(|| {
             for (i, (_, p)) in self.params.iter_mut().enumerate() {
+                // A frozen variable (modular adaptation trains one block) keeps its value: its
+                // gradient is stale and Adam's momentum alone would still move it.
                 let g = p.grad();
-                if !g.defined() {
+                if !g.defined() || !p.requires_grad() {
                     continue;
                 }
                 match self.kind {

@@ -7,7 +7,8 @@ use crate::config::{LossConfig, OptimConfig};
 use crate::error::{Error, Result};
 use crate::image_io::RgbImage;
 use crate::losses::{hypothesis_term, proxy_term, total_loss, LossTerms};
-use crate::model::Model;
+use crate::model::{Model, Views};
+use crate::modular::Block;
 use crate::optimizer::Optim;
 use crate::proxy::ProxyLabels;
 
@@ -67,17 +68,44 @@ impl Trainer {
     /// labels of the same crops when the loss has a proxy term. A non-finite loss is reported as an
     /// error and no update is applied.
     pub fn train_step(&mut self, left: &Tensor, right: &Tensor, proxy: Option<&ProxyLabels>) -> Result<StepReport> {
+        self.step_on(left, right, proxy, Views::Both)
+    }
+
+    /// A step that trains `block` alone on the loss of its own output (modular adaptation): the
+    /// other blocks are frozen for the step, so nothing before the block is recorded by autograd
+    /// and nothing outside it changes.
+    pub fn train_block_step(
+        &mut self,
+        left: &Tensor,
+        right: &Tensor,
+        proxy: Option<&ProxyLabels>,
+        block: &Block,
+    ) -> Result<StepReport> {
+        let _frozen = block.freeze_others(&self.model);
+        self.step_on(left, right, proxy, block.output)
+    }
+
+    /// The step on the stereo pass refined as `views` says.
+    fn step_on(
+        &mut self,
+        left: &Tensor,
+        right: &Tensor,
+        proxy: Option<&ProxyLabels>,
+        views: Views,
+    ) -> Result<StepReport> {
         let device = self.model.device();
         let (left, right) = (left.to_device(device), right.to_device(device));
         let (lr, w_s) = (self.learning_rate(), self.smoothness_weight());
         self.opt.learning_rate = lr;
-        let (pl, pr) = self.model.net.forward_stereo(&left, &right)?;
+        let (pl, pr) = self.model.net.forward_stereo_refining(&left, &right, views)?;
         let w_m = self.loss.max_depth_weight(self.step);
         let held = self.step < self.loss.photometric_hold && self.loss.w_volume > 0.0;
         let cfg = if held { LossConfig { w_p: 0.0, w_c: 0.0, ..self.loss.clone() } } else { self.loss.clone() };
         let (w_s, w_m) = if held { (0.0, 0.0) } else { (w_s, w_m) };
         let (mut loss, mut terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &cfg, w_s, w_m);
-        if self.loss.w_volume > 0.0 {
+        // The hypothesis term trains what produces the volume's probabilities; a block after them
+        // (refinement, stages) gets nothing from it.
+        if self.loss.w_volume > 0.0 && pl.probabilities.requires_grad() {
             // The batched pass's layout: references [left; flipped right], targets [right; flipped left].
             let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);
             let targets = Tensor::cat(&[right.shallow_clone(), left.flip([3])], 0);
@@ -104,6 +132,9 @@ impl Trainer {
         }
         if !terms.total.is_finite() {
             return Err(Error::Input(format!("non-finite loss at step {}", self.step)));
+        }
+        if !loss.requires_grad() {
+            return Err(Error::Input("the step's loss depends on no trained variable".into()));
         }
         self.opt.zero_grad();
         loss.backward();
