@@ -29,77 +29,10 @@ use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
 use sssmnet_node::ros::{FrameOutput, StereoBackend};
 use sssmnet_node::sync::{stamp_ns, SyncedPair};
 
-use live_common::{diag, model, non_finite_count, settings, stamp_of, wait_output, TIMEOUT};
-
-const W: usize = 185;
-const H: usize = 125;
-/// Motorcycle's rig at 741x500.
-const FULL_W: f64 = 741.0;
-const FOCAL: f64 = 995.0;
-const BASELINE: f64 = 0.193;
-const CX_OFFSET: f64 = 31.1;
-type Pair = SyncedPair<Image, CameraInfo>;
-
-fn data_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/motorcycle")
-}
-
-fn to_rgb8(img: &RgbImage) -> Vec<u8> {
-    img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect()
-}
-
-/// The Motorcycle pair at W x H as rgb8 bytes (loaded once per test binary).
-fn motorcycle() -> &'static (Vec<u8>, Vec<u8>) {
-    static PAIR: OnceLock<(Vec<u8>, Vec<u8>)> = OnceLock::new();
-    PAIR.get_or_init(|| {
-        let load = |name: &str| {
-            let img = load_rgb(&data_dir().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
-            to_rgb8(&img.resize_area(W, H).unwrap())
-        };
-        (load("left.png"), load("right.png"))
-    })
-}
-
-fn camera_info(stamp: Time, frame: &str, right: bool) -> CameraInfo {
-    let s = W as f64 / FULL_W;
-    let f = FOCAL * s;
-    let cx = W as f64 / 2.0 + if right { CX_OFFSET * s } else { 0.0 };
-    let cy = H as f64 / 2.0;
-    let tx = if right { -f * BASELINE } else { 0.0 };
-    CameraInfo {
-        header: Header::new(stamp, frame),
-        height: H as u32,
-        width: W as u32,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
-        k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [f, 0.0, cx, tx, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        ..Default::default()
-    }
-}
-
-fn make_pair(k: i32, left: Image, right: Image) -> Pair {
-    let stamp = Time { sec: 1000 + k, nanosec: 0 };
-    let (mut left, mut right) = (left, right);
-    left.header = Header::new(stamp, "left");
-    right.header = Header::new(stamp, "right");
-    SyncedPair {
-        left,
-        right,
-        left_info: camera_info(stamp, "left", false),
-        right_info: camera_info(stamp, "right", true),
-        stamp_ns: stamp_ns(stamp.sec, stamp.nanosec),
-        skew_ns: 0,
-    }
-}
-
-/// The real Motorcycle pair with stamp 1000 + k s.
-fn good_pair(k: i32) -> Pair {
-    let (l, r) = motorcycle();
-    let img = |px: &[u8]| Image::from_rgb8(Header::default(), W as u32, H as u32, px).unwrap();
-    make_pair(k, img(l), img(r))
-}
+use live_common::{
+    diag, good_pair, make_pair, model, motorcycle, non_finite_count, settings, stamp_of, wait_output, Pair, BASELINE,
+    FOCAL, FULL_W, H, TIMEOUT, W,
+};
 
 /// The same pair as `32FC1` grey with a band of NaN rows in both views: accepted by the decoder
 /// (32FC1 is passed through unclamped), so the trainer's loss on it is not finite.

@@ -6,6 +6,8 @@
 
 use std::sync::OnceLock;
 
+use sssmnet::online::AdaptMode;
+
 use super::{NumericRange, ParamType, ParamValue};
 use crate::pipeline::settings::PipelineSettings;
 
@@ -21,6 +23,8 @@ pub enum Slot {
     Count64(fn(&mut PipelineSettings) -> &mut u64),
     /// An integer parameter in MiB held in bytes.
     MiB(fn(&mut PipelineSettings) -> &mut usize),
+    /// A string parameter naming the online learner's mode.
+    Mode(fn(&mut PipelineSettings) -> &mut AdaptMode),
     /// Read from the store by the ROS side itself (QoS, clock, transport); the default is here.
     Node(fn() -> ParamValue),
 }
@@ -36,6 +40,7 @@ impl Slot {
             Slot::Count(f) => ParamValue::Integer(*f(settings) as i64),
             Slot::Count64(f) => ParamValue::Integer(*f(settings) as i64),
             Slot::MiB(f) => ParamValue::Integer((*f(settings) >> 20) as i64),
+            Slot::Mode(f) => ParamValue::String(f(settings).as_str().into()),
             Slot::Node(default) => default(),
         }
     }
@@ -51,6 +56,10 @@ impl Slot {
             (Slot::Count(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as usize,
             (Slot::Count64(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as u64,
             (Slot::MiB(f), ParamValue::Integer(v)) => *f(settings) = ((*v).max(1) as usize) << 20,
+            (Slot::Mode(f), ParamValue::String(v)) => match AdaptMode::parse(v) {
+                Some(m) => *f(settings) = m,
+                None => return false,
+            },
             _ => return false,
         }
         true
@@ -147,7 +156,7 @@ pub fn declaration(name: &str) -> Option<&'static Decl> {
 #[rustfmt::skip]
 fn table() -> Vec<Decl> {
     use ParamValue::{Integer, String as Str};
-    use Slot::{Count, Count64, Flag, Int, MiB, Node, Real, Text};
+    use Slot::{Count, Count64, Flag, Int, MiB, Mode, Node, Real, Text};
     let d = Decl::new;
     vec![
         d("model.preset", Text(|s| &mut s.preset), "Network preset.").read_only().choices(&["fast", "paper"]),
@@ -178,11 +187,23 @@ fn table() -> Vec<Decl> {
         d("online_learning.max_depth_weight", Real(|s| &mut s.online.loss.w_m),
             "Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.").float_range(0.0, 0.01),
         d("online_learning.batch_size", Count(|s| &mut s.online.batch_size),
-            "Frames per training step (the newest frame plus replayed ones).").int_range(1, 16),
+            "Frames per training step, drawn from the replay buffer.").int_range(1, 16),
+        d("online_learning.crop_height", Count(|s| &mut s.online.max_crop.0),
+            "Height of the random training crop in pixels (frames smaller than the crop are used whole).").int_range(16, 4096),
+        d("online_learning.crop_width", Count(|s| &mut s.online.max_crop.1),
+            "Width of the random training crop in pixels (frames smaller than the crop are used whole).").int_range(16, 4096),
+        d("online_learning.mode", Mode(|s| &mut s.online.mode),
+            "full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.").choices(&["full", "modular"]),
+        d("online_learning.train_share", Real(|s| &mut s.train_share),
+            "Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.").float_range(0.01, 1.0),
+        d("online_learning.train_threads", Count(|s| &mut s.train_threads),
+            "Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.").int_range(1, 256),
         d("online_learning.novelty_gate", Flag(|s| &mut s.online.novelty_gate),
             "Store a frame in the replay buffer only if its loss is unusual versus the running statistics."),
         d("online_learning.rollback_factor", Real(|s| &mut s.online.rollback_factor),
             "Restore the last good weights when the loss exceeds this multiple of its running mean.").float_range(1.0, 100.0),
+        d("inference_threads", Int(|s| &mut s.inference_threads),
+            "Intra-op threads of inference; 0 = one per core.").int_range(0, 256),
         d("approximate_sync", Flag(|s| &mut s.approximate_sync),
             "Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.").read_only(),
         d("approximate_sync_tolerance_seconds", Real(|s| &mut s.approximate_sync_tolerance_seconds),

@@ -22,6 +22,7 @@ use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
+use super::budget::{use_intra_op_threads, BudgetMeter};
 pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::health::{health, HealthInputs, HealthPrev};
@@ -78,6 +79,10 @@ pub(super) struct Stats {
     /// When the trainer last took a step (or was enabled), and frames handed to it since.
     pub(super) last_step_at: Option<Instant>,
     pub(super) frames_since_step: u64,
+    /// The trainer's compute and steps over the last [`super::budget::RATE_WINDOW`].
+    pub(super) budget: BudgetMeter,
+    /// The block the last step trained (`full` outside modular mode).
+    pub(super) last_block: &'static str,
 }
 
 pub(super) struct Shared {
@@ -134,12 +139,17 @@ impl LiveBackend {
             shutdown: AtomicBool::new(false),
             settings: Mutex::new(settings.clone()),
             online_version: AtomicU64::new(0),
-            stats: Mutex::new(Stats { last_loss: f64::NAN, loss_mean: f64::NAN, ..Default::default() }),
+            stats: Mutex::new(Stats {
+                last_loss: f64::NAN,
+                loss_mean: f64::NAN,
+                last_block: settings.online.mode.as_str(),
+                ..Default::default()
+            }),
             trainer_alive: AtomicBool::new(true),
             faults: Mutex::new(Vec::new()),
             health_prev: Mutex::new(HealthPrev::default()),
         });
-        let learner = OnlineLearner::new(&model, settings.online.clone())?;
+        let learner = OnlineLearner::new(&model, settings.online_config())?;
         let s1 = shared.clone();
         let inference =
             std::thread::Builder::new().name("sssmnet-inference".into()).spawn(move || inference_loop(&s1, model))?;
@@ -226,6 +236,12 @@ fn inference_loop(shared: &Shared, mut model: Model) {
                 None => break,
             }
         };
+        // Before the first kernel of the iteration (the weight copy is one).
+        let (options, threads) = {
+            let s = lock(&shared.settings);
+            (s.output, s.inference_threads)
+        };
+        use_intra_op_threads(threads);
         if let Some(w) = lock(&shared.new_weights).take() {
             // Weights that are not finite would blank every output until the next swap.
             if !weights_finite(&w) {
@@ -247,7 +263,6 @@ fn inference_loop(shared: &Shared, mut model: Model) {
         if frame.non_finite_pixels > 0 {
             lock(&shared.stats).input_pixels_non_finite += frame.non_finite_pixels as u64;
         }
-        let options = lock(&shared.settings).output;
         match infer(&model, &frame, &options) {
             Ok(result) => {
                 let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -341,6 +356,8 @@ impl StereoBackend for LiveBackend {
 
     fn diagnostics(&self) -> Vec<KeyValue> {
         let st = lock(&self.shared.stats).clone();
+        let settings = lock(&self.shared.settings).clone();
+        let (share_measured, steps_per_s) = st.budget.rates();
         let mut lat: Vec<f64> = st.latencies_ms.iter().copied().collect();
         lat.sort_by(|a, b| a.total_cmp(b));
         let kv = |k: &str, v: String| KeyValue { key: k.to_string(), value: v };
@@ -367,7 +384,14 @@ impl StereoBackend for LiveBackend {
             kv("replay_buffer_frames", st.buffer_frames.to_string()),
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
             kv("train_frames_too_small", st.train_frames_too_small.to_string()),
-            kv("proxy_weight", lock(&self.shared.settings).online.loss.w_proxy.to_string()),
+            kv("online_learning_mode", settings.online.mode.as_str().to_string()),
+            kv("trainer_block", st.last_block.to_string()),
+            kv("train_share", settings.train_share.to_string()),
+            kv("train_share_measured", format!("{share_measured:.3}")),
+            kv("trainer_steps_per_s", format!("{steps_per_s:.3}")),
+            kv("train_threads", settings.train_threads.to_string()),
+            kv("inference_threads", settings.inference_threads.to_string()),
+            kv("proxy_weight", settings.online.loss.w_proxy.to_string()),
             kv("proxy_label_density", format!("{:.3}", st.proxy_label_density)),
             kv("proxy_label_errors", st.proxy_label_errors.to_string()),
             kv("last_checkpoint", st.last_checkpoint),

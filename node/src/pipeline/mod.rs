@@ -1,6 +1,7 @@
 //! The frame pipeline shared by `replay` and `node`: decode and check a synchronized pair, run the
 //! network, build the output messages, and learn online from a replay buffer.
 
+pub mod budget;
 pub mod checkpoints;
 pub mod convert;
 pub mod frame;

@@ -17,6 +17,10 @@ use crate::sync::SyncPolicy;
 /// for each has not been measured side by side.
 pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
 
+/// `online_learning.train_share` by default: see [`super::budget`] and BENCHMARKS.md for how it
+/// was chosen.
+pub const DEFAULT_TRAIN_SHARE: f64 = 0.3;
+
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineSettings {
@@ -39,6 +43,11 @@ pub struct PipelineSettings {
     pub image_transport: String,
     pub checkpoint_dir: String,
     pub checkpoint_interval_s: f64,
+    /// The compute budget ([`super::budget`]): the share of wall time the trainer may compute,
+    /// and the intra-op threads of the trainer and of inference (0: one per core).
+    pub train_share: f64,
+    pub train_threads: usize,
+    pub inference_threads: i64,
 }
 
 impl Default for PipelineSettings {
@@ -64,6 +73,9 @@ impl Default for PipelineSettings {
             image_transport: "raw".into(),
             checkpoint_dir: String::new(),
             checkpoint_interval_s: 300.0,
+            train_share: DEFAULT_TRAIN_SHARE,
+            train_threads: 1,
+            inference_threads: 0,
         }
     }
 }
@@ -83,6 +95,13 @@ impl PipelineSettings {
     /// (QoS, clock) or the value is not of its type.
     pub fn apply(&mut self, name: &str, value: &ParamValue) -> bool {
         declaration(name).is_some_and(|d| d.slot.write(self, value))
+    }
+
+    /// The online learner's configuration: its matcher labels with the trainer's threads.
+    pub fn online_config(&self) -> OnlineConfig {
+        let mut c = self.online.clone();
+        c.matcher.threads = self.train_threads;
+        c
     }
 
     /// The synchronizer policy stereo_image_proc would pick from these parameters.

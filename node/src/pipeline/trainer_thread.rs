@@ -1,7 +1,8 @@
 //! The trainer thread: admits the frames inference hands it to the online learner's replay buffer,
 //! steps while `online_learning.enabled` is true (each admission and step guarded: a panic or a
 //! non-finite loss is caught, counted and rolled back), hands finite weights to inference every
-//! `online_learning.steps_per_swap` steps, and checkpoints.
+//! `online_learning.steps_per_swap` steps, and checkpoints. It keeps to its compute budget
+//! ([`super::budget`]): its own intra-op threads, and a rest after each stretch of compute.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -11,6 +12,7 @@ use std::time::{Duration, Instant};
 use sssmnet::online::{OnlineLearner, StepOutcome};
 use sssmnet::Model;
 
+use super::budget::{rest_after, use_intra_op_threads};
 use super::checkpoints;
 use super::frame::PreparedFrame;
 use super::health::weights_finite;
@@ -20,8 +22,10 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
     let mut version = 0;
     let mut last_checkpoint = Instant::now();
     let mut checkpointer = checkpoints::Checkpointer::default();
+    let mut budget_share = f64::NAN;
     while !shared.shutdown.load(Ordering::SeqCst) {
         if !shared.enabled.load(Ordering::SeqCst) {
+            lock(&shared.stats).budget.reset();
             let q = lock(&shared.train_frames);
             let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(100));
             maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
@@ -30,8 +34,20 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let v = shared.online_version.load(Ordering::SeqCst);
         if v != version {
             version = v;
-            learner.reconfigure(lock(&shared.settings).online.clone());
+            learner.reconfigure(lock(&shared.settings).online_config());
         }
+        let (share, threads) = {
+            let s = lock(&shared.settings);
+            (s.train_share, s.train_threads as i64)
+        };
+        use_intra_op_threads(threads);
+        if share != budget_share {
+            // A new budget is measured from its start.
+            budget_share = share;
+            lock(&shared.stats).budget.reset();
+        }
+        // Admissions and the step are the trainer's compute; waiting for frames is not.
+        let started = Instant::now();
         let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
         for f in frames {
             // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
@@ -69,6 +85,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             }
             learner.step()
         }));
+        let busy = started.elapsed();
         let mut panicked = false;
         match outcome {
             Ok(Ok(StepOutcome::Idle)) => {
@@ -119,10 +136,26 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.train_frames_too_small = learner.buffer.counters.too_small;
         st.proxy_label_density = c.last_label_density;
         st.proxy_label_errors = c.label_errors;
+        st.last_block = c.last_block;
+        st.budget.record(busy, c.steps);
         drop(st);
         maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
+        rest(shared, rest_after(busy, share));
     }
     maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
+}
+
+/// Waits out the budget's rest; shutdown or a pause ends it early.
+fn rest(shared: &Shared, rest: Duration) {
+    let end = Instant::now() + rest;
+    let mut q = lock(&shared.train_frames);
+    while !shared.shutdown.load(Ordering::SeqCst) && shared.enabled.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        if now >= end {
+            break;
+        }
+        q = shared.train_cv.wait_timeout(q, end - now).map(|r| r.0).unwrap_or_else(|e| e.into_inner().0);
+    }
 }
 
 fn maybe_checkpoint(

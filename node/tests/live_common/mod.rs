@@ -1,15 +1,22 @@
 //! Fixtures shared by the tests that drive the live backend in process (`live_backend`,
-//! `fault_injection`): its settings and model, reading `/diagnostics`, waiting for an output.
+//! `fault_injection`, `train_budget`): its settings and model, the Motorcycle pair at 185x125 with
+//! its rig, reading `/diagnostics`, waiting for an output.
 #![allow(dead_code)] // each test binary uses a subset
 
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use sssmnet::image_io::{load_rgb, RgbImage};
 use sssmnet::{Model, NetConfig};
-use sssmnet_msgs::sensor_msgs::Image;
+use sssmnet_msgs::builtin_interfaces::Time;
+use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::std_msgs::Header;
 use sssmnet_node::params::ParamStore;
 use sssmnet_node::pipeline::live::LiveBackend;
 use sssmnet_node::pipeline::settings::PipelineSettings;
 use sssmnet_node::ros::{FrameOutput, StereoBackend};
+use sssmnet_node::sync::{stamp_ns, SyncedPair};
 
 /// Generous: two shared CPU cores, a long training run beside us.
 pub const TIMEOUT: Duration = Duration::from_secs(120);
@@ -54,4 +61,74 @@ pub fn wait_output(b: &LiveBackend, k: i32) -> FrameOutput {
 /// How many samples of a 32FC1 image are not finite.
 pub fn non_finite_count(img: &Image) -> usize {
     img.data.chunks_exact(4).filter(|c| !f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite()).count()
+}
+
+pub const W: usize = 185;
+pub const H: usize = 125;
+/// Motorcycle's rig at 741x500.
+pub const FULL_W: f64 = 741.0;
+pub const FOCAL: f64 = 995.0;
+pub const BASELINE: f64 = 0.193;
+pub const CX_OFFSET: f64 = 31.1;
+pub type Pair = SyncedPair<Image, CameraInfo>;
+
+pub fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/motorcycle")
+}
+
+pub fn to_rgb8(img: &RgbImage) -> Vec<u8> {
+    img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect()
+}
+
+/// The Motorcycle pair at W x H as rgb8 bytes (loaded once per test binary).
+pub fn motorcycle() -> &'static (Vec<u8>, Vec<u8>) {
+    static PAIR: OnceLock<(Vec<u8>, Vec<u8>)> = OnceLock::new();
+    PAIR.get_or_init(|| {
+        let load = |name: &str| {
+            let img = load_rgb(&data_dir().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            to_rgb8(&img.resize_area(W, H).unwrap())
+        };
+        (load("left.png"), load("right.png"))
+    })
+}
+
+pub fn camera_info(stamp: Time, frame: &str, right: bool) -> CameraInfo {
+    let s = W as f64 / FULL_W;
+    let f = FOCAL * s;
+    let cx = W as f64 / 2.0 + if right { CX_OFFSET * s } else { 0.0 };
+    let cy = H as f64 / 2.0;
+    let tx = if right { -f * BASELINE } else { 0.0 };
+    CameraInfo {
+        header: Header::new(stamp, frame),
+        height: H as u32,
+        width: W as u32,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [f, 0.0, cx, tx, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..Default::default()
+    }
+}
+
+pub fn make_pair(k: i32, left: Image, right: Image) -> Pair {
+    let stamp = Time { sec: 1000 + k, nanosec: 0 };
+    let (mut left, mut right) = (left, right);
+    left.header = Header::new(stamp, "left");
+    right.header = Header::new(stamp, "right");
+    SyncedPair {
+        left,
+        right,
+        left_info: camera_info(stamp, "left", false),
+        right_info: camera_info(stamp, "right", true),
+        stamp_ns: stamp_ns(stamp.sec, stamp.nanosec),
+        skew_ns: 0,
+    }
+}
+
+/// The real Motorcycle pair with stamp 1000 + k s.
+pub fn good_pair(k: i32) -> Pair {
+    let (l, r) = motorcycle();
+    let img = |px: &[u8]| Image::from_rgb8(Header::default(), W as u32, H as u32, px).unwrap();
+    make_pair(k, img(l), img(r))
 }

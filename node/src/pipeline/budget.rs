@@ -1,0 +1,122 @@
+//! The compute budget between inference and training on a shared CPU.
+//!
+//! - Time: the trainer computes (admissions and steps) for at most `online_learning.train_share`
+//!   of wall time. After each stretch of compute it rests so that compute / (compute + rest) is
+//!   the share; inference has the cores to itself in between.
+//! - Threads: LibTorch's CPU kernels run on OpenMP (the PyTorch wheel ships libgomp), whose team
+//!   size is a per-thread setting (`omp_set_num_threads` sets the calling thread's ICV), so the
+//!   inference and trainer threads each set their own intra-op count. `at::set_num_threads` also
+//!   stores a process-wide value that a thread adopts once, at its first query or kernel; each
+//!   thread queries before it sets ([`use_intra_op_threads`]), so its own count sticks. The test
+//!   `budget::tests::intra_op_threads_are_per_calling_thread` checks the mechanism, and
+//!   `node/tests/train_budget.rs` counts the threads that actually run and their CPU time.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// How long the measured share and step rate look back.
+pub const RATE_WINDOW: Duration = Duration::from_secs(30);
+
+/// Sets the calling thread's intra-op threads (0: one per core). Called before each frame or
+/// step: cheap, and a parameter change takes effect at once.
+pub fn use_intra_op_threads(n: i64) {
+    let n = if n > 0 { n } else { std::thread::available_parallelism().map_or(1, |c| c.get() as i64) };
+    // Asking first matters: ATen adopts the process-wide count into the calling thread at its
+    // first query or kernel (once per thread), which would undo a count set before it.
+    if i64::from(tch::get_num_threads()) != n {
+        tch::set_num_threads(n as i32);
+    }
+}
+
+/// The rest after `busy` of compute that keeps the trainer at `share` of wall time.
+pub fn rest_after(busy: Duration, share: f64) -> Duration {
+    let share = share.clamp(0.01, 1.0);
+    busy.mul_f64((1.0 - share) / share)
+}
+
+/// Compute time and steps over a sliding window, for `/diagnostics`.
+#[derive(Debug, Clone, Default)]
+pub struct BudgetMeter {
+    /// (when, cumulative compute seconds, cumulative steps), oldest first.
+    samples: VecDeque<(Instant, f64, u64)>,
+    busy_s: f64,
+}
+
+impl BudgetMeter {
+    /// Records `busy` more compute, with `steps` taken so far in all.
+    pub fn record(&mut self, busy: Duration, steps: u64) {
+        let now = Instant::now();
+        self.busy_s += busy.as_secs_f64();
+        self.samples.push_back((now, self.busy_s, steps));
+        // Keep one sample older than the window, so that the window is always covered.
+        while self.samples.len() > 2 && now.duration_since(self.samples[1].0) > RATE_WINDOW {
+            self.samples.pop_front();
+        }
+    }
+
+    /// (share of wall time computed, steps per second) from the oldest sample in the window to
+    /// now; NaN before two samples.
+    pub fn rates(&self) -> (f64, f64) {
+        match (self.samples.front(), self.samples.back()) {
+            (Some(a), Some(b)) if self.samples.len() >= 2 => {
+                let wall = a.0.elapsed().as_secs_f64().max(1e-9);
+                ((b.1 - a.1) / wall, b.2.saturating_sub(a.2) as f64 / wall)
+            }
+            _ => (f64::NAN, f64::NAN),
+        }
+    }
+
+    /// Starts over (learning paused: a pause is not a low share; a new share: measured from its
+    /// start).
+    pub fn reset(&mut self) {
+        self.samples.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind, Tensor};
+
+    #[test]
+    fn rest_keeps_the_share() {
+        let busy = Duration::from_millis(300);
+        for share in [0.1, 0.25, 0.5, 1.0] {
+            let rest = rest_after(busy, share);
+            let got = busy.as_secs_f64() / (busy + rest).as_secs_f64();
+            assert!((got - share).abs() < 1e-6, "{share}: {got}");
+        }
+        assert_eq!(rest_after(busy, 0.0), rest_after(busy, 0.01), "clamped, never a division by 0");
+    }
+
+    #[test]
+    fn the_meter_reports_share_and_rate() {
+        let mut m = BudgetMeter::default();
+        assert!(m.rates().0.is_nan());
+        m.record(Duration::ZERO, 0);
+        std::thread::sleep(Duration::from_millis(200));
+        m.record(Duration::from_millis(50), 4);
+        let (share, rate) = m.rates();
+        assert!((0.15..0.26).contains(&share), "{share}");
+        assert!((12.0..20.5).contains(&rate), "{rate}");
+    }
+
+    #[test]
+    fn intra_op_threads_are_per_calling_thread() {
+        // Two threads set different counts, interleaved; each keeps its own.
+        let barrier = std::sync::Arc::new(std::sync::Barrier::new(2));
+        let spawn = |n: i64| {
+            let b = barrier.clone();
+            std::thread::spawn(move || {
+                use_intra_op_threads(n);
+                b.wait();
+                let x = Tensor::rand([64, 64], (Kind::Float, Device::Cpu));
+                let _ = x.matmul(&x).sum(Kind::Float).double_value(&[]);
+                b.wait();
+                tch::get_num_threads()
+            })
+        };
+        let (one, two) = (spawn(1), spawn(2));
+        assert_eq!((one.join().unwrap(), two.join().unwrap()), (1, 2));
+    }
+}

@@ -1,0 +1,131 @@
+//! The compute budget under a flood: pairs submitted far faster than inference, online learning
+//! on, `online_learning.train_share` set to 0.15 and then to 0.45 while running. Measured from
+//! outside the pipeline: the trainer's steps per second of wall time, and the CPU time of the
+//! threads the kernel names after the trainer (its OpenMP workers and matcher threads inherit the
+//! name).
+//!
+//! * the pipeline's own measure of the trainer's compute is the share that was set;
+//! * the trainer's CPU time never exceeds its share of the inference thread's (both one thread
+//!   on two cores; under a flood inference computes all the time). From below only "not
+//!   starved" is checked: on cores shared with other processes the scheduler decides how much
+//!   CPU a busy thread gets (seen here: 21 % of its busy wall time for the trainer, 61 % for
+//!   inference, on a machine at load 4.5);
+//! * tripling the share roughly triples the steps per second;
+//! * the threads that run are the ones assigned: one for the trainer, one for inference;
+//! * `/diagnostics` reports the budget and what the trainer got.
+//!
+//! Alone in its test binary: the thread census counts every trainer of the process.
+
+mod live_common;
+
+use std::time::{Duration, Instant};
+
+use sssmnet_node::params::ParamValue;
+use sssmnet_node::pipeline::live::LiveBackend;
+use sssmnet_node::ros::StereoBackend;
+
+use live_common::{diag, good_pair, model, settings, TIMEOUT};
+
+/// Linux's USER_HZ, the unit of utime and stime in /proc (100 on every architecture Linux runs).
+const TICKS_PER_S: f64 = 100.0;
+
+/// Threads of this process whose name starts with `prefix`, and their CPU seconds.
+fn threads_named(prefix: &str) -> (usize, f64) {
+    let mut n = 0;
+    let mut cpu = 0.0;
+    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if !comm.trim_end().starts_with(prefix) {
+            continue;
+        }
+        let stat = std::fs::read_to_string(task.path().join("stat")).unwrap_or_default();
+        // Fields after the `(comm)`: state is the first; utime and stime are the 12th and 13th.
+        let rest: Vec<&str> = stat.rsplit_once(')').map_or("", |r| r.1).split_whitespace().collect();
+        let ticks = |i: usize| rest.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+        n += 1;
+        cpu += (ticks(11) + ticks(12)) / TICKS_PER_S;
+    }
+    (n, cpu)
+}
+
+/// What a flood of some seconds got.
+struct Phase {
+    steps: u64,
+    trainer_cpu: f64,
+    inference_cpu: f64,
+    wall: f64,
+}
+
+/// Floods the backend for `for_s` seconds.
+fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) -> Phase {
+    let cpu = || (threads_named("sssmnet-trainer").1, threads_named("sssmnet-inferen").1);
+    let (steps0, cpu0, t0) = (b.trainer_steps(), cpu(), Instant::now());
+    while t0.elapsed().as_secs_f64() < for_s {
+        b.submit(good_pair(*k));
+        *k += 1;
+        while b.try_next_output().is_some() {}
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let cpu1 = cpu();
+    Phase {
+        steps: b.trainer_steps() - steps0,
+        trainer_cpu: cpu1.0 - cpu0.0,
+        inference_cpu: cpu1.1 - cpu0.1,
+        wall: t0.elapsed().as_secs_f64(),
+    }
+}
+
+#[test]
+fn the_budget_holds_under_a_flood() {
+    let mut s = settings(true);
+    s.train_share = 0.15;
+    s.train_threads = 1;
+    s.inference_threads = 1;
+    s.online.novelty_gate = false; // every frame is admitted: admissions are part of the budget
+    s.online.max_crop = (64, 128); // cheap steps: enough of them in a short run
+    let b = LiveBackend::start(model(0), &s).unwrap();
+    let mut k = 0;
+    let end = Instant::now() + TIMEOUT;
+    while b.trainer_steps() < 2 {
+        assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
+        flood(&b, &mut k, 0.5);
+    }
+    let low = flood(&b, &mut k, 12.0);
+    let low_share = diag(&b, "train_share_measured").parse::<f64>().unwrap();
+    b.on_parameter_changed("online_learning.train_share", &ParamValue::Double(0.45));
+    flood(&b, &mut k, 2.0); // the rest that was running ends
+    let high = flood(&b, &mut k, 12.0);
+    let high_share = diag(&b, "train_share_measured").parse::<f64>().unwrap();
+    let (trainers, _) = threads_named("sssmnet-trainer");
+    let (inferences, _) = threads_named("sssmnet-inferen");
+    let diagnostics = b.diagnostics();
+    let frames_out = b.frames_out();
+    b.shutdown();
+    let rate = |p: &Phase| p.steps as f64 / p.wall;
+    let ratio = |p: &Phase| p.trainer_cpu / p.inference_cpu.max(1e-9);
+    let line = |set: f64, p: &Phase, measured: f64| {
+        format!(
+            "share {set}: {} steps in {:.1}s ({:.2}/s), CPU trainer {:.2}s inference {:.2}s (ratio {:.3}), measured share {measured:.3}",
+            p.steps, p.wall, rate(p), p.trainer_cpu, p.inference_cpu, ratio(p)
+        )
+    };
+    println!(
+        "budget: {}; {}; {frames_out} frames out; threads: {trainers} trainer, {inferences} inference",
+        line(0.15, &low, low_share),
+        line(0.45, &high, high_share)
+    );
+    assert_eq!((trainers, inferences), (1, 1), "threads that ran: {diagnostics:?}");
+    for (set, p, measured) in [(0.15, &low, low_share), (0.45, &high, high_share)] {
+        let r = ratio(p);
+        assert!(r <= 1.3 * set + 0.05, "share {set}: the trainer took {r:.3} of inference's CPU time");
+        assert!(r >= 0.1 * set, "share {set}: the trainer got only {r:.3} of inference's CPU time");
+        assert!((0.6 * set..=1.4 * set).contains(&measured), "share {set}: the pipeline measured {measured:.3}");
+    }
+    assert!(low.steps >= 2 && rate(&high) >= 1.8 * rate(&low), "steps/s {:.2} -> {:.2}", rate(&low), rate(&high));
+    let kv = |key: &str| diagnostics.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone());
+    assert_eq!(kv("train_share").as_deref(), Some("0.45"));
+    assert_eq!(kv("train_threads").as_deref(), Some("1"));
+    assert_eq!(kv("inference_threads").as_deref(), Some("1"));
+    assert!(kv("trainer_steps_per_s").unwrap().parse::<f64>().unwrap() > 0.0);
+    assert_eq!(kv("trainer_rollbacks").as_deref(), Some("0"));
+}
