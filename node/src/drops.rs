@@ -79,6 +79,13 @@ impl DropCounters {
         }
     }
 
+    /// Adds counts of pairs (the backend's) as images, 2 a pair, as the input side counts.
+    pub fn add_pairs(&mut self, pairs: &DropCounters) {
+        for (reason, n) in pairs.iter() {
+            self.add(reason, 2 * n);
+        }
+    }
+
     pub fn total(&self) -> u64 {
         DropReason::ALL.iter().map(|r| self.get(*r)).sum()
     }

@@ -865,3 +865,51 @@ fn compressed_images_written_by_opencv_are_decoded() {
     let run = replay(&dir.join("png_bag"), &dir.join("raw_of_png.mcap"), false, &[]);
     assert!(!run.out.status.success() && run.stderr.contains("has no topic"), "{}", run.stderr);
 }
+
+// ------------------------------------------------------------------------------------------------
+// `--realtime`: the live pipeline in wall-clock time
+
+#[test]
+fn realtime_supersedes_what_inference_cannot_keep_up_with_and_counts_it() {
+    let dir = scratch("realtime");
+    const N: usize = 40;
+    let (bag, _) = write_bag(&dir, "in.mcap", json!({"frames": frames(&[SMALL; N])}));
+    // 10 Hz recorded, played 40 times faster: a pair every 2.5 ms, far faster than inference.
+    let out = dir.join("out.mcap");
+    let t0 = std::time::Instant::now();
+    let run = replay(&bag, &out, false, &["--realtime", "--rate", "40"]);
+    let wall = t0.elapsed().as_secs_f64();
+    run.assert_ok();
+    let s = run.summary();
+    let rt = &s["realtime"];
+    let (out_n, superseded) = (rt["frames_out"].as_u64().unwrap(), rt["pairs_superseded"].as_u64().unwrap());
+    assert_eq!(rt["pairs_submitted"], N as u64, "summary: {s}");
+    assert_eq!(out_n + superseded, N as u64, "every pair is out or superseded: {s}");
+    assert!(superseded > 0, "nothing superseded at 400 Hz: {s}");
+    assert_eq!(s["frames_out"], out_n);
+    // Counted as the node counts them: 2 images a pair, under `superseded`.
+    assert_eq!(run.drops(), BTreeMap::from([("superseded".to_string(), 2 * superseded)]), "summary: {s}");
+    assert!(run.stdout.contains(&format!("{superseded} superseded")), "stdout:\n{}", run.stdout);
+    // The bag's 3.9 s take about a tenth of a second, plus the inference still running.
+    assert!(rt["wall_s"].as_f64().unwrap() < wall, "summary: {s}");
+    // The outputs are the pairs that were inferred, in order; the newest pair is never superseded.
+    let output = read_all(&out);
+    let stamps = disparity_stamps(&disparities(&output));
+    assert_eq!(stamps.len() as u64, out_n);
+    assert!(stamps.windows(2).all(|w| w[0] < w[1]), "{stamps:?}");
+    assert_eq!(*stamps.last().unwrap(), stamp(N - 1));
+    assert!(stamps.iter().all(|t| (0..N).map(stamp).any(|s| s == *t)));
+    assert_inputs_copied(&read_all(&bag), &output);
+    // The budget is in the summary, as /diagnostics reports it.
+    assert_eq!(rt["diagnostics"]["online_learning_enabled"], "false");
+    assert!(rt["diagnostics"]["train_share"].is_string(), "summary: {s}");
+    // At the recorded rate with learning on, the trainer gets steps and nothing is lost.
+    let slow = replay(&bag, &dir.join("slow.mcap"), true, &["--realtime", "--rate", "2"]);
+    slow.assert_ok();
+    let rt = &slow.summary()["realtime"];
+    assert_eq!(rt["frames_out"].as_u64().unwrap() + rt["pairs_superseded"].as_u64().unwrap(), N as u64);
+    assert!(rt["trainer_steps"].as_u64().unwrap() > 0, "summary: {}", slow.summary());
+    // The offline protocol and the realtime mode do not mix.
+    let both = replay(&bag, &dir.join("both.mcap"), true, &["--realtime", "--adapt-steps", "2"]);
+    assert!(!both.out.status.success() && both.stderr.contains("--adapt-steps"), "{}", both.stderr);
+}

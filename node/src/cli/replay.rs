@@ -46,6 +46,14 @@ pub struct Args {
     report_images: usize,
     #[arg(long)]
     threads: Option<usize>,
+    /// Play the bag at its recorded rate through the live node's pipeline (its threads,
+    /// newest-wins hand-off and training budget): pairs inference cannot keep up with are
+    /// superseded and counted, as on the robot.
+    #[arg(long)]
+    realtime: bool,
+    /// With --realtime: play at this multiple of the recorded rate (as `ros2 bag play --rate`).
+    #[arg(long, value_name = "X", requires = "realtime")]
+    rate: Option<f64>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -82,9 +90,23 @@ pub fn run(args: Args) -> Result<()> {
         report_dir: args.report,
         summary: args.summary,
         report_images: args.report_images,
+        realtime: args.realtime.then(|| args.rate.unwrap_or(1.0)),
     };
     let outcome = replay::run(&opts, model)?;
     println!("frames in {}, frames out {}", outcome.frames_in, outcome.frames_out);
+    if let Some(rt) = &outcome.realtime {
+        println!(
+            "realtime x{}: {:.1} s, {} pairs, {} superseded, {:.2} inferred/s, {} trainer steps ({:.2}/s), {} rollbacks",
+            rt.rate,
+            rt.wall_s,
+            rt.pairs_submitted,
+            rt.pairs_superseded,
+            rt.inferred_per_s,
+            rt.trainer_steps,
+            rt.trainer_steps_per_s,
+            rt.trainer_rollbacks
+        );
+    }
     for (reason, n) in outcome.drops.iter().filter(|(_, n)| *n > 0) {
         println!("dropped {n} image(s): {}", reason.as_str());
     }

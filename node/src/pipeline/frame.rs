@@ -116,6 +116,14 @@ pub fn published_camera(info: &CameraInfo, side: &'static str) -> Result<CameraI
     Ok(out)
 }
 
+/// The stereo geometry of a pair's published cameras (what [`prepare`] computes, without decoding
+/// the images).
+pub fn geometry(pair: &SyncedPair<Image, CameraInfo>) -> Result<StereoGeometry, FrameError> {
+    let left_info = published_camera(&pair.left_info, "left")?;
+    let right_info = published_camera(&pair.right_info, "right")?;
+    Ok(StereoGeometry::from_camera_infos(&left_info, &right_info)?)
+}
+
 pub fn prepare(pair: &SyncedPair<Image, CameraInfo>) -> Result<PreparedFrame, FrameError> {
     let (l, r) = (&pair.left, &pair.right);
     let left_info = published_camera(&pair.left_info, "left")?;

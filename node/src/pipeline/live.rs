@@ -195,6 +195,12 @@ impl LiveBackend {
         lock(&self.shared.stats).drops.get(DropReason::Superseded)
     }
 
+    /// Pairs submitted so far that are done with: published, dropped or failed in inference.
+    pub fn pairs_done(&self) -> u64 {
+        let st = lock(&self.shared.stats);
+        st.frames_out + st.drops.total() + st.inference_errors
+    }
+
     /// Provokes `fault` in the pipeline's threads (fault-injection tests).
     #[doc(hidden)]
     pub fn inject(&self, fault: Fault) {

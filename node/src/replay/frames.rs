@@ -1,7 +1,6 @@
 //! What the replay does with each synchronized pair: online learning (the node's, or the paper's
 //! per-frame protocol), inference, the output messages, and accuracy against the bag's ground truth.
 
-use std::collections::HashMap;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -10,25 +9,20 @@ use sssmnet::metrics;
 use sssmnet::online::{OnlineLearner, StepOutcome};
 use sssmnet::Model;
 use sssmnet_msgs::bag::BagReader;
-use sssmnet_msgs::image::to_mono_f32;
-use sssmnet_msgs::stereo_msgs::DisparityImage;
-use sssmnet_msgs::RosMessage;
 
+use super::ground_truth::GroundTruth;
 use super::output::OutputBag;
 use super::report::{self, FrameRecord};
-use super::{ReplayOptions, Topics};
+use super::ReplayOptions;
 use crate::drops::DropReason;
 use crate::pipeline::frame::{infer, prepare, PreparedFrame};
 use crate::pipeline::processor::FramePair;
-
-/// Ground truth by stamp, kept as messages until the geometry of their frame is known.
-type GroundTruth = HashMap<i64, DisparityImage>;
 
 pub(super) struct FrameRunner<'a> {
     opts: &'a ReplayOptions,
     inference: Model,
     learner: Option<OnlineLearner>,
-    ground_truth: (GroundTruth, GroundTruth),
+    ground_truth: GroundTruth,
     pub records: Vec<FrameRecord>,
     saved_images: usize,
 }
@@ -45,7 +39,7 @@ impl<'a> FrameRunner<'a> {
         } else {
             None
         };
-        let ground_truth = read_ground_truth(reader, &opts.topics);
+        let ground_truth = GroundTruth::read(reader, &opts.topics);
         Ok(Self { opts, inference: model, learner, ground_truth, records: Vec::new(), saved_images: 0 })
     }
 
@@ -69,9 +63,7 @@ impl<'a> FrameRunner<'a> {
         let result = infer(&self.inference, &frame, &self.opts.settings.output)?;
         let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
         out.write_frame(fp.log_time_ns, frame.stamp_ns.max(0) as u64, &result.messages)?;
-        let cx = frame.geometry.cx_offset();
-        let gt_of = |m: &GroundTruth| m.get(&frame.stamp_ns).map(|m| ground_truth_map(m, cx)).transpose();
-        let (gt, gt_right) = (gt_of(&self.ground_truth.0)?, gt_of(&self.ground_truth.1)?);
+        let (gt, gt_right) = self.ground_truth.maps(frame.stamp_ns, frame.geometry.cx_offset())?;
         if let Some(g) = &gt {
             self.save_pngs(&result.raw, g)?;
         }
@@ -85,6 +77,7 @@ impl<'a> FrameRunner<'a> {
             infer_ms,
             train_ms,
             metrics: gt.as_ref().map(|g| metrics::evaluate_pair(&result.raw, g, gt_right.as_ref())),
+            wall_s: None,
         };
         if let Some(line) = report::frame_line(&record) {
             eprintln!("{line}");
@@ -142,24 +135,4 @@ fn learn(
         inference.copy_weights_from(learner.model())?;
     }
     Ok((count, if count > 0 { sum / count as f64 } else { f64::NAN }))
-}
-
-/// The DisparityImage convention stores d' = d - (cx_l - cx_r); the metrics need raw d.
-fn ground_truth_map(msg: &DisparityImage, cx_offset: f64) -> Result<DisparityMap> {
-    let mono = to_mono_f32(&msg.image)?;
-    let data =
-        mono.data.iter().map(|&v| if v.is_finite() && v > 0.0 { v + cx_offset as f32 } else { f32::NAN }).collect();
-    Ok(DisparityMap { width: mono.width as usize, height: mono.height as usize, data })
-}
-
-/// First pass over the bag: the ground truth topics (left, right).
-fn read_ground_truth(reader: &BagReader, topics: &Topics) -> (GroundTruth, GroundTruth) {
-    let (mut left, mut right) = (HashMap::new(), HashMap::new());
-    for msg in reader.messages_on([&topics.ground_truth, &topics.ground_truth_right]).flatten() {
-        if let Ok(d) = DisparityImage::decode(&msg.data) {
-            let target = if msg.topic == topics.ground_truth { &mut left } else { &mut right };
-            target.insert(d.header.stamp.as_nanos(), d);
-        }
-    }
-    (left, right)
 }

@@ -4,10 +4,14 @@
 //!
 //! Every synchronized input pair produces exactly one output message with the input's stamp;
 //! nothing is dropped for speed. The output bag holds all input messages plus the outputs.
+//! `--realtime` instead plays the bag at its recorded rate into the live node's backend
+//! ([`realtime`]): what it cannot infer in time is superseded and counted, as on the robot.
 
 mod frames;
+mod ground_truth;
 mod output;
 mod progress;
+pub mod realtime;
 pub mod report;
 
 use std::path::PathBuf;
@@ -24,6 +28,7 @@ use crate::pipeline::settings::PipelineSettings;
 use crate::sync::SyncPolicy;
 use frames::FrameRunner;
 use output::OutputBag;
+use realtime::{Realtime, RealtimeStats};
 use report::FrameRecord;
 
 /// Topic names of one replay.
@@ -96,6 +101,8 @@ pub struct ReplayOptions {
     pub summary: Option<PathBuf>,
     /// How many frames get disparity and error PNGs in the report.
     pub report_images: usize,
+    /// `--realtime` at this multiple of the recorded rate: the live pipeline, in wall-clock time.
+    pub realtime: Option<f64>,
 }
 
 /// The first bytes of every MCAP file (the MCAP specification's magic).
@@ -162,6 +169,14 @@ pub struct ReplayOutcome {
     pub drops: DropCounters,
     /// Set when the bag ended early (truncated or corrupt).
     pub damage: Option<String>,
+    pub realtime: Option<RealtimeStats>,
+}
+
+/// What handles the synchronized pairs: the offline runner (every pair, in bag order) or the
+/// live backend in wall-clock time.
+enum Runner<'a> {
+    Offline(FrameRunner<'a>),
+    Realtime(Realtime),
 }
 
 /// Opens the bag after the checks that must fail before the first frame: it is MCAP, the summary
@@ -195,7 +210,14 @@ fn open_checked(opts: &ReplayOptions) -> Result<BagReader> {
 
 pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     let reader = open_checked(opts)?;
-    let mut runner = FrameRunner::new(opts, model, &reader)?;
+    anyhow::ensure!(
+        opts.realtime.is_none() || opts.adapt_steps == 0,
+        "--realtime runs the node's own training budget; --adapt-steps is the offline protocol"
+    );
+    let mut runner = match opts.realtime {
+        Some(rate) => Runner::Realtime(Realtime::new(opts, model, &reader, rate)?),
+        None => Runner::Offline(FrameRunner::new(opts, model, &reader)?),
+    };
     let mut out = OutputBag::create(&reader, opts)?;
     if let Some(dir) = &opts.report_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -219,6 +241,9 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
                 break;
             }
         };
+        if let Runner::Realtime(rt) = &mut runner {
+            rt.pace(msg.log_time, &mut out)?;
+        }
         out.copy_input(&msg)?;
         let Some(topic) = opts.topics.input(&msg.topic) else { continue };
         // One topic with two types (`ros2 bag record -a`): only the input's type is read.
@@ -231,26 +256,43 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
             Vec::new()
         });
         for pair in pairs {
-            if let Some(reason) = runner.process(pair, &mut out)? {
-                input.record_drop(reason, 2);
-            }
-            progress.update(runner.records.len() as u64, &runner.note());
+            let (done, note) = match &mut runner {
+                Runner::Offline(r) => {
+                    if let Some(reason) = r.process(pair, &mut out)? {
+                        input.record_drop(reason, 2);
+                    }
+                    (r.records.len(), r.note())
+                }
+                Runner::Realtime(rt) => {
+                    rt.submit(pair);
+                    (rt.records.len(), rt.note())
+                }
+            };
+            progress.update(done as u64, &note);
         }
     }
     input.flush();
+    let mut drops = *input.drops();
+    let (frames, realtime) = match runner {
+        Runner::Offline(r) => (r.records, None),
+        Runner::Realtime(mut rt) => {
+            let (backend_drops, stats) = rt.finish(&mut out)?;
+            drops.add_pairs(&backend_drops);
+            (rt.records, Some(stats))
+        }
+    };
     progress.finish();
     for (topic, why) in out.passed_over() {
         eprintln!("replay: passed over {topic}: {why}");
     }
     out.finish()?;
-    let frames = runner.records;
     if let Some(e) = unreadable {
         return Err(anyhow::Error::new(e).context(format!(
             "reading the bag (the {} frames before the error were processed and written)",
             frames.len()
         )));
     }
-    let outcome = ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops: *input.drops(), damage };
+    let outcome = ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops, damage, realtime };
     report::write_reports(opts, &outcome)?;
     Ok(outcome)
 }

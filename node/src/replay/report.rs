@@ -27,6 +27,9 @@ pub struct FrameRecord {
     pub infer_ms: f64,
     pub train_ms: f64,
     pub metrics: Option<Evaluation>,
+    /// `--realtime`: seconds from the start of the replay to this output.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_s: Option<f64>,
 }
 
 /// Mean non-occluded and all-pixel metrics of the frames that have ground truth.
@@ -189,6 +192,7 @@ pub fn write_reports(opts: &ReplayOptions, o: &ReplayOutcome) -> Result<()> {
         "mean_infer_ms": o.frames.iter().map(|f| f.infer_ms).sum::<f64>() / n,
         "mean_train_ms": o.frames.iter().map(|f| f.train_ms).sum::<f64>() / n,
         "mean_frame_ms": o.frames.iter().map(|f| f.infer_ms + f.train_ms).sum::<f64>() / n,
+        "realtime": o.realtime,
     });
     if let Some(path) = &opts.summary {
         write_json(path, &summary)?;

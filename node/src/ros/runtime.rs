@@ -154,9 +154,7 @@ impl Runtime {
         // The backend's drops (after the synchronizer: superseded, not convertible) are inputs
         // lost too: 2 images a pair, as the replay counts them.
         let mut drops = *self.frames.drops();
-        for (reason, pairs) in self.backend.drops().iter() {
-            drops.add(reason, 2 * pairs);
-        }
+        drops.add_pairs(&self.backend.drops());
         let now = Snapshot { stats: *self.frames.stats(), drops, outputs: self.outputs };
         let period = self.last_diag.elapsed().as_secs_f64();
         let status = diagnostics::status(
