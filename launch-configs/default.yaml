@@ -38,13 +38,13 @@
       # Frames per training step, drawn from the replay buffer.
       batch_size: 1  # [1, 16]
       # Height of the random training crop in pixels (frames smaller than the crop are used whole).
-      crop_height: 384  # [16, 4096]
+      crop_height: 256  # [16, 4096]
       # Width of the random training crop in pixels (frames smaller than the crop are used whole).
-      crop_width: 640  # [16, 4096]
+      crop_width: 320  # [16, 4096]
       # full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.
-      mode: "full"  # full | modular
+      mode: "modular"  # full | modular
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
-      train_share: 0.3  # [0.01, 1.0]
+      train_share: 0.5  # [0.01, 1.0]
       # Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.
       train_threads: 1  # [1, 256]
       # Store a frame in the replay buffer only if its loss is unusual versus the running statistics.
@@ -52,7 +52,7 @@
       # Restore the last good weights when the loss exceeds this multiple of its running mean.
       rollback_factor: 3.0  # [1.0, 100.0]
     # Intra-op threads of inference; 0 = one per core.
-    inference_threads: 0  # [0, 256]
+    inference_threads: 1  # [0, 256]
     # Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.
     approximate_sync: false  # RO
     # With approximate_sync: maximum stamp difference; 0 = pair nearest stamps (like ApproximateTime).

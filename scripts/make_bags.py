@@ -307,8 +307,10 @@ class FramedWriter(Writer):
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: FramedMcapWriter}
 
 
-def write_bag(out_dir, name, frames, fmt, chunk_bytes):
-    """frames: iterable of (stamp_ns, Frame). Returns the path written (file or directory)."""
+def write_bag(out_dir, name, frames, fmt, chunk_bytes, messages=None):
+    """frames: iterable of (stamp_ns, Frame); messages(frame, stamp) gives the (topic key, message)
+    pairs of a frame (default frame_messages). Returns the path written (file or directory)."""
+    messages = messages or frame_messages
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / (f'{name}.mcap' if fmt == 'mcap' else name)
     tmp = out_dir / f'.{name}.tmp'
@@ -326,7 +328,7 @@ def write_bag(out_dir, name, frames, fmt, chunk_bytes):
         with writer:
             conns = {}
             for stamp, frame in frames:
-                for key, msg in frame_messages(frame, stamp):
+                for key, msg in messages(frame, stamp):
                     if key not in conns:
                         topic, msgtype = TOPICS[key]
                         conns[key] = writer.add_connection(topic, msgtype, typestore=TYPESTORE)

@@ -94,6 +94,15 @@ impl Default for OnlineConfig {
     }
 }
 
+/// The centre crop of both views of at most `(height, width)`.
+fn centre_crop(left: &Tensor, right: &Tensor, (h, w): (usize, usize)) -> (Tensor, Tensor) {
+    let size = left.size();
+    let (ch, cw) = (size[2].min(h as i64), size[3].min(w as i64));
+    let (y, x) = ((size[2] - ch) / 2, (size[3] - cw) / 2);
+    let crop = |t: &Tensor| t.narrow(2, y, ch).narrow(3, x, cw);
+    (crop(left), crop(right))
+}
+
 /// What one call to [`OnlineLearner::step`] did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum StepOutcome {
@@ -202,7 +211,14 @@ impl OnlineLearner {
             stamp_ns,
             proxy: None,
         };
-        let loss = if self.config.novelty_gate { Some(self.trainer.evaluate_loss(left, right)?.total) } else { None };
+        // The gate's loss on the centre crop of the training crop's size: a full frame's forward
+        // pass would cost more than a step, for every frame offered.
+        let loss = if self.config.novelty_gate {
+            let (l, r) = centre_crop(left, right, self.config.max_crop);
+            Some(self.trainer.evaluate_loss(&l, &r)?.total)
+        } else {
+            None
+        };
         let want_labels = self.config.loss.w_proxy > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.trainer.model.config());
         let counters = &mut self.counters;

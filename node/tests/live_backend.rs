@@ -15,19 +15,15 @@
 
 mod live_common;
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
-use sssmnet::image_io::{load_rgb, RgbImage};
 use sssmnet::{checkpoint, Model};
-use sssmnet_msgs::builtin_interfaces::Time;
-use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
+use sssmnet_msgs::sensor_msgs::Image;
 use sssmnet_msgs::std_msgs::Header;
 use sssmnet_node::params::ParamValue;
 use sssmnet_node::pipeline::live::{resume_from_checkpoints, LiveBackend};
 use sssmnet_node::ros::{FrameOutput, StereoBackend};
-use sssmnet_node::sync::{stamp_ns, SyncedPair};
 
 use live_common::{
     diag, good_pair, make_pair, model, motorcycle, non_finite_count, settings, stamp_of, wait_output, Pair, BASELINE,

@@ -9,12 +9,13 @@ use serde_json::json;
 use sssmnet::config::Optimizer;
 use sssmnet::image_io::RgbImage;
 use sssmnet::matcher;
-use sssmnet::online::OnlineConfig;
+use sssmnet::modular::blocks_of;
 use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
 
 use super::common;
+use sssmnet_node::pipeline::settings::PipelineSettings;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -54,6 +55,9 @@ pub struct Args {
     /// Time inference without the refinement (`model.refinement: false`).
     #[arg(long)]
     no_refinement: bool,
+    /// Training crop (`online_learning.crop_height` x `crop_width`); default the node's.
+    #[arg(long, num_args = 2, value_names = ["HEIGHT", "WIDTH"])]
+    crop: Option<Vec<usize>>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -89,7 +93,8 @@ pub fn run(args: Args) -> Result<()> {
     let infer_peak = common::peak_rss_mib();
     let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
-    let online = OnlineConfig::default();
+    // The node's online learner as its parameters default.
+    let online = PipelineSettings::default().online;
     let labeller = labeller_for(&online.matcher, model.config());
     let (cpu_left, cpu_right) = (
         RgbImage::from_tensor(&left.to_device(tch::Device::Cpu))?,
@@ -103,24 +108,38 @@ pub fn run(args: Args) -> Result<()> {
     }
     let decode = decode_times(&cpu_left, args.decode_runs)?;
     // One online step as the node's trainer takes it: its crop, its loss, labels of the crop.
-    let (ch, cw) =
-        (online.max_crop.0.min(args.height as usize) as i64, online.max_crop.1.min(args.width as usize) as i64);
+    let crop = args.crop.as_deref().map_or(online.max_crop, |c| (c[0], c[1]));
+    let (ch, cw) = (crop.0.min(args.height as usize) as i64, crop.1.min(args.width as usize) as i64);
     let (crop_left, crop_right) = (left.narrow(2, 0, ch).narrow(3, 0, cw), right.narrow(2, 0, ch).narrow(3, 0, cw));
     let labels = ProxyLabels::compute(&crop_left, &crop_right, &labeller)?;
-    let mut train_ms = Vec::new();
+    let (mut train_ms, mut modular_ms) = (Vec::new(), Vec::new());
     if args.train_runs > 0 {
         let optim =
             OptimConfig { optimizer: Optimizer::Adam, learning_rate: online.learning_rate, ..Default::default() };
         let mut trainer = Trainer::new(model, online.loss.clone(), optim)?;
-        for i in 0..args.train_runs + 1 {
-            let t = Instant::now();
-            trainer.train_step(&crop_left, &crop_right, Some(&labels))?;
-            sync();
-            if i >= 1 {
-                train_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let blocks = blocks_of(&trainer.model);
+        // The full step, then each block's modular step (`online_learning.mode: modular`).
+        for block in std::iter::once(None).chain(blocks.iter().map(Some)) {
+            let mut ms = Vec::new();
+            for i in 0..args.train_runs + 1 {
+                let t = Instant::now();
+                match block {
+                    Some(b) => trainer.train_block_step(&crop_left, &crop_right, Some(&labels), b)?,
+                    None => trainer.train_step(&crop_left, &crop_right, Some(&labels))?,
+                };
+                sync();
+                if i >= 1 {
+                    ms.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            match block {
+                Some(b) => modular_ms.push((b.name, common::median(&mut ms))),
+                None => train_ms = ms,
             }
         }
     }
+    let modular: serde_json::Map<String, serde_json::Value> =
+        modular_ms.iter().map(|(n, ms)| (n.to_string(), json!(ms))).collect();
     let infer_median = common::median(&mut infer_ms);
     let out = json!({
         "preset": preset,
@@ -131,7 +150,8 @@ pub fn run(args: Args) -> Result<()> {
         "matcher": {"median_ms": common::median(&mut matcher_ms), "runs": matcher_ms.len(), "levels": labeller.levels,
                     "paths": labeller.paths, "threads": labeller.threads},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
-                       "note": "the online learner's step: both views, its loss with proxy labels, Adam"},
+                       "note": "the online learner's step: both views, its loss with proxy labels, Adam",
+                       "modular_median_ms": modular},
         "decode": decode,
         "peak_rss_mib": common::peak_rss_mib(),
     });

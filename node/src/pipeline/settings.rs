@@ -2,7 +2,7 @@
 //! parameters live (the declaration table reads them from here), and [`PipelineSettings::apply`]
 //! is the one setter, used at start-up ([`PipelineSettings::from_params`]) and on every change.
 
-use sssmnet::online::OnlineConfig;
+use sssmnet::online::{AdaptMode, OnlineConfig};
 
 use super::convert::OutputOptions;
 use crate::params::{declaration, ParamError, ParamStore, ParamValue};
@@ -17,9 +17,17 @@ use crate::sync::SyncPolicy;
 /// for each has not been measured side by side.
 pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
 
-/// `online_learning.train_share` by default: see [`super::budget`] and BENCHMARKS.md for how it
-/// was chosen.
-pub const DEFAULT_TRAIN_SHARE: f64 = 0.3;
+/// The stream's compute budget by default, measured on two shared CPU cores (BENCHMARKS.md,
+/// "Live adaptation"): one intra-op thread each for inference and the trainer, so that the two
+/// never oversubscribe two cores (inference with two threads beside other work fell to 0.43
+/// frames/s where one thread gave 2.87), the trainer at half of wall time.
+pub const DEFAULT_TRAIN_SHARE: f64 = 0.5;
+pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
+pub const DEFAULT_TRAIN_THREADS: usize = 1;
+
+/// The stream's training crop (height, width): a third of the pixels of the learning core's
+/// default (384x640), so that a step fits the budget about once a second.
+pub const STREAM_CROP: (usize, usize) = (256, 320);
 
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,7 +62,12 @@ impl Default for PipelineSettings {
     fn default() -> Self {
         Self {
             online_enabled: true,
-            online: OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..OnlineConfig::default() },
+            online: OnlineConfig {
+                smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
+                max_crop: STREAM_CROP,
+                mode: AdaptMode::Modular,
+                ..OnlineConfig::default()
+            },
             output: OutputOptions {
                 publish_depth: true,
                 publish_confidence: false,
@@ -74,8 +87,8 @@ impl Default for PipelineSettings {
             checkpoint_dir: String::new(),
             checkpoint_interval_s: 300.0,
             train_share: DEFAULT_TRAIN_SHARE,
-            train_threads: 1,
-            inference_threads: 0,
+            train_threads: DEFAULT_TRAIN_THREADS,
+            inference_threads: DEFAULT_INFERENCE_THREADS,
         }
     }
 }
@@ -129,9 +142,15 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_and_mode() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
-        assert_eq!(s.online, OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..core });
+        let stream = OnlineConfig {
+            smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
+            max_crop: STREAM_CROP,
+            mode: AdaptMode::Modular,
+            ..core
+        };
+        assert_eq!(s.online, stream);
     }
 }

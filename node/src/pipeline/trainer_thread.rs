@@ -48,7 +48,16 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         // Admissions and the step are the trainer's compute; waiting for frames is not.
         let started = Instant::now();
-        let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
+        // The newest waiting frame only: each admission costs a forward pass (and the matcher when
+        // admitted), which frames arriving faster than steps would otherwise spend the budget on.
+        let frames: Vec<PreparedFrame> = {
+            let mut q = lock(&shared.train_frames);
+            let stale = q.len().saturating_sub(1);
+            q.drain(..stale).for_each(drop);
+            // The same lock order as the inference thread's: frames, then stats.
+            lock(&shared.stats).train_frames_dropped += stale as u64;
+            q.drain(..).collect()
+        };
         for f in frames {
             // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
             // shutdown the rest are left, so that SIGINT after a flood ends within one of them.

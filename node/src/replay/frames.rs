@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::Result;
 use sssmnet::image_io::DisparityMap;
 use sssmnet::metrics;
-use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::online::{AdaptMode, OnlineLearner, StepOutcome};
 use sssmnet::Model;
 use sssmnet_msgs::bag::BagReader;
 
@@ -30,10 +30,12 @@ pub(super) struct FrameRunner<'a> {
 impl<'a> FrameRunner<'a> {
     pub fn new(opts: &'a ReplayOptions, model: Model, reader: &BagReader) -> Result<Self> {
         let learner = if opts.settings.online_enabled {
-            let mut cfg = opts.settings.online.clone();
-            // The protocol trains on the frame itself: it must be in the buffer whatever its loss.
+            let mut cfg = opts.settings.online_config();
+            // The protocol trains the whole network on the frame itself: it must be in the buffer
+            // whatever its loss.
             if opts.adapt_steps > 0 {
                 cfg.novelty_gate = false;
+                cfg.mode = AdaptMode::Full;
             }
             Some(OnlineLearner::new(&model, cfg)?)
         } else {

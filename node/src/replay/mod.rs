@@ -175,8 +175,8 @@ pub struct ReplayOutcome {
 /// What handles the synchronized pairs: the offline runner (every pair, in bag order) or the
 /// live backend in wall-clock time.
 enum Runner<'a> {
-    Offline(FrameRunner<'a>),
-    Realtime(Realtime),
+    Offline(Box<FrameRunner<'a>>),
+    Realtime(Box<Realtime>),
 }
 
 /// Opens the bag after the checks that must fail before the first frame: it is MCAP, the summary
@@ -215,8 +215,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
         "--realtime runs the node's own training budget; --adapt-steps is the offline protocol"
     );
     let mut runner = match opts.realtime {
-        Some(rate) => Runner::Realtime(Realtime::new(opts, model, &reader, rate)?),
-        None => Runner::Offline(FrameRunner::new(opts, model, &reader)?),
+        Some(rate) => Runner::Realtime(Box::new(Realtime::new(opts, model, &reader, rate)?)),
+        None => Runner::Offline(Box::new(FrameRunner::new(opts, model, &reader)?)),
     };
     let mut out = OutputBag::create(&reader, opts)?;
     if let Some(dir) = &opts.report_dir {

@@ -21,12 +21,15 @@ use sssmnet_node::sync::{stamp_ns, SyncedPair};
 /// Generous: two shared CPU cores, a long training run beside us.
 pub const TIMEOUT: Duration = Duration::from_secs(120);
 
-/// The declared defaults on the CPU, learning as `online` says, swapping every 2 steps.
+/// The declared defaults on the CPU, learning as `online` says, swapping every 2 steps, the
+/// trainer unbudgeted.
 pub fn settings(online: bool) -> PipelineSettings {
     let mut s = PipelineSettings::from_params(&ParamStore::new()).unwrap();
     s.online_enabled = online;
     s.device = "cpu".into();
     s.online.steps_per_swap = 2;
+    // No rests between steps: these tests count steps (`train_budget` tests the budget).
+    s.train_share = 1.0;
     s
 }
 
