@@ -45,6 +45,8 @@
       mode: "modular"  # full | modular
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
       train_share: 0.5  # [0.01, 1.0]
+      # Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels).
+      steps_per_frame: 2  # [1, 1000]
       # Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.
       train_threads: 1  # [1, 256]
       # Store a frame in the replay buffer only if its loss is unusual versus the running statistics.

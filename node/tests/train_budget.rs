@@ -5,13 +5,15 @@
 //! name).
 //!
 //! * the pipeline's own measure of the trainer's compute is the share that was set;
-//! * the trainer's CPU time never exceeds its share of the inference thread's (both one thread
+//! * the trainer's CPU time is at most its share of wall time on its one thread, and never
+//!   exceeds its share of the inference thread's (both one thread
 //!   on two cores; under a flood inference computes all the time). From below only "not
 //!   starved" is checked: on cores shared with other processes the scheduler decides how much
 //!   CPU a busy thread gets (seen here: 21 % of its busy wall time for the trainer, 61 % for
 //!   inference, on a machine at load 4.5);
 //! * tripling the share roughly triples the steps per second;
-//! * the threads that run are the ones assigned: one for the trainer, one for inference;
+//! * the threads the pipeline keeps are the ones assigned: one for the trainer, one for
+//!   inference, no OpenMP workers (the matcher's scoped threads come and go, one at a time);
 //! * `/diagnostics` reports the budget and what the trainer got.
 //!
 //! Alone in its test binary: the thread census counts every trainer of the process.
@@ -26,26 +28,31 @@ use sssmnet_node::ros::StereoBackend;
 
 use live_common::{diag, good_pair, model, settings, TIMEOUT};
 
+/// Thread names as the kernel keeps them (15 bytes).
+const TRAINER: &str = "sssmnet-trainer";
+const INFERENCE: &str = "sssmnet-inferen";
+
 /// Linux's USER_HZ, the unit of utime and stime in /proc (100 on every architecture Linux runs).
 const TICKS_PER_S: f64 = 100.0;
 
-/// Threads of this process whose name starts with `prefix`, and their CPU seconds.
-fn threads_named(prefix: &str) -> (usize, f64) {
-    let mut n = 0;
-    let mut cpu = 0.0;
+/// The threads of this process: name and CPU seconds.
+fn tasks() -> Vec<(String, f64)> {
+    let mut out = Vec::new();
     for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
         let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
-        if !comm.trim_end().starts_with(prefix) {
-            continue;
-        }
         let stat = std::fs::read_to_string(task.path().join("stat")).unwrap_or_default();
         // Fields after the `(comm)`: state is the first; utime and stime are the 12th and 13th.
         let rest: Vec<&str> = stat.rsplit_once(')').map_or("", |r| r.1).split_whitespace().collect();
         let ticks = |i: usize| rest.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-        n += 1;
-        cpu += (ticks(11) + ticks(12)) / TICKS_PER_S;
+        out.push((comm.trim_end().to_string(), (ticks(11) + ticks(12)) / TICKS_PER_S));
     }
-    (n, cpu)
+    out
+}
+
+/// How many threads have a name starting with `prefix`, and their CPU seconds (the kernel names
+/// a thread after the one that created it: OpenMP workers and matcher threads count with theirs).
+fn threads_named(prefix: &str) -> (usize, f64) {
+    tasks().iter().filter(|t| t.0.starts_with(prefix)).fold((0, 0.0), |(n, cpu), t| (n + 1, cpu + t.1))
 }
 
 /// What a flood of some seconds got.
@@ -58,7 +65,7 @@ struct Phase {
 
 /// Floods the backend for `for_s` seconds.
 fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) -> Phase {
-    let cpu = || (threads_named("sssmnet-trainer").1, threads_named("sssmnet-inferen").1);
+    let cpu = || (threads_named(TRAINER).1, threads_named(INFERENCE).1);
     let (steps0, cpu0, t0) = (b.trainer_steps(), cpu(), Instant::now());
     while t0.elapsed().as_secs_f64() < for_s {
         b.submit(good_pair(*k));
@@ -81,6 +88,7 @@ fn the_budget_holds_under_a_flood() {
     s.train_share = 0.15;
     s.train_threads = 1;
     s.inference_threads = 1;
+    s.steps_per_frame = 1;
     s.online.novelty_gate = false; // every frame is admitted: admissions are part of the budget
     s.online.max_crop = (64, 128); // cheap steps: enough of them in a short run
     let b = LiveBackend::start(model(0), &s).unwrap();
@@ -96,9 +104,11 @@ fn the_budget_holds_under_a_flood() {
     flood(&b, &mut k, 2.0); // the rest that was running ends
     let high = flood(&b, &mut k, 12.0);
     let high_share = diag(&b, "train_share_measured").parse::<f64>().unwrap();
-    let (trainers, _) = threads_named("sssmnet-trainer");
-    let (inferences, _) = threads_named("sssmnet-inferen");
     let diagnostics = b.diagnostics();
+    // The threads the pipeline keeps, once the trainer is paused (the step in flight ends).
+    b.on_parameter_changed("online_learning.enabled", &ParamValue::Bool(false));
+    std::thread::sleep(Duration::from_secs(3));
+    let (trainers, inferences) = (threads_named(TRAINER).0, threads_named(INFERENCE).0);
     let frames_out = b.frames_out();
     b.shutdown();
     let rate = |p: &Phase| p.steps as f64 / p.wall;
@@ -114,8 +124,10 @@ fn the_budget_holds_under_a_flood() {
         line(0.15, &low, low_share),
         line(0.45, &high, high_share)
     );
-    assert_eq!((trainers, inferences), (1, 1), "threads that ran: {diagnostics:?}");
+    assert_eq!((trainers, inferences), (1, 1), "the pipeline's threads: {:?}", tasks());
     for (set, p, measured) in [(0.15, &low, low_share), (0.45, &high, high_share)] {
+        let cpu = p.trainer_cpu / p.wall;
+        assert!(cpu <= 1.1 * set + 0.02, "share {set}: the trainer used {cpu:.3} of a core");
         let r = ratio(p);
         assert!(r <= 1.3 * set + 0.05, "share {set}: the trainer took {r:.3} of inference's CPU time");
         assert!(r >= 0.1 * set, "share {set}: the trainer got only {r:.3} of inference's CPU time");
@@ -127,5 +139,6 @@ fn the_budget_holds_under_a_flood() {
     assert_eq!(kv("train_threads").as_deref(), Some("1"));
     assert_eq!(kv("inference_threads").as_deref(), Some("1"));
     assert!(kv("trainer_steps_per_s").unwrap().parse::<f64>().unwrap() > 0.0);
+    assert!(kv("trainer_step_ms").unwrap().parse::<f64>().unwrap() > 0.0);
     assert_eq!(kv("trainer_rollbacks").as_deref(), Some("0"));
 }

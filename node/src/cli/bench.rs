@@ -94,7 +94,7 @@ pub fn run(args: Args) -> Result<()> {
     let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
     // The node's online learner as its parameters default.
-    let online = PipelineSettings::default().online;
+    let online = PipelineSettings::default().online_config();
     let labeller = labeller_for(&online.matcher, model.config());
     let (cpu_left, cpu_right) = (
         RgbImage::from_tensor(&left.to_device(tch::Device::Cpu))?,

@@ -196,6 +196,8 @@ fn table() -> Vec<Decl> {
             "full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.").choices(&["full", "modular"]),
         d("online_learning.train_share", Real(|s| &mut s.train_share),
             "Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.").float_range(0.01, 1.0),
+        d("online_learning.steps_per_frame", Count64(|s| &mut s.steps_per_frame),
+            "Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels).").int_range(1, 1000),
         d("online_learning.train_threads", Count(|s| &mut s.train_threads),
             "Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.").int_range(1, 256),
         d("online_learning.novelty_gate", Flag(|s| &mut s.online.novelty_gate),

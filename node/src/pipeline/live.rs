@@ -83,6 +83,9 @@ pub(super) struct Stats {
     pub(super) budget: BudgetMeter,
     /// The block the last step trained (`full` outside modular mode).
     pub(super) last_block: &'static str,
+    /// Running means of the trainer's time per admission of a frame and per step.
+    pub(super) admission_ms: f64,
+    pub(super) step_ms: f64,
 }
 
 pub(super) struct Shared {
@@ -143,6 +146,8 @@ impl LiveBackend {
                 last_loss: f64::NAN,
                 loss_mean: f64::NAN,
                 last_block: settings.online.mode.as_str(),
+                admission_ms: f64::NAN,
+                step_ms: f64::NAN,
                 ..Default::default()
             }),
             trainer_alive: AtomicBool::new(true),
@@ -395,6 +400,8 @@ impl StereoBackend for LiveBackend {
             kv("train_share", settings.train_share.to_string()),
             kv("train_share_measured", format!("{share_measured:.3}")),
             kv("trainer_steps_per_s", format!("{steps_per_s:.3}")),
+            kv("trainer_admission_ms", format!("{:.1}", st.admission_ms)),
+            kv("trainer_step_ms", format!("{:.1}", st.step_ms)),
             kv("train_threads", settings.train_threads.to_string()),
             kv("inference_threads", settings.inference_threads.to_string()),
             kv("proxy_weight", settings.online.loss.w_proxy.to_string()),

@@ -25,6 +25,11 @@ pub const DEFAULT_TRAIN_SHARE: f64 = 0.5;
 pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
 pub const DEFAULT_TRAIN_THREADS: usize = 1;
 
+/// Steps between two frames taken by the trainer: taking one costs a forward pass on its centre
+/// crop (the novelty gate) and, when admitted, the matcher on the whole frame; at 463x370 on one
+/// thread that is about a modular step (BENCHMARKS.md), so every second step takes a frame.
+pub const DEFAULT_STEPS_PER_FRAME: u64 = 2;
+
 /// The stream's training crop (height, width): a third of the pixels of the learning core's
 /// default (384x640), so that a step fits the budget about once a second.
 pub const STREAM_CROP: (usize, usize) = (256, 320);
@@ -56,6 +61,8 @@ pub struct PipelineSettings {
     pub train_share: f64,
     pub train_threads: usize,
     pub inference_threads: i64,
+    /// Steps between two frames the trainer takes (admission costs about a step).
+    pub steps_per_frame: u64,
 }
 
 impl Default for PipelineSettings {
@@ -89,6 +96,7 @@ impl Default for PipelineSettings {
             train_share: DEFAULT_TRAIN_SHARE,
             train_threads: DEFAULT_TRAIN_THREADS,
             inference_threads: DEFAULT_INFERENCE_THREADS,
+            steps_per_frame: DEFAULT_STEPS_PER_FRAME,
         }
     }
 }

@@ -23,6 +23,8 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
     let mut last_checkpoint = Instant::now();
     let mut checkpointer = checkpoints::Checkpointer::default();
     let mut budget_share = f64::NAN;
+    // Steps at the last frame taken: a frame is taken every `steps_per_frame` steps.
+    let mut steps_at_take: Option<u64> = None;
     while !shared.shutdown.load(Ordering::SeqCst) {
         if !shared.enabled.load(Ordering::SeqCst) {
             lock(&shared.stats).budget.reset();
@@ -36,9 +38,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             version = v;
             learner.reconfigure(lock(&shared.settings).online_config());
         }
-        let (share, threads) = {
+        let (share, threads, steps_per_frame) = {
             let s = lock(&shared.settings);
-            (s.train_share, s.train_threads as i64)
+            (s.train_share, s.train_threads as i64, s.steps_per_frame)
         };
         use_intra_op_threads(threads);
         if share != budget_share {
@@ -48,9 +50,14 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         // Admissions and the step are the trainer's compute; waiting for frames is not.
         let started = Instant::now();
-        // The newest waiting frame only: each admission costs a forward pass (and the matcher when
-        // admitted), which frames arriving faster than steps would otherwise spend the budget on.
-        let frames: Vec<PreparedFrame> = {
+        // The newest waiting frame only, every `steps_per_frame` steps: each admission costs a
+        // forward pass (and the matcher when admitted), which frames arriving faster than steps
+        // would otherwise spend the budget on.
+        let steps = learner.counters.steps;
+        let take = learner.buffer.is_empty() || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame);
+        let frames: Vec<PreparedFrame> = if !take {
+            Vec::new()
+        } else {
             let mut q = lock(&shared.train_frames);
             let stale = q.len().saturating_sub(1);
             q.drain(..stale).for_each(drop);
@@ -58,6 +65,10 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             lock(&shared.stats).train_frames_dropped += stale as u64;
             q.drain(..).collect()
         };
+        let offered = !frames.is_empty();
+        if offered {
+            steps_at_take = Some(steps);
+        }
         for f in frames {
             // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
             // shutdown the rest are left, so that SIGINT after a flood ends within one of them.
@@ -87,6 +98,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 }
             });
         }
+        let admitting = started.elapsed();
         let inject_panic = take_fault(shared, Fault::TrainerPanic);
         let outcome = catch_unwind(AssertUnwindSafe(|| {
             if inject_panic {
@@ -95,6 +107,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             learner.step()
         }));
         let busy = started.elapsed();
+        let stepped = !matches!(outcome, Ok(Ok(StepOutcome::Idle)));
         let mut panicked = false;
         match outcome {
             Ok(Ok(StepOutcome::Idle)) => {
@@ -147,11 +160,22 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.proxy_label_errors = c.label_errors;
         st.last_block = c.last_block;
         st.budget.record(busy, c.steps);
+        if offered {
+            running_mean(&mut st.admission_ms, admitting.as_secs_f64() * 1e3);
+        }
+        if stepped {
+            running_mean(&mut st.step_ms, (busy - admitting).as_secs_f64() * 1e3);
+        }
         drop(st);
         maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
         rest(shared, rest_after(busy, share));
     }
     maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
+}
+
+/// An exponential running mean (rate 0.1) that starts at the first value (NaN before it).
+fn running_mean(mean: &mut f64, x: f64) {
+    *mean = if mean.is_finite() { *mean + 0.1 * (x - *mean) } else { x };
 }
 
 /// Waits out the budget's rest; shutdown or a pause ends it early.
