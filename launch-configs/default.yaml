@@ -22,7 +22,7 @@
       # Optimiser learning rate for online adaptation.
       learning_rate: 1.0e-4  # [0.0, 0.01]
       # Training steps between publishing updated weights to the inference model.
-      steps_per_swap: 10  # [1, 10000]
+      steps_per_swap: 2  # [1, 10000]
       # Replay buffer size in frames.
       replay_capacity: 32  # [1, 10000]
       # Replay buffer memory bound in MiB (whichever of frames / MiB is reached first).

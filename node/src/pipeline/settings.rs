@@ -30,6 +30,11 @@ pub const DEFAULT_TRAIN_THREADS: usize = 1;
 /// thread that is about a modular step (BENCHMARKS.md), so every second step takes a frame.
 pub const DEFAULT_STEPS_PER_FRAME: u64 = 2;
 
+/// Steps between weight swaps on the stream: at the one step a second or less that two shared
+/// cores give (BENCHMARKS.md), the core's 10 left inference on its first weights for the first
+/// 10 to 40 s of a stream (seen: 7 steps in a 28 s replay, none of them reaching inference).
+pub const STREAM_STEPS_PER_SWAP: u64 = 2;
+
 /// The stream's training crop (height, width): a third of the pixels of the learning core's
 /// default (384x640), so that a step fits the budget about once a second.
 pub const STREAM_CROP: (usize, usize) = (256, 320);
@@ -73,6 +78,7 @@ impl Default for PipelineSettings {
                 smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
                 max_crop: STREAM_CROP,
                 mode: AdaptMode::Modular,
+                steps_per_swap: STREAM_STEPS_PER_SWAP,
                 ..OnlineConfig::default()
             },
             output: OutputOptions {
@@ -150,13 +156,14 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_and_mode() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_mode_and_swaps() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
         let stream = OnlineConfig {
             smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
             max_crop: STREAM_CROP,
             mode: AdaptMode::Modular,
+            steps_per_swap: STREAM_STEPS_PER_SWAP,
             ..core
         };
         assert_eq!(s.online, stream);
