@@ -70,8 +70,8 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             steps_at_take = Some(steps);
         }
         for f in frames {
-            // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
-            // shutdown the rest are left, so that SIGINT after a flood ends within one of them.
+            // An admission runs the network on the frame's centre crop and the matcher on the
+            // whole frame (seconds at 640x480 on a CPU): at shutdown it is left.
             if shared.shutdown.load(Ordering::SeqCst) {
                 break;
             }

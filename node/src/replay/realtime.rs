@@ -4,7 +4,7 @@
 //! waiting one and is counted as superseded), and its training budget. What comes out is what the
 //! node would publish on the robot; the pairs it would not have inferred are counted, not lost.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -57,7 +57,8 @@ pub(super) struct Realtime {
     ground_truth: GroundTruth,
     /// (wall time, log time) of the first message.
     origin: Option<(Instant, u64)>,
-    submitted: HashMap<i64, Submitted>,
+    /// By stamp; a bag may hold several pairs of one stamp, taken out in submission order.
+    submitted: HashMap<i64, VecDeque<Submitted>>,
     pairs_submitted: u64,
     steps_seen: u64,
     pub records: Vec<FrameRecord>,
@@ -97,7 +98,7 @@ impl Realtime {
         // A pair without usable geometry is dropped by the backend and counted there.
         let cx_offset = geometry(&fp.pair).map_or(0.0, |g| g.cx_offset());
         let s = Submitted { log_time_ns: fp.log_time_ns, cx_offset, at: Instant::now() };
-        self.submitted.insert(fp.pair.stamp_ns, s);
+        self.submitted.entry(fp.pair.stamp_ns).or_default().push_back(s);
         self.pairs_submitted += 1;
         self.backend.submit(fp.pair);
     }
@@ -112,7 +113,11 @@ impl Realtime {
 
     fn record(&mut self, o: FrameOutput, out: &mut OutputBag) -> Result<()> {
         let stamp = o.disparity.header.stamp.as_nanos();
-        let s = self.submitted.remove(&stamp).context("an output of a pair that was not submitted")?;
+        let s = self
+            .submitted
+            .get_mut(&stamp)
+            .and_then(VecDeque::pop_front)
+            .context("an output of a pair that was not submitted")?;
         let latency_ms = s.at.elapsed().as_secs_f64() * 1e3;
         let raw = raw_disparity(&o.disparity, s.cx_offset, |_| true)?;
         let steps = self.backend.trainer_steps();
