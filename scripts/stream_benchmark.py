@@ -198,7 +198,9 @@ def plot(path, seq, curves, scene_starts):
     for name, c, colour in curves:
         pts = [(x_of[s], y(v)) for s, *_ in seq if s in c and np.isfinite(v := c[s])]
         if len(pts) > 1:
-            dr.line(pts, fill=colour, width=2)
+            dr.line(pts, fill=colour, width=1)
+        for x, yy in pts:  # the frames that came out (superseded ones have no point)
+            dr.ellipse([x - 2, yy - 2, x + 2, yy + 2], fill=colour)
     legend = '   '.join(f'{name}' for name, _, _ in curves)
     dr.text((m + 5, 5), f'bad-1 % (all pixels with ground truth) per frame: {legend}', fill='black')
     for k, (name, _, colour) in enumerate(curves):
