@@ -194,12 +194,23 @@ impl SsSMnet {
 
     /// (left-view, right-view) predictions from one batched pass over the mirrored problem.
     pub fn forward_stereo(&self, left: &Tensor, right: &Tensor) -> Result<(Prediction, Prediction)> {
-        self.forward_stereo_refining(left, right, Views::Both, None, &mut Laps::off())
+        self.forward_stereo_refining(left, right, Views::Both)
     }
 
     /// `forward_stereo` with the refinement applied to the left view only (`Views::Left`) or to
-    /// none (`Views::None`).
-    fn forward_stereo_refining(
+    /// none (`Views::None`; then the coarse-to-fine stages do not run either): modular adaptation
+    /// trains the earlier blocks on that output (`crate::modular`).
+    pub fn forward_stereo_refining(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        refine: Views,
+    ) -> Result<(Prediction, Prediction)> {
+        self.stereo_pass(left, right, refine, None, &mut Laps::off())
+    }
+
+    /// `forward_stereo_refining`, guided by hints of both views and timed by `laps`.
+    fn stereo_pass(
         &self,
         left: &Tensor,
         right: &Tensor,
@@ -240,7 +251,7 @@ impl SsSMnet {
 
 /// Which views of a stereo pass get the refinement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Views {
+pub enum Views {
     Both,
     Left,
     None,
@@ -326,7 +337,7 @@ impl Model {
         let d = self.device();
         let views = if self.refine_inference { Views::Left } else { Views::None };
         let (left, right) = (left.to_device(d), right.to_device(d));
-        tch::no_grad(|| self.net.forward_stereo_refining(&left, &right, views, guide, laps)).map(|p| p.0)
+        tch::no_grad(|| self.net.stereo_pass(&left, &right, views, guide, laps)).map(|p| p.0)
     }
 
     /// Both views' predictions without autograd.

@@ -2,7 +2,7 @@
 //! parameters live (the declaration table reads them from here), and [`PipelineSettings::apply`]
 //! is the one setter, used at start-up ([`PipelineSettings::from_params`]) and on every change.
 
-use sssmnet::online::OnlineConfig;
+use sssmnet::online::{AdaptMode, OnlineConfig};
 
 use super::convert::OutputOptions;
 use crate::params::{declaration, ParamError, ParamStore, ParamValue};
@@ -16,6 +16,28 @@ use crate::sync::SyncPolicy;
 /// converged on the scene (section 5.1: <= 0.001). The two are separate uses; which value is best
 /// for each has not been measured side by side.
 pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
+
+/// The stream's compute budget by default, measured on two shared CPU cores (BENCHMARKS.md,
+/// "Live adaptation"): one intra-op thread each for inference and the trainer, so that the two
+/// never oversubscribe two cores (inference with two threads beside other work fell to 0.43
+/// frames/s where one thread gave 2.87), the trainer at half of wall time.
+pub const DEFAULT_TRAIN_SHARE: f64 = 0.5;
+pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
+pub const DEFAULT_TRAIN_THREADS: usize = 1;
+
+/// Steps between two frames taken by the trainer: taking one costs a forward pass on its centre
+/// crop (the novelty gate) and, when admitted, the matcher on the whole frame; at 463x370 on one
+/// thread that is about a modular step (BENCHMARKS.md), so every second step takes a frame.
+pub const DEFAULT_STEPS_PER_FRAME: u64 = 2;
+
+/// Steps between weight swaps on the stream: at the one step a second or less that two shared
+/// cores give (BENCHMARKS.md), the core's 10 left inference on its first weights for the first
+/// 10 to 40 s of a stream (seen: 7 steps in a 28 s replay, none of them reaching inference).
+pub const STREAM_STEPS_PER_SWAP: u64 = 2;
+
+/// The stream's training crop (height, width): a third of the pixels of the learning core's
+/// default (384x640), so that a step fits the budget about once a second.
+pub const STREAM_CROP: (usize, usize) = (256, 320);
 
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,13 +63,26 @@ pub struct PipelineSettings {
     pub image_transport: String,
     pub checkpoint_dir: String,
     pub checkpoint_interval_s: f64,
+    /// The compute budget ([`super::budget`]): the share of wall time the trainer may compute,
+    /// and the intra-op threads of the trainer and of inference (0: one per core).
+    pub train_share: f64,
+    pub train_threads: usize,
+    pub inference_threads: i64,
+    /// Steps between two frames the trainer takes (admission costs about a step).
+    pub steps_per_frame: u64,
 }
 
 impl Default for PipelineSettings {
     fn default() -> Self {
         Self {
             online_enabled: true,
-            online: OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..OnlineConfig::default() },
+            online: OnlineConfig {
+                smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
+                max_crop: STREAM_CROP,
+                mode: AdaptMode::Modular,
+                steps_per_swap: STREAM_STEPS_PER_SWAP,
+                ..OnlineConfig::default()
+            },
             output: OutputOptions {
                 publish_depth: true,
                 publish_confidence: false,
@@ -67,6 +102,10 @@ impl Default for PipelineSettings {
             image_transport: "raw".into(),
             checkpoint_dir: String::new(),
             checkpoint_interval_s: 300.0,
+            train_share: DEFAULT_TRAIN_SHARE,
+            train_threads: DEFAULT_TRAIN_THREADS,
+            inference_threads: DEFAULT_INFERENCE_THREADS,
+            steps_per_frame: DEFAULT_STEPS_PER_FRAME,
         }
     }
 }
@@ -86,6 +125,13 @@ impl PipelineSettings {
     /// (QoS, clock) or the value is not of its type.
     pub fn apply(&mut self, name: &str, value: &ParamValue) -> bool {
         declaration(name).is_some_and(|d| d.slot.write(self, value))
+    }
+
+    /// The online learner's configuration: its matcher labels with the trainer's threads.
+    pub fn online_config(&self) -> OnlineConfig {
+        let mut c = self.online.clone();
+        c.matcher.threads = self.train_threads;
+        c
     }
 
     /// The synchronizer policy stereo_image_proc would pick from these parameters.
@@ -113,9 +159,16 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_mode_and_swaps() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
-        assert_eq!(s.online, OnlineConfig { smoothness_weight: STREAM_SMOOTHNESS_WEIGHT, ..core });
+        let stream = OnlineConfig {
+            smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
+            max_crop: STREAM_CROP,
+            mode: AdaptMode::Modular,
+            steps_per_swap: STREAM_STEPS_PER_SWAP,
+            ..core
+        };
+        assert_eq!(s.online, stream);
     }
 }

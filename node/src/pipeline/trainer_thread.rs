@@ -1,7 +1,8 @@
 //! The trainer thread: admits the frames inference hands it to the online learner's replay buffer,
 //! steps while `online_learning.enabled` is true (each admission and step guarded: a panic or a
 //! non-finite loss is caught, counted and rolled back), hands finite weights to inference every
-//! `online_learning.steps_per_swap` steps, and checkpoints.
+//! `online_learning.steps_per_swap` steps, and checkpoints. It keeps to its compute budget
+//! ([`super::budget`]): its own intra-op threads, and a rest after each stretch of compute.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -11,6 +12,7 @@ use std::time::{Duration, Instant};
 use sssmnet::online::{OnlineLearner, StepOutcome};
 use sssmnet::Model;
 
+use super::budget::{rest_after, use_intra_op_threads};
 use super::checkpoints;
 use super::frame::PreparedFrame;
 use super::health::weights_finite;
@@ -25,8 +27,12 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
     let mut version = 0;
     let mut last_checkpoint = Instant::now();
     let mut checkpointer = checkpoints::Checkpointer::default();
+    let mut budget_share = f64::NAN;
+    // Steps at the last frame taken: a frame is taken every `steps_per_frame` steps.
+    let mut steps_at_take: Option<u64> = None;
     while !shared.shutdown.load(Ordering::SeqCst) {
         if !shared.enabled.load(Ordering::SeqCst) {
+            lock(&shared.stats).budget.reset();
             let q = lock(&shared.train_frames);
             let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(100));
             maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
@@ -35,12 +41,42 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let v = shared.online_version.load(Ordering::SeqCst);
         if v != version {
             version = v;
-            learner.reconfigure(lock(&shared.settings).online.clone());
+            learner.reconfigure(lock(&shared.settings).online_config());
         }
-        let frames: Vec<PreparedFrame> = lock(&shared.train_frames).drain(..).collect();
+        let (share, threads, steps_per_frame) = {
+            let s = lock(&shared.settings);
+            (s.train_share, s.train_threads as i64, s.steps_per_frame)
+        };
+        use_intra_op_threads(threads);
+        if share != budget_share {
+            // A new budget is measured from its start.
+            budget_share = share;
+            lock(&shared.stats).budget.reset();
+        }
+        // Admissions and the step are the trainer's compute; waiting for frames is not.
+        let started = Instant::now();
+        // The newest waiting frame only, every `steps_per_frame` steps: each admission costs a
+        // forward pass (and the matcher when admitted), which frames arriving faster than steps
+        // would otherwise spend the budget on.
+        let steps = learner.counters.steps;
+        let take = learner.buffer.is_empty() || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame);
+        let frames: Vec<PreparedFrame> = if !take {
+            Vec::new()
+        } else {
+            let mut q = lock(&shared.train_frames);
+            let stale = q.len().saturating_sub(1);
+            q.drain(..stale).for_each(drop);
+            // The same lock order as the inference thread's: frames, then stats.
+            lock(&shared.stats).train_frames_dropped += stale as u64;
+            q.drain(..).collect()
+        };
+        let offered = !frames.is_empty();
+        if offered {
+            steps_at_take = Some(steps);
+        }
         for f in frames {
-            // Each admission runs the network on a full frame (seconds at 640x480 on a CPU): at
-            // shutdown the rest are left, so that SIGINT after a flood ends within one of them.
+            // An admission runs the network on the frame's centre crop and the matcher on the
+            // whole frame (seconds at 640x480 on a CPU): at shutdown it is left.
             if shared.shutdown.load(Ordering::SeqCst) {
                 break;
             }
@@ -68,6 +104,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 }
             });
         }
+        let admitting = started.elapsed();
         let inject_panic = take_fault(shared, Fault::TrainerPanic);
         let slow = take_fault(shared, Fault::SlowStep);
         doing(shared, "a training step");
@@ -81,6 +118,8 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             learner.step()
         }));
         doing(shared, "waiting for frames");
+        let busy = started.elapsed();
+        let stepped = !matches!(outcome, Ok(Ok(StepOutcome::Idle)));
         let mut panicked = false;
         match outcome {
             Ok(Ok(StepOutcome::Idle)) => {
@@ -131,10 +170,37 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.train_frames_too_small = learner.buffer.counters.too_small;
         st.proxy_label_density = c.last_label_density;
         st.proxy_label_errors = c.label_errors;
+        st.last_block = c.last_block;
+        st.budget.record(busy, c.steps);
+        if offered {
+            running_mean(&mut st.admission_ms, admitting.as_secs_f64() * 1e3);
+        }
+        if stepped {
+            running_mean(&mut st.step_ms, (busy - admitting).as_secs_f64() * 1e3);
+        }
         drop(st);
         maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
+        rest(shared, rest_after(busy, share));
     }
     maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
+}
+
+/// An exponential running mean (rate 0.1) that starts at the first value (NaN before it).
+fn running_mean(mean: &mut f64, x: f64) {
+    *mean = if mean.is_finite() { *mean + 0.1 * (x - *mean) } else { x };
+}
+
+/// Waits out the budget's rest; shutdown or a pause ends it early.
+fn rest(shared: &Shared, rest: Duration) {
+    let end = Instant::now() + rest;
+    let mut q = lock(&shared.train_frames);
+    while !shared.shutdown.load(Ordering::SeqCst) && shared.enabled.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        if now >= end {
+            break;
+        }
+        q = shared.train_cv.wait_timeout(q, end - now).map(|r| r.0).unwrap_or_else(|e| e.into_inner().0);
+    }
 }
 
 fn maybe_checkpoint(
