@@ -170,12 +170,21 @@ impl Aggregated {
     }
 }
 
+/// `n` zeros written by this thread. A `vec![0; n]` of this size is fresh zero pages that the
+/// first write maps in, and two sweep threads faulting in their volumes at once took three times
+/// as long as both sweeps in one thread (page faults serialise; `sssmnet bench`, BENCHMARKS.md).
+fn mapped_zeros(n: usize) -> Vec<u16> {
+    let mut v = Vec::with_capacity(n);
+    v.resize(n, 0);
+    v
+}
+
 /// Aggregates the problem's cost along its paths; `threads` > 1 runs the two
 /// sweeps in parallel.
 pub fn aggregate(problem: Problem, threads: usize) -> Aggregated {
     let Problem { width, height, levels, .. } = problem;
     let n = width * height * levels;
-    let (mut forward, mut backward) = (vec![0u16; n], vec![0u16; n]);
+    let (mut forward, mut backward) = (mapped_zeros(n), mapped_zeros(n));
     if threads > 1 {
         thread::scope(|s| {
             s.spawn(|| sweep_best(problem, &mut forward, true));
