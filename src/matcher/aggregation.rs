@@ -173,6 +173,8 @@ impl Aggregated {
 /// `n` zeros written by this thread. A `vec![0; n]` of this size is fresh zero pages that the
 /// first write maps in, and two sweep threads faulting in their volumes at once took three times
 /// as long as both sweeps in one thread (page faults serialise; `sssmnet bench`, BENCHMARKS.md).
+// `vec![0; n]` is exactly the zero pages this avoids.
+#[allow(clippy::slow_vector_initialization)]
 fn mapped_zeros(n: usize) -> Vec<u16> {
     let mut v = Vec::with_capacity(n);
     v.resize(n, 0);
