@@ -1,6 +1,6 @@
 //! Guided inference (src/guidance.rs) on a real scene: the shipped weights guided by the
 //! semi-global matcher's confident disparities are far more accurate than alone. Bounds measured on
-//! Art at third size (BENCHMARKS.md: 44.84 % bad-1 alone, 19.07 % guided), with margin.
+//! Art at third size (BENCHMARKS.md: 44.84 % bad-1 alone, 18.83 % guided), with margin.
 
 use std::path::Path;
 
