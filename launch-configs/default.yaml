@@ -44,7 +44,7 @@
       # Width of the random training crop in pixels (frames smaller than the crop are used whole).
       crop_width: 320  # [16, 4096]
       # full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.
-      mode: "modular"  # full | modular
+      mode: "full"  # full | modular
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
       train_share: 0.5  # [0.01, 1.0]
       # Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels).

@@ -2,7 +2,7 @@
 //! parameters live (the declaration table reads them from here), and [`PipelineSettings::apply`]
 //! is the one setter, used at start-up ([`PipelineSettings::from_params`]) and on every change.
 
-use sssmnet::online::{AdaptMode, OnlineConfig};
+use sssmnet::online::OnlineConfig;
 
 use super::convert::OutputOptions;
 use crate::params::{declaration, ParamError, ParamStore, ParamValue};
@@ -79,8 +79,9 @@ impl Default for PipelineSettings {
             online: OnlineConfig {
                 smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
                 max_crop: STREAM_CROP,
-                mode: AdaptMode::Modular,
                 steps_per_swap: STREAM_STEPS_PER_SWAP,
+                // Full steps, the learning core's default: on the stream benchmark modular steps
+                // drifted (BENCHMARKS.md, live adaptation).
                 ..OnlineConfig::default()
             },
             output: OutputOptions {
@@ -159,13 +160,12 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_mode_and_swaps() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_and_swaps() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
         let stream = OnlineConfig {
             smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
             max_crop: STREAM_CROP,
-            mode: AdaptMode::Modular,
             steps_per_swap: STREAM_STEPS_PER_SWAP,
             ..core
         };
