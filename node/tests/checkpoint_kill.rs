@@ -15,6 +15,8 @@
 
 mod live_common;
 
+mod common;
+
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -27,10 +29,7 @@ use live_common::model;
 
 /// A fresh, empty directory.
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("checkpoint-kill").join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("checkpoint-kill", name)
 }
 
 fn names(dir: &Path) -> Vec<String> {

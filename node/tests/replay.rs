@@ -15,11 +15,14 @@
 //!
 //!     cargo test --release -p sssmnet-node --test replay -- --test-threads=1
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+use common::sssmnet;
 use serde_json::{json, Value};
 use sssmnet_msgs::bag::BagReader;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
@@ -90,21 +93,9 @@ fn helper() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/replay_bags.py")
 }
 
-fn sssmnet() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sssmnet"));
-    // Backtraces would make the error messages under test long and slow to produce.
-    c.env("RUST_BACKTRACE", "0").env("RUST_LIB_BACKTRACE", "0");
-    c
-}
-
 /// A fresh, empty directory for one test.
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay-tests").join(name);
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("replay-tests", name)
 }
 
 /// A one-step checkpoint (tiny crops: seconds on a CPU), trained once per test process.

@@ -8,10 +8,13 @@
 //!
 //!     cargo test --release -p sssmnet-node --test replay_hostile -- --test-threads=1
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use common::sssmnet;
 use serde_json::{json, Value};
 use sssmnet_msgs::bag::BagReader;
 
@@ -31,19 +34,8 @@ fn py_helper(name: &str) -> PathBuf {
     repo_root().join("node/tests/py").join(name)
 }
 
-fn sssmnet() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sssmnet"));
-    c.env("RUST_BACKTRACE", "0").env("RUST_LIB_BACKTRACE", "0");
-    c
-}
-
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay-hostile").join(name);
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("replay-hostile", name)
 }
 
 fn text(o: &Output) -> String {

@@ -1,10 +1,29 @@
-//! Harness shared by the DDS integration tests: the project's Python, a private network
-//! namespace with a multicast-capable loopback, random domains, and the Python peers.
+//! Harness shared by the node's integration tests: the `sssmnet` program, scratch directories,
+//! the project's Python, a private network namespace with a multicast-capable loopback, random
+//! domains, and the Python peers.
 #![allow(dead_code)] // each test binary uses a subset
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// The `sssmnet` program without backtraces: they would make the error messages under test long
+/// and slow to produce.
+pub fn sssmnet() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sssmnet"));
+    c.env("RUST_BACKTRACE", "0").env("RUST_LIB_BACKTRACE", "0");
+    c
+}
+
+/// A fresh, empty directory `suite/name` under the tests' temporary directory.
+pub fn scratch(suite: &str, name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(suite).join(name);
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
 
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
