@@ -96,7 +96,7 @@ impl SsSMnet {
 
     /// `forward`, with the refinement applied to the first `refine` items of the batch only (the
     /// others keep the volume's estimate): inference needs the left view refined, not the right.
-    /// `guide`: hints [B, 1, H, W] (pixels, NaN without one) that modulate the volume.
+    /// `guide`: hints [B, 1, H, W] (pixels, NaN without one) that steer the answer (`guidance`).
     fn forward_refining(
         &self,
         left: &Tensor,
