@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod cost_volume;
 pub mod dataset;
+pub mod dilated;
 pub mod error;
 pub mod features;
 pub mod guidance;

@@ -209,6 +209,17 @@ impl SsSMnet {
         self.stereo_pass(left, right, refine, None, &mut Laps::off())
     }
 
+    /// `forward_stereo_refining`, timed module by module by `laps` (a profiled training step).
+    pub fn forward_stereo_timed(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        refine: Views,
+        laps: &mut Laps,
+    ) -> Result<(Prediction, Prediction)> {
+        self.stereo_pass(left, right, refine, None, laps)
+    }
+
     /// `forward_stereo_refining`, guided by hints of both views and timed by `laps`.
     fn stereo_pass(
         &self,

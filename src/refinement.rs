@@ -11,6 +11,7 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use crate::config::RefinementConfig;
+use crate::dilated;
 use crate::losses::downscale;
 use crate::warp::{warp, Lookup};
 
@@ -25,7 +26,8 @@ const OFFSETS: [f64; 7] = [-4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0];
 pub struct Refinement {
     downsample: i64,
     input: nn::Conv2D,
-    blocks: Vec<nn::Conv2D>,
+    /// Each block's weights and dilation.
+    blocks: Vec<(nn::Conv2D, i64)>,
     output: nn::Conv2D,
 }
 
@@ -36,12 +38,10 @@ impl Refinement {
             return None;
         }
         let c = cfg.channels;
-        let conv = |vs: nn::Path, cin: i64, dilation: i64| {
-            nn::conv2d(vs, cin, c, 3, nn::ConvConfig { padding: dilation, dilation, ..Default::default() })
-        };
         // Inputs: reference image (3), one matching error per offset, disparity (1).
-        let input = conv(vs / "input", 4 + OFFSETS.len() as i64, 1);
-        let blocks = cfg.dilations.iter().enumerate().map(|(i, &d)| conv(vs / "block" / i, c, d)).collect();
+        let input = dilated::weights(vs / "input", 4 + OFFSETS.len() as i64, c);
+        let blocks =
+            cfg.dilations.iter().enumerate().map(|(i, &d)| (dilated::weights(vs / "block" / i, c, c), d)).collect();
         let zero = nn::ConvConfig { padding: 1, ws_init: nn::Init::Const(0.0), ..Default::default() };
         let output = nn::conv2d(vs / "output", c, 1, 3, zero);
         Some(Self { downsample: cfg.downsample, input, blocks, output })
@@ -64,8 +64,8 @@ impl Refinement {
         inputs.push(&d / DISPARITY_SCALE);
         let x = Tensor::cat(&inputs, 1);
         let mut x = self.input.forward(&x).leaky_relu();
-        for block in &self.blocks {
-            x = (block.forward(&x) + &x).leaky_relu();
+        for (block, d) in &self.blocks {
+            x = (dilated::conv3x3(block, &x, *d) + &x).leaky_relu();
         }
         let refined = (d + self.output.forward(&x) * DISPARITY_SCALE).relu();
         if s == 1 {

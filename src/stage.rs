@@ -11,6 +11,7 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::config::StageConfig;
+use crate::dilated;
 
 /// Disparities enter the convolutions divided by this, to be of the order of the other inputs.
 const DISPARITY_SCALE: f64 = 16.0;
@@ -20,7 +21,8 @@ pub struct ResidualStage {
     downsample: i64,
     radius: i64,
     input: nn::Conv2D,
-    blocks: Vec<nn::Conv2D>,
+    /// Each block's weights and dilation.
+    blocks: Vec<(nn::Conv2D, i64)>,
     output: nn::Conv2D,
 }
 
@@ -28,12 +30,10 @@ impl ResidualStage {
     /// `features`: channels of the reference/target features at this stage's resolution.
     pub fn new(vs: &nn::Path, features: i64, cfg: &StageConfig) -> Self {
         let c = cfg.channels;
-        let conv = |vs: nn::Path, cin: i64, dilation: i64| {
-            nn::conv2d(vs, cin, c, 3, nn::ConvConfig { padding: dilation, dilation, ..Default::default() })
-        };
         // Inputs: reference features, one correlation per offset, disparity.
-        let input = conv(vs / "input", features + 2 * cfg.radius + 1 + 1, 1);
-        let blocks = cfg.dilations.iter().enumerate().map(|(i, &d)| conv(vs / "block" / i, c, d)).collect();
+        let input = dilated::weights(vs / "input", features + 2 * cfg.radius + 1 + 1, c);
+        let blocks =
+            cfg.dilations.iter().enumerate().map(|(i, &d)| (dilated::weights(vs / "block" / i, c, c), d)).collect();
         let zero = nn::ConvConfig { padding: 1, ws_init: nn::Init::Const(0.0), ..Default::default() };
         let output = nn::conv2d(vs / "output", c, 1, 3, zero);
         Self { downsample: cfg.downsample, radius: cfg.radius, input, blocks, output }
@@ -79,8 +79,8 @@ impl ResidualStage {
         let volume = Self::local_volume(reference, target, &d.detach(), self.radius);
         let x = Tensor::cat(&[reference.shallow_clone(), volume, &d / DISPARITY_SCALE], 1);
         let mut x = self.input.forward(&x).leaky_relu();
-        for block in &self.blocks {
-            x = (block.forward(&x) + &x).leaky_relu();
+        for (block, d) in &self.blocks {
+            x = (dilated::conv3x3(block, &x, *d) + &x).leaky_relu();
         }
         (d + self.output.forward(&x)).relu() * s
     }

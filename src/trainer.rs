@@ -10,6 +10,7 @@ use crate::losses::{hypothesis_term, proxy_term, total_loss, LossTerms};
 use crate::model::{Model, Views};
 use crate::modular::Block;
 use crate::optimizer::Optim;
+use crate::profile::Laps;
 use crate::proxy::ProxyLabels;
 
 pub struct Trainer {
@@ -68,7 +69,15 @@ impl Trainer {
     /// labels of the same crops when the loss has a proxy term. A non-finite loss is reported as an
     /// error and no update is applied.
     pub fn train_step(&mut self, left: &Tensor, right: &Tensor, proxy: Option<&ProxyLabels>) -> Result<StepReport> {
-        self.step_on(left, right, proxy, Views::Both)
+        self.step_on(left, right, proxy, Views::Both, &mut Laps::off())
+    }
+
+    /// `train_step`, timed part by part (forward modules, loss terms, backward, update): `sssmnet
+    /// bench --profile`.
+    pub fn profile_step(&mut self, left: &Tensor, right: &Tensor, proxy: Option<&ProxyLabels>) -> Result<Laps> {
+        let mut laps = Laps::on(self.model.device());
+        self.step_on(left, right, proxy, Views::Both, &mut laps)?;
+        Ok(laps)
     }
 
     /// A step that trains `block` alone on the loss of its own output (modular adaptation): the
@@ -82,7 +91,7 @@ impl Trainer {
         block: &Block,
     ) -> Result<StepReport> {
         let _frozen = block.freeze_others(&self.model);
-        self.step_on(left, right, proxy, block.output)
+        self.step_on(left, right, proxy, block.output, &mut Laps::off())
     }
 
     /// The step on the stereo pass refined as `views` says.
@@ -92,17 +101,19 @@ impl Trainer {
         right: &Tensor,
         proxy: Option<&ProxyLabels>,
         views: Views,
+        laps: &mut Laps,
     ) -> Result<StepReport> {
         let device = self.model.device();
         let (left, right) = (left.to_device(device), right.to_device(device));
         let (lr, w_s) = (self.learning_rate(), self.smoothness_weight());
         self.opt.learning_rate = lr;
-        let (pl, pr) = self.model.net.forward_stereo_refining(&left, &right, views)?;
+        let (pl, pr) = self.model.net.forward_stereo_timed(&left, &right, views, laps)?;
         let w_m = self.loss.max_depth_weight(self.step);
         let held = self.step < self.loss.photometric_hold && self.loss.w_volume > 0.0;
         let cfg = if held { LossConfig { w_p: 0.0, w_c: 0.0, ..self.loss.clone() } } else { self.loss.clone() };
         let (w_s, w_m) = if held { (0.0, 0.0) } else { (w_s, w_m) };
         let (mut loss, mut terms) = total_loss(&left, &right, &pl.disparity, &pr.disparity, &cfg, w_s, w_m);
+        laps.mark(|| "loss: photometric and smoothness".into());
         // The hypothesis term trains what produces the volume's probabilities; a block after them
         // (refinement, stages) gets nothing from it.
         if self.loss.w_volume > 0.0 && pl.probabilities.requires_grad() {
@@ -114,6 +125,7 @@ impl Trainer {
             terms.hypothesis = h.double_value(&[]);
             terms.total += self.loss.w_volume * terms.hypothesis;
             loss += h * self.loss.w_volume;
+            laps.mark(|| "loss: hypothesis".into());
         }
         if let Some(p) = proxy.filter(|_| self.loss.w_proxy > 0.0) {
             let p = p.to_device(device);
@@ -129,6 +141,7 @@ impl Trainer {
             terms.proxy = t.double_value(&[]);
             terms.total += self.loss.w_proxy * terms.proxy;
             loss += t * self.loss.w_proxy;
+            laps.mark(|| "loss: proxy".into());
         }
         if !terms.total.is_finite() {
             return Err(Error::Input(format!("non-finite loss at step {}", self.step)));
@@ -138,10 +151,12 @@ impl Trainer {
         }
         self.opt.zero_grad();
         loss.backward();
+        laps.mark(|| "backward".into());
         if self.optim.clip_grad_norm > 0.0 {
             self.opt.clip_grad_norm(self.optim.clip_grad_norm);
         }
         self.opt.step();
+        laps.mark(|| "optimiser".into());
         self.step += 1;
         Ok(StepReport { terms, learning_rate: lr, smoothness_weight: w_s })
     }
@@ -173,6 +188,11 @@ impl Rng {
     /// Uniform in 0..n (n > 0).
     pub fn below(&mut self, n: usize) -> usize {
         (self.next_u64() % n.max(1) as u64) as usize
+    }
+
+    /// Uniform in [0, 1).
+    pub fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     pub fn coin(&mut self) -> bool {

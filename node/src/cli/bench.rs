@@ -11,6 +11,7 @@ use sssmnet::guidance::GuidanceConfig;
 use sssmnet::image_io::RgbImage;
 use sssmnet::matcher;
 use sssmnet::modular::blocks_of;
+use sssmnet::profile::Laps;
 use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
@@ -60,7 +61,8 @@ pub struct Args {
     /// Time inference without the refinement (`model.refinement: false`).
     #[arg(long)]
     no_refinement: bool,
-    /// Also time the inference pass module by module (median over `runs`).
+    /// Also time the inference pass module by module (median over `runs`), and the full training
+    /// step part by part (median over `train_runs`).
     #[arg(long)]
     profile: bool,
     /// Training crop (`online_learning.crop_height` x `crop_width`); default the node's.
@@ -68,12 +70,11 @@ pub struct Args {
     crop: Option<Vec<usize>>,
 }
 
-/// Median wall and CPU milliseconds of each module of `Model::predict` over `runs` passes, in
-/// pass order.
-fn profile_inference(model: &Model, left: &Tensor, right: &Tensor, runs: usize) -> Result<serde_json::Value> {
+/// Median wall and CPU milliseconds of each lap of `profiled` over `runs` calls, in pass order.
+fn median_laps(runs: usize, mut profiled: impl FnMut() -> Result<Laps>) -> Result<serde_json::Value> {
     let mut laps: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     for _ in 0..runs.max(1) {
-        for (i, lap) in model.profile(left, right)?.laps().iter().enumerate() {
+        for (i, lap) in profiled()?.laps().iter().enumerate() {
             if laps.len() <= i {
                 laps.push((lap.name.clone(), Vec::new(), Vec::new()));
             }
@@ -120,7 +121,8 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let infer_peak = common::peak_rss_mib();
-    let profile = if args.profile { profile_inference(&model, &left, &right, args.runs)? } else { json!(null) };
+    let profile =
+        if args.profile { median_laps(args.runs, || Ok(model.profile(&left, &right)?))? } else { json!(null) };
     let model_has_refinement = model.config().refinement.channels > 0;
     let preset = model.config().preset.clone();
     // The node's online learner as its parameters default.
@@ -154,6 +156,7 @@ pub fn run(args: Args) -> Result<()> {
     let (crop_left, crop_right) = (left.narrow(2, 0, ch).narrow(3, 0, cw), right.narrow(2, 0, ch).narrow(3, 0, cw));
     let labels = ProxyLabels::compute(&crop_left, &crop_right, &labeller)?;
     let (mut train_ms, mut modular_ms) = (Vec::new(), Vec::new());
+    let mut train_profile = json!(null);
     if args.train_runs > 0 {
         let optim =
             OptimConfig { optimizer: Optimizer::Adam, learning_rate: online.learning_rate, ..Default::default() };
@@ -178,6 +181,10 @@ pub fn run(args: Args) -> Result<()> {
                 None => train_ms = ms,
             }
         }
+        if args.profile {
+            train_profile =
+                median_laps(args.train_runs, || Ok(trainer.profile_step(&crop_left, &crop_right, Some(&labels))?))?;
+        }
     }
     let modular: serde_json::Map<String, serde_json::Value> =
         modular_ms.iter().map(|(n, ms)| (n.to_string(), json!(ms))).collect();
@@ -193,7 +200,7 @@ pub fn run(args: Args) -> Result<()> {
                     "paths": labeller.paths, "threads": labeller.threads},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
                        "note": "the online learner's step: both views, its loss with proxy labels, Adam",
-                       "modular_median_ms": modular},
+                       "modular_median_ms": modular, "profile": train_profile},
         "guided_network": {"median_ms": common::median(&mut guided_ms), "runs": guided_ms.len(),
                            "note": "guided inference without the matcher's time (add matcher.median_ms)"},
         "decode": decode,
