@@ -40,13 +40,13 @@
       # Frames per training step, drawn from the replay buffer.
       batch_size: 1  # [1, 16]
       # Height of the random training crop in pixels (frames smaller than the crop are used whole).
-      crop_height: 256  # [16, 4096]
+      crop_height: 192  # [16, 4096]
       # Width of the random training crop in pixels (frames smaller than the crop are used whole).
-      crop_width: 320  # [16, 4096]
+      crop_width: 256  # [16, 4096]
       # full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.
       mode: "full"  # full | modular
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
-      train_share: 0.5  # [0.01, 1.0]
+      train_share: 1.0  # [0.01, 1.0]
       # Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels).
       steps_per_frame: 2  # [1, 1000]
       # Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.
@@ -55,6 +55,12 @@
       novelty_gate: true
       # Restore the last good weights when the loss exceeds this multiple of its running mean.
       rollback_factor: 3.0  # [1.0, 100.0]
+      # Admitted frames held back from training (one in four) to validate the weights before they are published: weights that do worse on them than the published or the initial weights are discarded (the drift guard); 0 = publish without validation.
+      validation_frames: 3  # [0, 64]
+      # The drift guard discards weights whose mean error on the held-back frames exceeds (1 + this) x that of the published weights or of the initial ones.
+      validation_tolerance: 0.02  # [0.0, 10.0]
+      # Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.
+      recent_share: 0.0  # [0.0, 1.0]
     # Intra-op threads of inference; 0 = one per core.
     inference_threads: 1  # [0, 256]
     # Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -36,6 +37,8 @@ import numpy as np
 from PIL import Image as PilImage, ImageDraw
 
 ROOT = Path(__file__).resolve().parent.parent
+# SSSMNET_BIN: a copy of the program, so that a rebuild during a long run does not change it midway.
+BIN = os.environ.get('SSSMNET_BIN', str(ROOT / 'target' / 'release' / 'sssmnet'))
 sys.path.insert(0, str(ROOT / 'scripts'))
 sys.path.insert(0, str(ROOT / 'scripts' / 'dev'))
 import make_bags as mb  # noqa: E402  (the sample bags' camera model, messages and writer)
@@ -123,7 +126,7 @@ def sgbm_errors(frames):
 def replay(bag, out_dir, rate_factor, learning, extra):
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / 'out.mcap').unlink(missing_ok=True)  # the replay does not overwrite a bag
-    cmd = [str(ROOT / 'target' / 'release' / 'sssmnet'), 'replay', str(bag), '--out', str(out_dir / 'out.mcap'),
+    cmd = [BIN, 'replay', str(bag), '--out', str(out_dir / 'out.mcap'),
            '--realtime', '--rate', str(rate_factor), '--params', str(ROOT / 'launch-configs' / 'default.yaml'),
            '--report', str(out_dir), '--summary', str(out_dir / 'summary.json'), '--report-images', '0']
     cmd += ['--set', f'online_learning.enabled={"true" if learning else "false"}']
@@ -170,6 +173,18 @@ def scene_targets(seq, on, off):
             'second_pass_not_worse': bool(s2 <= l2) if n_2 else None,
         }
     return rows
+
+
+def pass_differences(seq, on, off):
+    """Per pass of the stream, the mean of bad-1 on minus off over the frames that came out in both
+    runs, and how many did (each replay supersedes different frames, so the means over the
+    frames that came out compare different pairs)."""
+    out = {}
+    for pass_ in (1, 2):
+        common = [s for s, p, *_ in seq if p == pass_ and s in on and s in off]
+        diff = float(np.mean([on[s] - off[s] for s in common])) if common else float('nan')
+        out[f'pass_{pass_}'] = {'on_minus_off': diff, 'frames': len(common)}
+    return out
 
 
 def all_scenes(scenes, key):
@@ -244,6 +259,7 @@ def main():
             'trainer_rollbacks': on_rt['trainer_rollbacks'],
             'superseded': {'off': off_rt['pairs_superseded'], 'on': on_rt['pairs_superseded']},
             'mean_bad1': {'off': mean(off), 'on': mean(on), 'sgbm': mean(sgbm)},
+            'on_minus_off': pass_differences(seq, on, off),
             'scenes': scenes,
             'targets': {
                 'inference_rate_at_least_80pct': on_rt['inferred_per_s'] >= 0.8 * off_rt['inferred_per_s'],

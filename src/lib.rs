@@ -26,6 +26,7 @@ pub mod replay_buffer;
 pub mod soft_argmin;
 pub mod stage;
 pub mod trainer;
+pub mod validation;
 pub mod warp;
 
 pub use config::{LossConfig, NetConfig, OptimConfig};

@@ -13,6 +13,7 @@ use crate::modular::{blocks_of, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::trainer::{Rng, StepReport, Trainer};
+use crate::validation::{HeldOut, Verdict};
 
 /// What a step trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,7 +66,23 @@ pub struct OnlineConfig {
     /// The matcher that labels admitted frames for the proxy term (`loss.w_proxy` > 0); its
     /// disparity range is capped at the network's.
     pub matcher: SgmConfig,
+    /// Frames held back from training to validate weights before they are published (the drift
+    /// guard, [`crate::validation`]); 0 = publish without validation.
+    pub validation_frames: usize,
+    /// Weights whose mean error on the held-back frames exceeds 1 + this times that of the
+    /// published weights, or of the initial ones, are discarded.
+    pub validation_tolerance: f64,
+    /// Share of the training crops drawn from the newest frame in the replay buffer, the rest
+    /// uniformly from all of it: more follows the current scene faster, less remembers more.
+    pub recent_share: f64,
 }
+
+/// Steps over which the learning rate ramps up after the optimiser (re)starts. Adam's first
+/// update moves every weight by about the learning rate whatever its gradient (m/sqrt(v) is +-1
+/// at the first step): from the shipped weights one step at 1e-3 took Books from 35 % to 80 %
+/// bad-1 (BENCHMARKS.md, "Live adaptation"); the ramp lets the moments settle first (the warm-up
+/// heuristic of Liu et al., ICLR 2020, RAdam).
+pub const WARMUP_STEPS: u64 = 10;
 
 /// Rate of the collapse guard's running mean of the loss.
 const GUARD_RATE: f64 = 0.05;
@@ -90,7 +107,18 @@ impl Default for OnlineConfig {
             seed: 0,
             loss: LossConfig { w_volume: 1.0, w_m: 0.0, w_proxy: 0.1, ..LossConfig::default() },
             matcher: SgmConfig::default(),
+            validation_frames: 3,
+            validation_tolerance: 0.02,
+            recent_share: 0.0,
         }
+    }
+}
+
+impl OnlineConfig {
+    /// The held-back frames are judged on centre crops of half the training crop's height: a
+    /// third of them cost about one training step.
+    fn validation_crop(&self) -> (usize, usize) {
+        ((self.max_crop.0 / 2).max(MIN_FRAME_SIDE as usize), self.max_crop.1)
     }
 }
 
@@ -116,6 +144,13 @@ pub enum StepOutcome {
     RolledBack {
         loss: f64,
     },
+    /// The step was due to publish, but the weights did worse on the held-back frames than those
+    /// published (`ratio`: their mean relative error) or the initial ones (`ratio_to_initial`):
+    /// the published weights were restored.
+    Discarded {
+        ratio: f64,
+        ratio_to_initial: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -131,11 +166,21 @@ pub struct OnlineCounters {
     pub last_label_density: f64,
     /// The block the last step trained (`full` outside modular mode).
     pub last_block: &'static str,
+    /// Weights discarded by the drift guard (held-back frames).
+    pub validation_rejections: u64,
+    /// The last validation's mean error relative to the published weights' (NaN before one).
+    pub last_validation_ratio: f64,
+    /// Frames held back for validation now.
+    pub validation_frames: usize,
 }
 
 pub struct OnlineLearner {
     trainer: Trainer,
+    /// The weights last published (validated), and the fallback of a rollback.
     last_good: Model,
+    /// The weights the learner started from: validation never accepts worse.
+    initial: Model,
+    held_out: HeldOut,
     pub buffer: ReplayBuffer,
     config: OnlineConfig,
     /// The collapse guard's running loss, per block in modular mode (their losses differ in
@@ -144,6 +189,8 @@ pub struct OnlineLearner {
     blocks: Vec<Block>,
     sampler: BlockSampler,
     rng: Rng,
+    /// Steps since the optimiser (re)started: the warm-up's clock.
+    optimiser_steps: u64,
     pub counters: OnlineCounters,
 }
 
@@ -154,18 +201,27 @@ impl OnlineLearner {
         model.copy_weights_from(initial)?;
         let mut last_good = Model::new(initial.config(), initial.device(), 0)?;
         last_good.copy_weights_from(initial)?;
+        let mut first = Model::new(initial.config(), initial.device(), 0)?;
+        first.copy_weights_from(initial)?;
         let trainer = Self::make_trainer(model, &config)?;
         let blocks = blocks_of(&trainer.model);
         Ok(Self {
             trainer,
             last_good,
+            initial: first,
+            held_out: HeldOut::new(config.validation_frames, config.validation_crop()),
             buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
             rng: Rng::new(config.seed),
+            optimiser_steps: 0,
             config,
             guards: vec![RunningStats::new(GUARD_RATE); blocks.len() + 1],
             sampler: BlockSampler::new(blocks.len()),
             blocks,
-            counters: OnlineCounters { last_block: AdaptMode::Full.as_str(), ..OnlineCounters::default() },
+            counters: OnlineCounters {
+                last_block: AdaptMode::Full.as_str(),
+                last_validation_ratio: f64::NAN,
+                ..OnlineCounters::default()
+            },
         })
     }
 
@@ -188,6 +244,8 @@ impl OnlineLearner {
         self.trainer.loss = config.loss.clone();
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
+        self.held_out.set_capacity(config.validation_frames, config.validation_crop());
+        self.counters.validation_frames = self.held_out.len();
         self.config = config;
     }
 
@@ -222,7 +280,7 @@ impl OnlineLearner {
         let want_labels = self.config.loss.w_proxy > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.trainer.model.config());
         let counters = &mut self.counters;
-        Ok(self.buffer.offer(frame, loss, |f| {
+        let admission = self.buffer.offer(frame, loss, |f| {
             if !want_labels {
                 return None;
             }
@@ -236,7 +294,15 @@ impl OnlineLearner {
                     None
                 }
             }
-        }))
+        });
+        if admission == Admission::Admitted && self.held_out.claims_next() {
+            if let Some(frame) = self.buffer.take_newest() {
+                self.held_out.hold(&frame, &self.initial, &self.last_good)?;
+                self.counters.validation_frames = self.held_out.len();
+                return Ok(Admission::HeldOut);
+            }
+        }
+        Ok(admission)
     }
 
     /// One training step on a mini-batch from the buffer: the whole network, or in modular mode
@@ -247,6 +313,9 @@ impl OnlineLearner {
         };
         let block = (self.config.mode == AdaptMode::Modular && !self.blocks.is_empty())
             .then(|| self.sampler.sample(&mut self.rng));
+        let warmup = ((self.optimiser_steps + 1) as f64 / WARMUP_STEPS as f64).min(1.0);
+        self.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
+        self.optimiser_steps += 1;
         let result = match block {
             Some(b) => self.trainer.train_block_step(&left, &right, proxy.as_ref(), &self.blocks[b]),
             None => self.trainer.train_step(&left, &right, proxy.as_ref()),
@@ -264,7 +333,8 @@ impl OnlineLearner {
         let guard = &mut self.guards[block.unwrap_or(self.blocks.len())];
         let spiked = guard.count >= 10 && loss > self.config.rollback_factor * guard.mean;
         if !loss.is_finite() || spiked {
-            self.rollback()?;
+            self.rollback_to_last_good()?;
+            self.counters.rollbacks += 1;
             return Ok(StepOutcome::RolledBack { loss });
         }
         guard.update(loss);
@@ -272,7 +342,18 @@ impl OnlineLearner {
         self.counters.loss_mean = guard.mean;
         let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
-            // Weights that trained without a spike for a whole swap period become the fallback.
+            match self.held_out.judge(&self.trainer.model, self.config.validation_tolerance)? {
+                Verdict::Rejected { ratio, ratio_to_initial } => {
+                    self.counters.last_validation_ratio = ratio;
+                    self.counters.validation_rejections += 1;
+                    self.rollback_to_last_good()?;
+                    return Ok(StepOutcome::Discarded { ratio, ratio_to_initial });
+                }
+                Verdict::Accepted { ratio } => self.counters.last_validation_ratio = ratio,
+                Verdict::Unjudged => {}
+            }
+            // Weights that trained without a spike for a whole swap period, and did no worse on
+            // the held-back frames, are published and become the fallback.
             self.last_good.copy_weights_from(&self.trainer.model)?;
             self.counters.swaps += 1;
         }
@@ -280,13 +361,13 @@ impl OnlineLearner {
     }
 
     /// Restores the last good weights and a fresh optimiser (its running averages may be poisoned).
-    fn rollback(&mut self) -> Result<()> {
+    fn rollback_to_last_good(&mut self) -> Result<()> {
         let mut model = Model::new(self.last_good.config(), self.last_good.device(), 0)?;
         model.copy_weights_from(&self.last_good)?;
         let step = self.trainer.step;
         self.trainer = Self::make_trainer(model, &self.config)?;
         self.trainer.step = step;
-        self.counters.rollbacks += 1;
+        self.optimiser_steps = 0;
         Ok(())
     }
 
@@ -296,7 +377,8 @@ impl OnlineLearner {
         let n = self.config.batch_size.max(1);
         let mut picks = Vec::with_capacity(n);
         for _ in 0..n {
-            picks.push(self.buffer.sample(&mut self.rng)?);
+            let recent = self.config.recent_share > 0.0 && self.rng.unit() < self.config.recent_share;
+            picks.push(if recent { self.buffer.newest()? } else { self.buffer.sample(&mut self.rng)? });
         }
         let h = picks.iter().map(|f| f.size().0).min()?.min(self.config.max_crop.0 as i64);
         let w = picks.iter().map(|f| f.size().1).min()?.min(self.config.max_crop.1 as i64);
@@ -335,6 +417,34 @@ mod tests {
         }
         assert_eq!(learner.buffer.counters.too_small, 4);
         assert!(matches!(learner.step().unwrap(), StepOutcome::Idle));
+    }
+
+    #[test]
+    fn the_learning_rate_ramps_up_after_every_optimiser_start() {
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let lr = 1e-3;
+        let cfg = OnlineConfig {
+            learning_rate: lr,
+            novelty_gate: false,
+            max_crop: (32, 64),
+            validation_frames: 0,
+            ..OnlineConfig::default()
+        };
+        let mut learner = OnlineLearner::new(&model, cfg).unwrap();
+        let left = Tensor::rand([1, 3, 32, 64], (Kind::Float, Device::Cpu));
+        learner.observe(&left, &left.roll([-2], [3]), 0).unwrap();
+        let mut rates = Vec::new();
+        for _ in 0..WARMUP_STEPS + 2 {
+            assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+            rates.push(learner.trainer.learning_rate());
+        }
+        assert!((rates[0] - lr / WARMUP_STEPS as f64).abs() < 1e-12, "first step at {}", rates[0]);
+        assert!(rates.windows(2).all(|w| w[1] >= w[0]), "{rates:?}");
+        assert!(rates[WARMUP_STEPS as usize - 1..].iter().all(|r| (r - lr).abs() < 1e-12), "{rates:?}");
+        // A rollback restarts the optimiser, and the ramp with it.
+        learner.rollback_to_last_good().unwrap();
+        learner.step().unwrap();
+        assert!((learner.trainer.learning_rate() - lr / WARMUP_STEPS as f64).abs() < 1e-12);
     }
 
     fn snapshot(m: &Model) -> Vec<(String, Tensor)> {

@@ -70,6 +70,8 @@ pub enum Admission {
     NonFinite,
     /// Smaller than the loss's windows (SSIM, second derivatives) can evaluate.
     TooSmall,
+    /// Admitted, then held back from training to validate weights ([`crate::validation`]).
+    HeldOut,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -203,6 +205,13 @@ impl ReplayBuffer {
     /// The most recent frame.
     pub fn newest(&self) -> Option<&ReplayFrame> {
         self.frames.back()
+    }
+
+    /// Removes the most recent frame (to hold it back from training).
+    pub fn take_newest(&mut self) -> Option<ReplayFrame> {
+        let f = self.frames.pop_back()?;
+        self.bytes -= f.bytes();
+        Some(f)
     }
 }
 

@@ -18,7 +18,8 @@ pub enum Slot {
     Real(fn(&mut PipelineSettings) -> &mut f64),
     Text(fn(&mut PipelineSettings) -> &mut String),
     Int(fn(&mut PipelineSettings) -> &mut i64),
-    /// An integer parameter of at least 1 held as a count.
+    /// A non-negative integer parameter held as a count (its declared range sets the minimum,
+    /// which the store checks before writing).
     Count(fn(&mut PipelineSettings) -> &mut usize),
     Count64(fn(&mut PipelineSettings) -> &mut u64),
     /// An integer parameter in MiB held in bytes.
@@ -53,7 +54,7 @@ impl Slot {
             (Slot::Real(f), ParamValue::Double(v)) => *f(settings) = *v,
             (Slot::Text(f), ParamValue::String(v)) => *f(settings) = v.clone(),
             (Slot::Int(f), ParamValue::Integer(v)) => *f(settings) = *v,
-            (Slot::Count(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as usize,
+            (Slot::Count(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(0) as usize,
             (Slot::Count64(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as u64,
             (Slot::MiB(f), ParamValue::Integer(v)) => *f(settings) = ((*v).max(1) as usize) << 20,
             (Slot::Mode(f), ParamValue::String(v)) => match AdaptMode::parse(v) {
@@ -206,6 +207,12 @@ fn table() -> Vec<Decl> {
             "Store a frame in the replay buffer only if its loss is unusual versus the running statistics."),
         d("online_learning.rollback_factor", Real(|s| &mut s.online.rollback_factor),
             "Restore the last good weights when the loss exceeds this multiple of its running mean.").float_range(1.0, 100.0),
+        d("online_learning.validation_frames", Count(|s| &mut s.online.validation_frames),
+            "Admitted frames held back from training (one in four) to validate the weights before they are published: weights that do worse on them than the published or the initial weights are discarded (the drift guard); 0 = publish without validation.").int_range(0, 64),
+        d("online_learning.validation_tolerance", Real(|s| &mut s.online.validation_tolerance),
+            "The drift guard discards weights whose mean error on the held-back frames exceeds (1 + this) x that of the published weights or of the initial ones.").float_range(0.0, 10.0),
+        d("online_learning.recent_share", Real(|s| &mut s.online.recent_share),
+            "Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.").float_range(0.0, 1.0),
         d("inference_threads", Int(|s| &mut s.inference_threads),
             "Intra-op threads of inference; 0 = one per core.").int_range(0, 256),
         d("approximate_sync", Flag(|s| &mut s.approximate_sync),

@@ -20,8 +20,10 @@ pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
 /// The stream's compute budget by default, measured on two shared CPU cores (BENCHMARKS.md,
 /// "Live adaptation"): one intra-op thread each for inference and the trainer, so that the two
 /// never oversubscribe two cores (inference with two threads beside other work fell to 0.43
-/// frames/s where one thread gave 2.87), the trainer at half of wall time.
-pub const DEFAULT_TRAIN_SHARE: f64 = 0.5;
+/// frames/s where one thread gave 2.87), and the trainer the whole of its core: at half of wall
+/// time it got 0.4 steps per second, at all of it (with [`STREAM_CROP`]) 1.2, while inference
+/// kept 81 to 90 % of its rate. Lower it where other work shares the cores.
+pub const DEFAULT_TRAIN_SHARE: f64 = 1.0;
 pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
 pub const DEFAULT_TRAIN_THREADS: usize = 1;
 
@@ -35,9 +37,11 @@ pub const DEFAULT_STEPS_PER_FRAME: u64 = 2;
 /// 10 to 40 s of a stream (seen: 7 steps in a 28 s replay, none of them reaching inference).
 pub const STREAM_STEPS_PER_SWAP: u64 = 2;
 
-/// The stream's training crop (height, width): a third of the pixels of the learning core's
-/// default (384x640), so that a step fits the budget about once a second.
-pub const STREAM_CROP: (usize, usize) = (256, 320);
+/// The stream's training crop (height, width): a fifth of the pixels of the learning core's
+/// default (384x640), so that the trainer takes more than a step a second on its core (at
+/// 256x320: 0.4 a second at half the wall time; the stream benchmark did no worse with more,
+/// smaller steps: BENCHMARKS.md, "Live adaptation").
+pub const STREAM_CROP: (usize, usize) = (192, 256);
 
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -154,6 +158,9 @@ mod tests {
         assert_eq!(s.online.loss.w_volume, 0.5);
         assert!(s.apply("online_learning.proxy_weight", &ParamValue::Double(0.0)));
         assert_eq!(s.online.loss.w_proxy, 0.0);
+        // A count whose range starts at 0 takes 0 (the drift guard off), not the 1 it once became.
+        assert!(s.apply("online_learning.validation_frames", &ParamValue::Integer(0)));
+        assert_eq!(s.online.validation_frames, 0);
         assert!(!s.apply("qos.publisher.depth", &ParamValue::Integer(2)));
         assert!(!s.apply("nope", &ParamValue::Integer(2)));
         assert_eq!(PipelineSettings::from_params(&ParamStore::new()).unwrap(), PipelineSettings::default());

@@ -147,6 +147,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             Ok(Ok(StepOutcome::RolledBack { loss })) => {
                 log::warn!("loss {loss} spiked: rolled back to the last good weights")
             }
+            Ok(Ok(StepOutcome::Discarded { ratio, ratio_to_initial })) => log::info!(
+                "weights discarded: {ratio:.3} x the published weights' error on the held-back frames ({ratio_to_initial:.3} x the initial weights')"
+            ),
             Ok(Err(e)) => log::warn!("training step failed: {e}"),
             Err(_) => {
                 panicked = true;
@@ -164,6 +167,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.last_loss = c.last_loss;
         st.loss_mean = c.loss_mean;
         st.rollbacks = c.rollbacks;
+        st.validation_rejections = c.validation_rejections;
+        st.validation_ratio = c.last_validation_ratio;
+        st.validation_frames = c.validation_frames;
         st.swaps = c.swaps;
         st.buffer_frames = learner.buffer.len();
         st.buffer_bytes = learner.buffer.bytes();

@@ -129,7 +129,8 @@ fn learn(
                 count += 1;
                 swap |= swap_due;
             }
-            StepOutcome::RolledBack { .. } => swap = true,
+            // Inference gets the restored weights back.
+            StepOutcome::RolledBack { .. } | StepOutcome::Discarded { .. } => swap = true,
             StepOutcome::Idle => break,
         }
     }

@@ -1,0 +1,192 @@
+//! Held-out validation of the online learner's weights: the drift guard. The collapse guard of
+//! [`crate::online`] watches the training loss for spikes; a slow drift (weights that fit the replay
+//! buffer a little better and the world a little worse, step after step) never spikes. So one
+//! admitted frame in [`HOLD_OUT_EVERY`] is held back from training, and before weights are
+//! published their error on the held-back frames is compared with that of the weights inference
+//! runs now and with that of the initial weights: worse than either by more than the tolerance and
+//! they are discarded. Ground truth plays no part: the error is the distance to the matcher's
+//! confident labels where the frame has them (the proxy term, whose labels are far more accurate
+//! than the network), else the self-supervised loss.
+
+use std::collections::VecDeque;
+
+use tch::Tensor;
+
+use crate::error::Result;
+use crate::losses::{proxy_term, total_loss};
+use crate::model::{Model, Views};
+use crate::proxy::ProxyLabels;
+use crate::replay_buffer::ReplayFrame;
+
+/// One admitted frame in this many is held back (the second admitted frame is the first).
+pub const HOLD_OUT_EVERY: u64 = 4;
+
+/// A held-back frame and the error on it of the weights it is compared against.
+#[derive(Debug)]
+struct Probe {
+    /// The centre crops of the frame's views and labels.
+    left: Tensor,
+    right: Tensor,
+    labels: Option<ProxyLabels>,
+    /// Error of the initial weights.
+    initial: f64,
+    /// Error of the weights last accepted.
+    accepted: f64,
+}
+
+/// What validation said of a set of weights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    /// No frame held back yet: nothing to judge on.
+    Unjudged,
+    /// `ratio`: mean error relative to the accepted weights' (below 1 = better).
+    Accepted {
+        ratio: f64,
+    },
+    Rejected {
+        ratio: f64,
+        ratio_to_initial: f64,
+    },
+}
+
+/// The error of `model` on a held-back pair: mean |d - d_proxy| on the labelled pixels of the
+/// left view when there are labels, the paper's loss (equation 6) otherwise.
+pub fn probe_error(model: &Model, left: &Tensor, right: &Tensor, labels: Option<&ProxyLabels>) -> Result<f64> {
+    tch::no_grad(|| {
+        let device = model.device();
+        let (l, r) = (left.to_device(device), right.to_device(device));
+        match labels {
+            Some(p) => {
+                let (pl, _) = model.net.forward_stereo_refining(&l, &r, Views::Left)?;
+                Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
+            }
+            None => {
+                let (pl, pr) = model.net.forward_stereo(&l, &r)?;
+                let cfg = crate::config::LossConfig::default();
+                Ok(total_loss(&l, &r, &pl.disparity, &pr.disparity, &cfg, 0.01, 0.0).1.total)
+            }
+        }
+    })
+}
+
+/// The held-back frames, newest last.
+#[derive(Debug)]
+pub struct HeldOut {
+    capacity: usize,
+    crop: (usize, usize),
+    probes: VecDeque<Probe>,
+    admitted: u64,
+}
+
+impl HeldOut {
+    /// Up to `capacity` frames (0 = no validation), each judged on its centre crop of at most
+    /// `crop` (height, width).
+    pub fn new(capacity: usize, crop: (usize, usize)) -> Self {
+        Self { capacity, crop, probes: VecDeque::new(), admitted: 0 }
+    }
+
+    pub fn len(&self) -> usize {
+        self.probes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.probes.is_empty()
+    }
+
+    pub fn set_capacity(&mut self, capacity: usize, crop: (usize, usize)) {
+        self.capacity = capacity;
+        self.crop = crop;
+        while self.probes.len() > capacity {
+            self.probes.pop_front();
+        }
+    }
+
+    /// Counts an admission; true when this admitted frame is to be held back.
+    pub fn claims_next(&mut self) -> bool {
+        self.admitted += 1;
+        self.capacity > 0 && self.admitted >= 2 && (self.admitted - 2).is_multiple_of(HOLD_OUT_EVERY)
+    }
+
+    /// Holds `frame` back (its centre crop), judged from now on against `initial` and `accepted`.
+    pub fn hold(&mut self, frame: &ReplayFrame, initial: &Model, accepted: &Model) -> Result<()> {
+        if self.capacity == 0 {
+            return Ok(());
+        }
+        let (fh, fw) = frame.size();
+        let (h, w) = (fh.min(self.crop.0 as i64), fw.min(self.crop.1 as i64));
+        let (y, x) = ((fh - h) / 2, (fw - w) / 2);
+        let c = |t: &Tensor| t.narrow(2, y, h).narrow(3, x, w).contiguous();
+        let (left, right) = (c(&frame.left), c(&frame.right));
+        let labels = frame.proxy.as_ref().map(|p| p.crop(y, x, h, w));
+        let initial = probe_error(initial, &left, &right, labels.as_ref())?;
+        let accepted = probe_error(accepted, &left, &right, labels.as_ref())?;
+        self.probes.push_back(Probe { left, right, labels, initial, accepted });
+        while self.probes.len() > self.capacity {
+            self.probes.pop_front();
+        }
+        Ok(())
+    }
+
+    /// Judges `candidate`: rejected when its mean error relative to the accepted weights', or to
+    /// the initial weights', exceeds 1 + `tolerance`. Accepted weights become the reference.
+    pub fn judge(&mut self, candidate: &Model, tolerance: f64) -> Result<Verdict> {
+        if self.probes.is_empty() {
+            return Ok(Verdict::Unjudged);
+        }
+        let mut errors = Vec::with_capacity(self.probes.len());
+        for p in &self.probes {
+            errors.push(probe_error(candidate, &p.left, &p.right, p.labels.as_ref())?);
+        }
+        // Relative errors, so that frames of different difficulty weigh alike; a reference error
+        // of 0 (a perfect fit) admits only another perfect fit.
+        let relative = |reference: &dyn Fn(&Probe) -> f64| -> f64 {
+            let n = errors.len() as f64;
+            self.probes.iter().zip(&errors).map(|(p, e)| ratio(*e, reference(p))).sum::<f64>() / n
+        };
+        let to_accepted = relative(&|p| p.accepted);
+        let to_initial = relative(&|p| p.initial);
+        if !(to_accepted <= 1.0 + tolerance && to_initial <= 1.0 + tolerance) {
+            return Ok(Verdict::Rejected { ratio: to_accepted, ratio_to_initial: to_initial });
+        }
+        for (p, e) in self.probes.iter_mut().zip(errors) {
+            p.accepted = e;
+        }
+        Ok(Verdict::Accepted { ratio: to_accepted })
+    }
+}
+
+/// `error / reference`, where non-finite errors are infinitely worse and 0/0 is no change.
+fn ratio(error: f64, reference: f64) -> f64 {
+    if !error.is_finite() {
+        f64::INFINITY
+    } else if reference > 0.0 {
+        error / reference
+    } else if error > 0.0 {
+        f64::INFINITY
+    } else {
+        1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ratios_treat_non_finite_and_zero_errors_conservatively() {
+        assert_eq!(ratio(1.0, 2.0), 0.5);
+        assert_eq!(ratio(f64::NAN, 2.0), f64::INFINITY);
+        assert_eq!(ratio(0.0, 0.0), 1.0);
+        assert_eq!(ratio(0.1, 0.0), f64::INFINITY);
+    }
+
+    #[test]
+    fn every_fourth_admission_from_the_second_is_held_back() {
+        let mut h = HeldOut::new(3, (64, 64));
+        let claimed: Vec<bool> = (0..11).map(|_| h.claims_next()).collect();
+        let at: Vec<usize> = claimed.iter().enumerate().filter(|(_, c)| **c).map(|(i, _)| i + 1).collect();
+        assert_eq!(at, vec![2, 6, 10]);
+        let mut off = HeldOut::new(0, (64, 64));
+        assert!((0..10).all(|_| !off.claims_next()));
+    }
+}
