@@ -195,8 +195,16 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     let shifts = d * half;
     // A shift past the whole (small) crop has nothing to match: padded below as the worst error.
     let matched = shifts.min(width);
-    let e = matching_errors(&r, &t, matched);
+    let mut errors = Vec::with_capacity(matched as usize);
+    for s in 0..matched {
+        let shifted =
+            if s == 0 { t.shallow_clone() } else { t.narrow(3, 0, width - s).replication_pad2d([s, 0, 0, 0]) };
+        let dssim = (ssim(&r, &shifted) * -0.5 + 0.5).clamp(0.0, 1.0);
+        let e = (dssim * 0.85 + (&r - &shifted).abs() * 0.15).mean_dim([1i64].as_slice(), true, Kind::Float);
+        errors.push(e);
+    }
     // [B, shifts, H2, W2] -> best sub-level shift of each level -> pooled to the volume resolution.
+    let e = Tensor::cat(&errors, 1);
     let (b, _, h2, w2) = e.size4().expect("4-d");
     // Shifts outside the searched range (or the crop) count as the worst match.
     let centred = e.pad([0, 0, 0, 0, half / 2, half - half / 2 + shifts - matched], "constant", Some(1.0));
@@ -206,54 +214,10 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     expected.mean(Kind::Float)
 }
 
-/// SSIM + L1 error [B, S, H, W] of `reference` [B, C, H, W] against `target` shifted right by
-/// s = 0..S pixels (u - s lookup, replication at the left border). All shifts go through one SSIM
-/// as a batch of B x S: one at a time, the kernels' overhead on these small images was most of the
-/// hypothesis term's time.
-fn matching_errors(reference: &Tensor, target: &Tensor, shifts: i64) -> Tensor {
-    let (b, c, h, w) = reference.size4().expect("matching_errors: images must be [B, C, H, W]");
-    let shifted: Vec<Tensor> =
-        (0..shifts)
-            .map(|s| {
-                if s == 0 {
-                    target.shallow_clone()
-                } else {
-                    target.narrow(3, 0, w - s).replication_pad2d([s, 0, 0, 0])
-                }
-            })
-            .collect();
-    let flat = |x: Tensor| x.reshape([shifts * b, c, h, w]);
-    let shifted = flat(Tensor::stack(&shifted, 0));
-    let reference = flat(reference.unsqueeze(0).expand([shifts, b, c, h, w], false));
-    let dssim = (ssim(&reference, &shifted) * -0.5 + 0.5).clamp(0.0, 1.0);
-    let e = (dssim * 0.85 + (&reference - &shifted).abs() * 0.15).mean_dim([1i64].as_slice(), false, Kind::Float);
-    e.view([shifts, b, h, w]).permute([1, 0, 2, 3])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use tch::Device;
-
-    #[test]
-    fn matching_errors_are_each_shift_s_ssim_and_l1() {
-        let opts = (Kind::Float, Device::Cpu);
-        let (r, t) = (Tensor::rand([2, 3, 12, 20], opts), Tensor::rand([2, 3, 12, 20], opts));
-        let all = matching_errors(&r, &t, 5);
-        assert_eq!(all.size(), [2, 5, 12, 20]);
-        for s in 0..5 {
-            let shifted =
-                if s == 0 { t.shallow_clone() } else { t.narrow(3, 0, 20 - s).replication_pad2d([s, 0, 0, 0]) };
-            let dssim = (ssim(&r, &shifted) * -0.5 + 0.5).clamp(0.0, 1.0);
-            let e = (dssim * 0.85 + (&r - &shifted).abs() * 0.15).mean_dim([1i64].as_slice(), false, Kind::Float);
-            assert!(all.select(1, s).allclose(&e, 1e-6, 1e-6, false), "shift {s}");
-        }
-        // A target that is the reference moved by 3 pixels matches best at shift 3.
-        let moved = r.narrow(3, 3, 17).constant_pad_nd([0, 3]);
-        let best =
-            matching_errors(&r, &moved, 5).narrow(3, 4, 12).mean_dim([0i64, 2, 3].as_slice(), false, Kind::Float);
-        assert_eq!(best.argmin(0, false).int64_value(&[]), 3);
-    }
 
     #[test]
     fn hypothesis_term_handles_crops_narrower_than_the_disparity_range() {
