@@ -3,8 +3,8 @@
 //! are d apart, so it is the same as a dilation-1 convolution on each of the d x d sub-images
 //! x[:, :, i::d, j::d]: they are stacked into the batch, convolved once and interleaved back. The
 //! values are the same (zero padding included, as the image is zero padded to a multiple of d);
-//! the speed is not: LibTorch's CPU backward of a dilated convolution took 3 to 5 times as long as
-//! the same convolution undilated (BENCHMARKS.md, "Speed").
+//! the speed is not: LibTorch's CPU backward of a dilated convolution is several times slower than
+//! that of the same convolution undilated (BENCHMARKS.md, "Speed").
 
 use tch::nn;
 use tch::Tensor;

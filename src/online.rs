@@ -79,7 +79,7 @@ pub struct OnlineConfig {
 
 /// Steps over which the learning rate ramps up after the optimiser (re)starts. Adam's first
 /// update moves every weight by about the learning rate whatever its gradient (m/sqrt(v) is +-1
-/// at the first step): from the shipped weights one step at 1e-3 took Books from 35 % to 80 %
+/// at the first step): from the shipped weights a single step at 1e-3 more than doubled a scene's
 /// bad-1 (BENCHMARKS.md, "Live adaptation"); the ramp lets the moments settle first (the warm-up
 /// heuristic of Liu et al., ICLR 2020, RAdam).
 pub const WARMUP_STEPS: u64 = 10;

@@ -21,8 +21,8 @@ pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
 /// "Live adaptation"): one intra-op thread each for inference and the trainer, so that the two
 /// never oversubscribe two cores (inference with two threads beside other work fell to 0.43
 /// frames/s where one thread gave 2.87), and the trainer the whole of its core: at half of wall
-/// time it got 0.4 steps per second, at all of it (with [`STREAM_CROP`]) 1.2, while inference
-/// kept 81 to 90 % of its rate. Lower it where other work shares the cores.
+/// time it got well under a step a second, at all of it (with [`STREAM_CROP`]) more than one,
+/// with inference keeping over 80 % of its rate. Lower it where other work shares the cores.
 pub const DEFAULT_TRAIN_SHARE: f64 = 1.0;
 pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
 pub const DEFAULT_TRAIN_THREADS: usize = 1;
@@ -38,9 +38,8 @@ pub const DEFAULT_STEPS_PER_FRAME: u64 = 2;
 pub const STREAM_STEPS_PER_SWAP: u64 = 2;
 
 /// The stream's training crop (height, width): a fifth of the pixels of the learning core's
-/// default (384x640), so that the trainer takes more than a step a second on its core (at
-/// 256x320: 0.4 a second at half the wall time; the stream benchmark did no worse with more,
-/// smaller steps: BENCHMARKS.md, "Live adaptation").
+/// default (384x640), so that the trainer takes more than a step a second on its core; the
+/// stream benchmark did no worse with more, smaller steps (BENCHMARKS.md, "Live adaptation").
 pub const STREAM_CROP: (usize, usize) = (192, 256);
 
 /// Everything the pipeline reads from the parameters.
