@@ -365,6 +365,14 @@ impl Model {
         self.vs.copy(&other.vs)?;
         Ok(())
     }
+
+    /// A new model of the same configuration, on the same device, with a copy of these weights
+    /// (inference settings such as guidance start at their defaults).
+    pub fn duplicate(&self) -> Result<Model> {
+        let mut copy = Model::new(self.config(), self.device(), 0)?;
+        copy.copy_weights_from(self)?;
+        Ok(copy)
+    }
 }
 
 impl Model {

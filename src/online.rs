@@ -123,12 +123,17 @@ impl OnlineConfig {
 }
 
 /// The centre crop of both views of at most `(height, width)`.
-fn centre_crop(left: &Tensor, right: &Tensor, (h, w): (usize, usize)) -> (Tensor, Tensor) {
-    let size = left.size();
-    let (ch, cw) = (size[2].min(h as i64), size[3].min(w as i64));
-    let (y, x) = ((size[2] - ch) / 2, (size[3] - cw) / 2);
-    let crop = |t: &Tensor| t.narrow(2, y, ch).narrow(3, x, cw);
+fn centre_crop(left: &Tensor, right: &Tensor, crop: (usize, usize)) -> (Tensor, Tensor) {
+    let (y, x, h, w) = centre_window(left, crop);
+    let crop = |t: &Tensor| t.narrow(2, y, h).narrow(3, x, w);
     (crop(left), crop(right))
+}
+
+/// The centre window (y, x, height, width) of at most `(height, width)` of a [B, C, H, W] tensor.
+pub(crate) fn centre_window(t: &Tensor, (h, w): (usize, usize)) -> (i64, i64, i64, i64) {
+    let size = t.size();
+    let (ch, cw) = (size[2].min(h as i64), size[3].min(w as i64));
+    ((size[2] - ch) / 2, (size[3] - cw) / 2, ch, cw)
 }
 
 /// What one call to [`OnlineLearner::step`] did.
@@ -170,8 +175,6 @@ pub struct OnlineCounters {
     pub validation_rejections: u64,
     /// The last validation's mean error relative to the published weights' (NaN before one).
     pub last_validation_ratio: f64,
-    /// Frames held back for validation now.
-    pub validation_frames: usize,
 }
 
 pub struct OnlineLearner {
@@ -197,18 +200,12 @@ pub struct OnlineLearner {
 impl OnlineLearner {
     /// Starts from a copy of `initial`'s weights.
     pub fn new(initial: &Model, config: OnlineConfig) -> Result<Self> {
-        let mut model = Model::new(initial.config(), initial.device(), 0)?;
-        model.copy_weights_from(initial)?;
-        let mut last_good = Model::new(initial.config(), initial.device(), 0)?;
-        last_good.copy_weights_from(initial)?;
-        let mut first = Model::new(initial.config(), initial.device(), 0)?;
-        first.copy_weights_from(initial)?;
-        let trainer = Self::make_trainer(model, &config)?;
+        let trainer = Self::make_trainer(initial.duplicate()?, &config)?;
         let blocks = blocks_of(&trainer.model);
         Ok(Self {
             trainer,
-            last_good,
-            initial: first,
+            last_good: initial.duplicate()?,
+            initial: initial.duplicate()?,
             held_out: HeldOut::new(config.validation_frames, config.validation_crop()),
             buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
             rng: Rng::new(config.seed),
@@ -245,8 +242,12 @@ impl OnlineLearner {
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
         self.held_out.set_capacity(config.validation_frames, config.validation_crop());
-        self.counters.validation_frames = self.held_out.len();
         self.config = config;
+    }
+
+    /// Frames held back for validation now.
+    pub fn validation_frames(&self) -> usize {
+        self.held_out.len()
     }
 
     /// The weights being trained.
@@ -298,7 +299,6 @@ impl OnlineLearner {
         if admission == Admission::Admitted && self.held_out.claims_next() {
             if let Some(frame) = self.buffer.take_newest() {
                 self.held_out.hold(&frame, &self.initial, &self.last_good)?;
-                self.counters.validation_frames = self.held_out.len();
                 return Ok(Admission::HeldOut);
             }
         }
@@ -362,10 +362,8 @@ impl OnlineLearner {
 
     /// Restores the last good weights and a fresh optimiser (its running averages may be poisoned).
     fn rollback_to_last_good(&mut self) -> Result<()> {
-        let mut model = Model::new(self.last_good.config(), self.last_good.device(), 0)?;
-        model.copy_weights_from(&self.last_good)?;
         let step = self.trainer.step;
-        self.trainer = Self::make_trainer(model, &self.config)?;
+        self.trainer = Self::make_trainer(self.last_good.duplicate()?, &self.config)?;
         self.trainer.step = step;
         self.optimiser_steps = 0;
         Ok(())

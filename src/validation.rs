@@ -15,6 +15,7 @@ use tch::Tensor;
 use crate::error::Result;
 use crate::losses::{proxy_term, total_loss};
 use crate::model::{Model, Views};
+use crate::online::centre_window;
 use crate::proxy::ProxyLabels;
 use crate::replay_buffer::ReplayFrame;
 
@@ -112,9 +113,7 @@ impl HeldOut {
         if self.capacity == 0 {
             return Ok(());
         }
-        let (fh, fw) = frame.size();
-        let (h, w) = (fh.min(self.crop.0 as i64), fw.min(self.crop.1 as i64));
-        let (y, x) = ((fh - h) / 2, (fw - w) / 2);
+        let (y, x, h, w) = centre_window(&frame.left, self.crop);
         let c = |t: &Tensor| t.narrow(2, y, h).narrow(3, x, w).contiguous();
         let (left, right) = (c(&frame.left), c(&frame.right));
         let labels = frame.proxy.as_ref().map(|p| p.crop(y, x, h, w));

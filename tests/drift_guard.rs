@@ -43,7 +43,7 @@ fn drifted_weights_are_discarded_and_unchanged_ones_published() {
     // The second admitted frame is held back, with the matcher's labels.
     assert_eq!(learner.observe(&books.0, &books.1, 1).unwrap(), Admission::HeldOut);
     assert_eq!(learner.buffer.len(), 1);
-    assert_eq!(learner.counters.validation_frames, 1);
+    assert_eq!(learner.validation_frames(), 1);
 
     match learner.step().unwrap() {
         StepOutcome::Trained { swap_due: true, .. } => {}

@@ -10,7 +10,7 @@ use sssmnet::dataset;
 use sssmnet::guidance::Guidance;
 use sssmnet::metrics::{self, Evaluation};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
-use sssmnet::{LossConfig, Model};
+use sssmnet::LossConfig;
 
 use sssmnet_node::replay::report;
 
@@ -133,8 +133,7 @@ pub fn run(args: Args) -> Result<()> {
                 learner.step()?;
             }
             let adapt_s = t.elapsed().as_secs_f64();
-            let mut tuned = Model::new(base.config(), base.device(), 0)?;
-            tuned.copy_weights_from(learner.model())?;
+            let mut tuned = learner.model().duplicate()?;
             tuned.set_inference_refinement(!args.no_refinement);
             tuned.set_guidance(guidance.clone());
             (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)

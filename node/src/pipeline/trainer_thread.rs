@@ -10,7 +10,6 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::{OnlineLearner, StepOutcome};
-use sssmnet::Model;
 
 use super::budget::{rest_after, use_intra_op_threads};
 use super::checkpoints;
@@ -127,9 +126,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(50));
             }
             Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => {
-                match Model::new(learner.model().config(), learner.model().device(), 0)
-                    .and_then(|mut m| m.copy_weights_from(learner.model()).map(|_| m))
-                {
+                match learner.model().duplicate() {
                     Ok(m) => {
                         if take_fault(shared, Fault::NanSwapWeights) {
                             tch::no_grad(|| {
@@ -169,7 +166,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.rollbacks = c.rollbacks;
         st.validation_rejections = c.validation_rejections;
         st.validation_ratio = c.last_validation_ratio;
-        st.validation_frames = c.validation_frames;
+        st.validation_frames = learner.validation_frames();
         st.swaps = c.swaps;
         st.buffer_frames = learner.buffer.len();
         st.buffer_bytes = learner.buffer.bytes();
