@@ -186,18 +186,20 @@ fn mapped_zeros(n: usize) -> Vec<u16> {
 pub fn aggregate(problem: Problem, threads: usize) -> Aggregated {
     let Problem { width, height, levels, .. } = problem;
     let n = width * height * levels;
-    let (mut forward, mut backward) = (mapped_zeros(n), mapped_zeros(n));
+    let mut forward = mapped_zeros(n);
     if threads > 1 {
+        let mut backward = mapped_zeros(n);
         thread::scope(|s| {
             s.spawn(|| sweep_best(problem, &mut forward, true));
             sweep_best(problem, &mut backward, false);
         });
+        for (f, b) in forward.iter_mut().zip(&backward) {
+            *f += *b;
+        }
     } else {
+        // One thread: the second sweep adds into the first's sum, which saves a volume.
         sweep_best(problem, &mut forward, true);
-        sweep_best(problem, &mut backward, false);
-    }
-    for (f, b) in forward.iter_mut().zip(&backward) {
-        *f += *b;
+        sweep_best(problem, &mut forward, false);
     }
     Aggregated { sum: forward, levels }
 }

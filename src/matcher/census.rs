@@ -63,18 +63,43 @@ pub fn cost_volume(left: &[u64], right: &[u64], width: usize, height: usize, lev
     thread::scope(|s| {
         for (chunk_index, chunk) in cost.chunks_mut(rows_per * width * levels).enumerate() {
             s.spawn(move || {
-                for (i, pixel) in chunk.chunks_exact_mut(levels).enumerate() {
-                    let index = chunk_index * rows_per * width + i;
-                    let (row, u) = (index - index % width, index % width);
-                    let c = left[index];
-                    for (d, out) in pixel.iter_mut().enumerate().take(u + 1) {
-                        *out = (c ^ right[row + u - d]).count_ones() as u8;
-                    }
+                for (i, row_cost) in chunk.chunks_mut(width * levels).enumerate() {
+                    let row = (chunk_index * rows_per + i) * width;
+                    cost_row_best(&left[row..row + width], &right[row..row + width], row_cost, levels);
                 }
             });
         }
     });
     cost
+}
+
+/// One row of the cost volume. d runs backwards through the right row: a slice walked in reverse,
+/// so the loop has no bounds checks and vectorises.
+#[inline(always)]
+fn cost_row(left: &[u64], right: &[u64], out: &mut [u8], levels: usize) {
+    for (u, (&c, pixel)) in left.iter().zip(out.chunks_exact_mut(levels)).enumerate() {
+        let n = levels.min(u + 1);
+        for (o, &r) in pixel[..n].iter_mut().zip(right[u + 1 - n..=u].iter().rev()) {
+            *o = (c ^ r).count_ones() as u8;
+        }
+    }
+}
+
+/// Without a target feature `count_ones` is a dozen shifts and masks; the x86 POPCNT instruction
+/// (or AVX2's table look-up on vectors) made the whole volume several times faster.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn cost_row_avx2(left: &[u64], right: &[u64], out: &mut [u8], levels: usize) {
+    cost_row(left, right, out, levels)
+}
+
+fn cost_row_best(left: &[u64], right: &[u64], out: &mut [u8], levels: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU has both features (checked just above); the body is safe Rust.
+        return unsafe { cost_row_avx2(left, right, out, levels) };
+    }
+    cost_row(left, right, out, levels)
 }
 
 #[cfg(test)]

@@ -8,11 +8,19 @@ use super::aggregation::Aggregated;
 /// The winner of one pixel's costs: sub-pixel disparity, or NaN where the uniqueness test fails
 /// (some level outside best ± 1 costs less than best / (1 - uniqueness)).
 fn winner(costs: &[u16], uniqueness: f32) -> f32 {
-    let Some((best_d, &best)) = costs.iter().enumerate().min_by_key(|(_, &c)| c) else {
+    // Plain min and position passes vectorise; `min_by_key` over an enumeration does not.
+    let Some(&best) = costs.iter().min() else {
         return f32::NAN;
     };
-    let rival = costs[..best_d.saturating_sub(1)].iter().chain(costs.get(best_d + 2..).unwrap_or(&[])).min();
-    if rival.is_some_and(|&r| (r as f32) * (1.0 - uniqueness) < best as f32) {
+    let best_d = costs.iter().position(|&c| c == best).unwrap_or(0);
+    let slice_min = |s: &[u16]| s.iter().copied().min();
+    let below = slice_min(&costs[..best_d.saturating_sub(1)]);
+    let above = slice_min(costs.get(best_d + 2..).unwrap_or(&[]));
+    let rival = match (below, above) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    };
+    if rival.is_some_and(|r| (r as f32) * (1.0 - uniqueness) < best as f32) {
         return f32::NAN;
     }
     let mut d = best_d as f32;
@@ -56,11 +64,16 @@ pub fn left_winners(s: &Aggregated, width: usize, height: usize, uniqueness: f32
 /// whose cost at d is S(u + d, v, d). Levels whose left pixel falls off the image are not candidates.
 pub fn right_winners(s: &Aggregated, width: usize, height: usize, uniqueness: f32, threads: usize) -> Vec<f32> {
     by_rows(width, height, threads, |v, row| {
-        let mut costs = Vec::with_capacity(s.levels);
+        let levels = s.levels;
+        let sums = &s.sum[v * width * levels..(v + 1) * width * levels];
+        let mut costs = vec![0u16; levels];
         for (u, out) in row.iter_mut().enumerate() {
-            costs.clear();
-            costs.extend((0..s.levels.min(width - u)).map(|d| s.pixel(v * width + u + d)[d]));
-            *out = winner(&costs, uniqueness);
+            // S(u + d, v, d) lies levels + 1 values after S(u + d - 1, v, d - 1).
+            let costs = &mut costs[..levels.min(width - u)];
+            for (d, c) in costs.iter_mut().enumerate() {
+                *c = sums[(u + d) * levels + d];
+            }
+            *out = winner(costs, uniqueness);
         }
     })
 }
