@@ -16,6 +16,8 @@
       refinement: true  # RO
       # Guide each frame's inference by the semi-global matcher's confident disparities (Guided Stereo Matching): more accurate before adaptation, and the matcher's time added to each frame.
       guided: false  # RO
+      # Refine each frame's disparity by census matching within a few pixels of the network's estimate (sub-pixel, where unambiguous): more accurate, and its time (BENCHMARKS.md) added to each frame's.
+      local_match: true  # RO
     # Compute device; auto = CUDA if available, else CPU.
     device: "auto"  # RO; auto | cpu | cuda
     online_learning:

@@ -16,6 +16,7 @@ use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
 use crate::guidance::{self, Guidance, GuidanceConfig};
 use crate::image_io::{DisparityMap, RgbImage};
+use crate::matcher::local::{self, LocalMatchConfig};
 use crate::profile::Laps;
 use crate::proxy::{labeller_for, ProxyLabels};
 use crate::refinement::Refinement;
@@ -277,6 +278,8 @@ pub struct Model {
     refine_inference: bool,
     /// `predict_images` guided by the matcher's labels of each pair (`guidance`).
     guidance: Option<Guidance>,
+    /// Local matching of `predict_images`'s estimate (`matcher::local`).
+    local_match: Option<LocalMatchConfig>,
 }
 
 impl Model {
@@ -285,7 +288,7 @@ impl Model {
         tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let net = SsSMnet::new(&vs.root(), config)?;
-        Ok(Self { vs, net, refine_inference: true, guidance: None })
+        Ok(Self { vs, net, refine_inference: true, guidance: None, local_match: None })
     }
 
     /// Inference with or without the refinement: without it, the volume's estimate upsampled, at
@@ -298,6 +301,12 @@ impl Model {
     /// matcher's time to each frame's (BENCHMARKS.md).
     pub fn set_guidance(&mut self, guidance: Option<Guidance>) {
         self.guidance = guidance;
+    }
+
+    /// Local matching around `predict_images`'s estimate (None: the network's estimate as it is),
+    /// on the calling thread's intra-op thread count whatever `threads` says.
+    pub fn set_local_match(&mut self, local_match: Option<LocalMatchConfig>) {
+        self.local_match = local_match;
     }
 
     pub fn config(&self) -> &NetConfig {
@@ -393,6 +402,12 @@ impl Model {
             }
             None => self.predict(&l, &r)?,
         };
-        Ok((DisparityMap::from_tensor(&p.disparity)?, DisparityMap::from_tensor(&p.confidence)?))
+        let mut disparity = DisparityMap::from_tensor(&p.disparity)?;
+        if let Some(cfg) = &self.local_match {
+            // As many threads as the network's pass had (the node's `inference_threads`).
+            let threads = tch::get_num_threads().max(1) as usize;
+            local::refine(left, right, &mut disparity, &LocalMatchConfig { threads, ..*cfg })?;
+        }
+        Ok((disparity, DisparityMap::from_tensor(&p.confidence)?))
     }
 }

@@ -5,6 +5,8 @@
 
 use std::thread;
 
+use crate::image_io::RgbImage;
+
 /// Window of the transform: 9 wide, 7 high; 62 neighbours fit one `u64`.
 pub const WINDOW: (usize, usize) = (9, 7);
 
@@ -14,6 +16,13 @@ pub const MAX_COST: u8 = (WINDOW.0 * WINDOW.1 - 1) as u8;
 /// Luminance (ITU-R BT.601) of interleaved RGB.
 pub fn luminance(rgb: &[f32]) -> Vec<f32> {
     rgb.chunks_exact(3).map(|p| 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]).collect()
+}
+
+/// The census strings of an RGB image's luminance. Non-finite pixels compare false both ways in
+/// the census: they are set to 0 so that they cannot poison a window.
+pub fn of_image(image: &RgbImage, threads: usize) -> Vec<u64> {
+    let grey: Vec<f32> = luminance(&image.data).into_iter().map(|g| if g.is_finite() { g } else { 0.0 }).collect();
+    transform(&grey, image.width, image.height, threads)
 }
 
 /// The census string of every pixel of a `width` x `height` grey image; the window is clamped at the

@@ -6,6 +6,7 @@
 
 pub mod aggregation;
 pub mod census;
+pub mod local;
 pub mod selection;
 pub mod speckle;
 
@@ -109,12 +110,8 @@ pub fn match_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<
     if w < census::WINDOW.0 || h < census::WINDOW.1 {
         return Ok(ProxyDisparity { left: empty(), right: empty() });
     }
-    // Non-finite pixels compare false both ways in the census: sanitised so they cannot poison a window.
-    let grey = |img: &RgbImage| {
-        census::luminance(&img.data).into_iter().map(|g| if g.is_finite() { g } else { 0.0 }).collect::<Vec<_>>()
-    };
     let threads = cfg.threads.max(1);
-    let (cl, cr) = (census::transform(&grey(left), w, h, threads), census::transform(&grey(right), w, h, threads));
+    let (cl, cr) = (census::of_image(left, threads), census::of_image(right, threads));
     let levels = cfg.levels.min(w);
     let cost = census::cost_volume(&cl, &cr, w, h, levels, threads);
     let problem =

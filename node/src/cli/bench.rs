@@ -8,8 +8,8 @@ use anyhow::Result;
 use serde_json::json;
 use sssmnet::config::Optimizer;
 use sssmnet::guidance::GuidanceConfig;
-use sssmnet::image_io::RgbImage;
-use sssmnet::matcher;
+use sssmnet::image_io::{DisparityMap, RgbImage};
+use sssmnet::matcher::{self, local, local::LocalMatchConfig};
 use sssmnet::modular::blocks_of;
 use sssmnet::profile::Laps;
 use sssmnet::proxy::{labeller_for, ProxyLabels};
@@ -43,6 +43,9 @@ pub struct Args {
     /// Runs of the semi-global matcher that labels admitted frames (0 skips them).
     #[arg(long, default_value_t = 3)]
     matcher_runs: usize,
+    /// Runs of the local matching around the network's estimate (`model.local_match`; 0 skips them)
+    #[arg(long, default_value_t = 5)]
+    local_match_runs: usize,
     /// Runs of guided inference (`model.guided`; the network's part, the matcher's is above; 0
     /// skips them).
     #[arg(long, default_value_t = 3)]
@@ -149,6 +152,16 @@ pub fn run(args: Args) -> Result<()> {
             guided_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
+    // Local matching around the network's estimate of these images (`model.local_match`).
+    let local_cfg = LocalMatchConfig { threads: tch::get_num_threads().max(1) as usize, ..Default::default() };
+    let estimate = DisparityMap::from_tensor(&model.predict(&left, &right)?.disparity.to_device(tch::Device::Cpu))?;
+    let (mut local_ms, mut local_replaced) = (Vec::new(), 0.0);
+    for _ in 0..args.local_match_runs {
+        let mut d = estimate.clone();
+        let t = Instant::now();
+        local_replaced = local::refine(&cpu_left, &cpu_right, &mut d, &local_cfg)?.replaced;
+        local_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
     let decode = decode_times(&cpu_left, args.decode_runs)?;
     // One online step as the node's trainer takes it: its crop, its loss, labels of the crop.
     let crop = args.crop.as_deref().map_or(online.max_crop, |c| (c[0], c[1]));
@@ -201,6 +214,9 @@ pub fn run(args: Args) -> Result<()> {
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
                        "note": "the online learner's step: both views, its loss with proxy labels, Adam",
                        "modular_median_ms": modular, "profile": train_profile},
+        "local_match": {"median_ms": common::median(&mut local_ms), "runs": local_ms.len(), "replaced": local_replaced,
+                        "radius": local_cfg.radius, "window": local_cfg.window, "threads": local_cfg.threads,
+                        "note": "model.local_match (on in the node by default): its time comes on top of inference's"},
         "guided_network": {"median_ms": common::median(&mut guided_ms), "runs": guided_ms.len(),
                            "note": "guided inference without the matcher's time (add matcher.median_ms)"},
         "decode": decode,

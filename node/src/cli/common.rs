@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use sssmnet::guidance::Guidance;
+use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::{checkpoint, Model, NetConfig};
 
 use sssmnet_node::pipeline::settings::PipelineSettings;
@@ -47,6 +48,7 @@ pub fn load_pipeline_model(settings: &PipelineSettings) -> Result<Model> {
     model.set_guidance(
         settings.guided.then(|| Guidance { matcher: settings.online.matcher.clone(), ..Default::default() }),
     );
+    model.set_local_match(settings.local_match.then(LocalMatchConfig::default));
     Ok(model)
 }
 

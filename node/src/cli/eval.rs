@@ -8,10 +8,12 @@ use anyhow::{Context, Result};
 use serde_json::json;
 use sssmnet::dataset;
 use sssmnet::guidance::Guidance;
+use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::metrics::{self, Evaluation};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
 use sssmnet::LossConfig;
 
+use sssmnet_node::pipeline::settings::PipelineSettings;
 use sssmnet_node::replay::report;
 
 use super::common;
@@ -75,9 +77,17 @@ pub struct Args {
     /// of the pair sharpen the cost volume around them (`guidance`).
     #[arg(long)]
     guided: bool,
+    /// Score the network's estimate without the local matching around it (`model.local_match`,
+    /// on by default as in the node).
+    #[arg(long)]
+    no_local_match: bool,
     /// Write each pair's disparity, ground truth and error PNGs here.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Crop of each adaptation step, drawn at random from the pair as the node's online steps are
+    /// (`online_learning.crop_height` x `crop_width`); default the whole pair, the paper's protocol.
+    #[arg(long, num_args = 2, value_names = ["HEIGHT", "WIDTH"])]
+    adapt_crop: Option<Vec<usize>>,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -95,6 +105,8 @@ pub fn run(args: Args) -> Result<()> {
     base.set_inference_refinement(!args.no_refinement);
     let guidance = args.guided.then(|| Guidance { matcher: OnlineConfig::default().matcher, ..Default::default() });
     base.set_guidance(guidance.clone());
+    let local_match = (PipelineSettings::default().local_match && !args.no_local_match).then(LocalMatchConfig::default);
+    base.set_local_match(local_match);
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -115,7 +127,10 @@ pub fn run(args: Args) -> Result<()> {
                 learning_rate: args.adapt_lr,
                 smoothness_weight: args.adapt_smoothness,
                 novelty_gate: false,
-                max_crop: (sample.left.height, sample.left.width),
+                max_crop: match args.adapt_crop.as_deref() {
+                    Some(&[h, w]) => (h, w),
+                    _ => (sample.left.height, sample.left.width),
+                },
                 loss: LossConfig {
                     w_volume: args.adapt_w_volume,
                     w_m: args.adapt_w_max_depth,
@@ -136,6 +151,7 @@ pub fn run(args: Args) -> Result<()> {
             let mut tuned = learner.model().duplicate()?;
             tuned.set_inference_refinement(!args.no_refinement);
             tuned.set_guidance(guidance.clone());
+            tuned.set_local_match(local_match);
             (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
         } else {
             (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
@@ -159,6 +175,8 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(path) = &args.json {
         let out = json!({
             "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
+            "adapt_crop": args.adapt_crop,
+            "guided": args.guided, "local_match": local_match.is_some(),
             "pairs": results.iter().map(|(n, e, s, w, h)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e})).collect::<Vec<_>>(),
             "mean": mean,
         });

@@ -55,6 +55,8 @@ pub struct PipelineSettings {
     pub refinement: bool,
     /// Guided inference (`model.guided`).
     pub guided: bool,
+    /// Local matching around the network's estimate (`model.local_match`).
+    pub local_match: bool,
     /// 0: the preset's; otherwise it must match the weights'.
     pub max_disparity: i64,
     pub device: String,
@@ -98,6 +100,7 @@ impl Default for PipelineSettings {
             weights: String::new(),
             refinement: true,
             guided: false,
+            local_match: true,
             max_disparity: 0,
             device: "auto".into(),
             approximate_sync: false,

@@ -1,0 +1,338 @@
+//! Local matching around an estimate: each pixel p with estimate d(p) searches the integer
+//! disparities c in [round(d(p)) - r, round(d(p)) + r] for the one that minimises the census cost
+//! aggregated over a (2w + 1) x (2w + 1) window,
+//!
+//!   C_W(p, c) = sum_{q in W(p)} Hamming(census_L(q), census_R(q - c))
+//!
+//! and keeps it, with a parabola through its neighbours for the sub-pixel part, where the winner
+//! is unambiguous: not at the band's edge (the true minimum may lie outside), cheaper than every
+//! non-adjacent candidate by the uniqueness margin, and curved enough. Elsewhere the estimate
+//! stays. The network's 1/8-resolution volume places most pixels within a few pixels of the truth
+//! but not to the pixel (BENCHMARKS.md, "Local matching"); searching only around it costs a
+//! fraction of a full matcher and cannot jump to a far-off repetition of the texture.
+
+use std::thread;
+
+use super::census;
+use crate::error::{Error, Result};
+use crate::image_io::{DisparityMap, RgbImage};
+
+/// Settings of the local matching.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalMatchConfig {
+    /// Half-width r of the band of candidates around the estimate (pixels).
+    pub radius: usize,
+    /// Half-size w of the aggregation window.
+    pub window: usize,
+    /// The winner must be cheaper than every non-adjacent candidate by this fraction.
+    pub uniqueness: f32,
+    /// Smallest curvature C(c - 1) - 2 C(c) + C(c + 1) of a kept winner (census cost units).
+    pub min_curvature: f32,
+    /// Worker threads over rows.
+    pub threads: usize,
+}
+
+impl Default for LocalMatchConfig {
+    /// Chosen on Art, Plastic and Midd1 (BENCHMARKS.md, "Local matching").
+    fn default() -> Self {
+        Self { radius: 12, window: 4, uniqueness: 0.05, min_curvature: 1.0, threads: 1 }
+    }
+}
+
+impl LocalMatchConfig {
+    pub fn validate(&self) -> Result<()> {
+        if self.radius < 1 || self.radius > 64 || self.window > 16 {
+            return Err(Error::Config(format!(
+                "local matching: radius must be in [1, 64] and window in [0, 16], got {} and {}",
+                self.radius, self.window
+            )));
+        }
+        let curvature_ok = self.min_curvature.is_finite() && self.min_curvature >= 0.0;
+        if !(0.0..1.0).contains(&self.uniqueness) || !curvature_ok {
+            return Err(Error::Config(format!(
+                "local matching: uniqueness must be in [0, 1) and min_curvature finite and >= 0, got {} and {}",
+                self.uniqueness, self.min_curvature
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// What the local matching did to a map.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LocalMatchStats {
+    /// Share of the pixels whose estimate was replaced.
+    pub replaced: f64,
+}
+
+/// Refines `disparity` (left view, pixels, u - d lookup) in place by local matching of the pair.
+/// Non-finite estimates and estimates whose whole band falls outside the right image stay as
+/// they are.
+pub fn refine(
+    left: &RgbImage,
+    right: &RgbImage,
+    disparity: &mut DisparityMap,
+    cfg: &LocalMatchConfig,
+) -> Result<LocalMatchStats> {
+    cfg.validate()?;
+    let (w, h) = (left.width, left.height);
+    if (right.width, right.height) != (w, h) || (disparity.width, disparity.height) != (w, h) {
+        return Err(Error::Input(format!(
+            "local matching: left {}x{}, right {}x{} and disparity {}x{} differ",
+            w, h, right.width, right.height, disparity.width, disparity.height
+        )));
+    }
+    if w * h == 0 {
+        return Ok(LocalMatchStats::default());
+    }
+    let threads = cfg.threads.max(1);
+    let (cl, cr) = (census::of_image(left, threads), census::of_image(right, threads));
+    let estimate = disparity.data.clone();
+    // Whole strips per thread, so that each strip's column sums slide down its rows.
+    let rows_per = h.div_ceil(threads).div_ceil(STRIP) * STRIP;
+    let replaced: usize = thread::scope(|s| {
+        let workers: Vec<_> = disparity
+            .data
+            .chunks_mut(rows_per * w)
+            .enumerate()
+            .map(|(chunk, out)| {
+                let (cl, cr, estimate) = (&cl, &cr, &estimate);
+                s.spawn(move || {
+                    let mut scratch = Scratch::default();
+                    out.chunks_mut(STRIP * w)
+                        .enumerate()
+                        .map(|(i, strip)| {
+                            let y0 = chunk * rows_per + i * STRIP;
+                            let image = Image { cl, cr, width: w, height: h, estimate };
+                            refine_strip_best(&image, y0, strip, cfg, &mut scratch)
+                        })
+                        .sum::<usize>()
+                })
+            })
+            .collect();
+        workers.into_iter().map(|t| t.join().expect("a local-matching worker panicked")).sum()
+    });
+    Ok(LocalMatchStats { replaced: replaced as f64 / (w * h) as f64 })
+}
+
+/// Rows matched together: the window's column sums C_col(x, c) = sum over its rows of the census
+/// cost slide from one row to the next (add the row entering, subtract the one leaving), so each
+/// cost is computed (STRIP + 2w) / STRIP times instead of 2w + 1 times.
+const STRIP: usize = 8;
+
+/// What every strip reads.
+struct Image<'a> {
+    cl: &'a [u64],
+    cr: &'a [u64],
+    width: usize,
+    height: usize,
+    /// The estimate being refined, [v][u].
+    estimate: &'a [f32],
+}
+
+/// Buffers of one strip, kept between strips.
+#[derive(Default)]
+struct Scratch {
+    /// Per column: first candidate disparity, where its candidates start in a row of `costs`, and
+    /// how many there are: the union of the bands of the strip's pixels whose window covers it.
+    first: Vec<i64>,
+    offset: Vec<usize>,
+    count: Vec<usize>,
+    /// The census cost of each column's candidates on each row the strip's windows cover.
+    costs: Vec<u8>,
+    /// Column sums over one pixel row's window.
+    sums: Vec<u16>,
+    /// One pixel's aggregated costs over its band.
+    band: Vec<u32>,
+}
+
+/// The band's first candidate of an estimate, or None when there is none to search.
+fn band_start(d: f32, radius: i64, width: usize) -> Option<i64> {
+    if !d.is_finite() || d > (width as i64 + radius) as f32 || d < -(radius as f32) {
+        return None;
+    }
+    Some(d.round() as i64 - radius)
+}
+
+/// `count_ones` needs the POPCNT instruction to be one (see `census::cost_volume`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn refine_strip_avx2(
+    image: &Image,
+    y0: usize,
+    out: &mut [f32],
+    cfg: &LocalMatchConfig,
+    s: &mut Scratch,
+) -> usize {
+    refine_strip(image, y0, out, cfg, s)
+}
+
+fn refine_strip_best(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfig, s: &mut Scratch) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU has both features (checked just above); the body is safe Rust.
+        return unsafe { refine_strip_avx2(image, y0, out, cfg, s) };
+    }
+    refine_strip(image, y0, out, cfg, s)
+}
+
+/// Refines the rows y0.. of `out` (a whole number of rows, at most `STRIP`).
+#[inline(always)]
+fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfig, s: &mut Scratch) -> usize {
+    let Image { cl, cr, width: w, height: h, estimate } = *image;
+    let strip_rows = out.len() / w;
+    let (r, win) = (cfg.radius as i64, cfg.window as i64);
+    let n = 2 * r as usize + 1;
+    let clamp = |v: i64, len: usize| v.clamp(0, len as i64 - 1) as usize;
+    // Every row some window of the strip covers, with the border rows repeated as the clamped
+    // window repeats them.
+    let rows: Vec<usize> = (y0 as i64 - win..(y0 + strip_rows) as i64 + win).map(|y| clamp(y, h)).collect();
+    s.first.clear();
+    s.offset.clear();
+    s.count.clear();
+    let mut total = 0;
+    for x in 0..w as i64 {
+        let (mut lo, mut hi) = (i64::MAX, i64::MIN);
+        for y in y0..y0 + strip_rows {
+            for p in (x - win).max(0)..=(x + win).min(w as i64 - 1) {
+                if let Some(start) = band_start(estimate[y * w + p as usize], r, w) {
+                    lo = lo.min(start);
+                    hi = hi.max(start + n as i64 - 1);
+                }
+            }
+        }
+        let count = if lo <= hi { (hi - lo + 1) as usize } else { 0 };
+        s.first.push(lo);
+        s.offset.push(total);
+        s.count.push(count);
+        total += count;
+    }
+    s.costs.clear();
+    s.costs.resize(rows.len() * total, 0);
+    for (&yy, costs) in rows.iter().zip(s.costs.chunks_exact_mut(total.max(1))) {
+        let (left_row, right_row) = (&cl[yy * w..(yy + 1) * w], &cr[yy * w..(yy + 1) * w]);
+        for (x, &code) in left_row.iter().enumerate() {
+            let (first, count) = (s.first[x], s.count[x]);
+            let costs = &mut costs[s.offset[x]..s.offset[x] + count];
+            // Candidate k is c = first + k, matched at x - c: valid for 0 <= c <= x; elsewhere the
+            // worst cost, so that such a candidate never wins.
+            let k_lo = ((-first).max(0) as usize).min(count);
+            let k_hi = ((x as i64 - first + 1).max(0) as usize).min(count).max(k_lo);
+            costs.fill(census::MAX_COST);
+            if k_hi > k_lo {
+                // x - c runs down from x - first - k_lo: the right row walked backwards.
+                let top = (x as i64 - first) as usize - k_lo;
+                let right = &right_row[top + 1 - (k_hi - k_lo)..=top];
+                for (v, &r) in costs[k_lo..k_hi].iter_mut().zip(right.iter().rev()) {
+                    *v = (code ^ r).count_ones() as u8;
+                }
+            }
+        }
+    }
+    let span = 2 * cfg.window + 1;
+    s.sums.clear();
+    s.sums.resize(total, 0);
+    for costs in s.costs.chunks_exact(total.max(1)).take(span) {
+        s.sums.iter_mut().zip(costs).for_each(|(v, &c)| *v += u16::from(c));
+    }
+    let mut replaced = 0;
+    s.band.resize(n, 0);
+    for (i, out_row) in out.chunks_exact_mut(w).enumerate() {
+        if i > 0 {
+            // The window moves down a row.
+            let (entering, leaving) = (&s.costs[(i + span - 1) * total..], &s.costs[(i - 1) * total..]);
+            for ((v, &e), &l) in s.sums.iter_mut().zip(entering).zip(leaving) {
+                *v = *v + u16::from(e) - u16::from(l);
+            }
+        }
+        let y = y0 + i;
+        for (x, d) in out_row.iter_mut().enumerate() {
+            let Some(start) = band_start(estimate[y * w + x], r, w) else { continue };
+            s.band.fill(0);
+            for dx in -win..=win {
+                let col = clamp(x as i64 + dx, w);
+                let base = (s.offset[col] as i64 + start - s.first[col]) as usize;
+                for (b, &v) in s.band.iter_mut().zip(&s.sums[base..base + n]) {
+                    *b += u32::from(v);
+                }
+            }
+            if let Some(sub) = winner(&s.band, cfg) {
+                *d = start as f32 + sub;
+                replaced += 1;
+            }
+        }
+    }
+    replaced
+}
+
+/// The sub-pixel position of the band's winner, or None where it is not to be trusted.
+fn winner(band: &[u32], cfg: &LocalMatchConfig) -> Option<f32> {
+    let best = *band.iter().min()?;
+    let i = band.iter().position(|&c| c == best)?;
+    if i == 0 || i + 1 == band.len() {
+        return None;
+    }
+    let rival = band[..i - 1].iter().chain(&band[i + 2..]).min();
+    if rival.is_some_and(|&c| (c as f32) * (1.0 - cfg.uniqueness) < best as f32) {
+        return None;
+    }
+    let (a, b, c) = (band[i - 1] as f32, best as f32, band[i + 1] as f32);
+    let curvature = a - 2.0 * b + c;
+    if curvature < cfg.min_curvature || curvature <= 0.0 {
+        return None;
+    }
+    Some(i as f32 + (a - c) / (2.0 * curvature))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn textured(w: usize, h: usize, seed: usize) -> Vec<f32> {
+        (0..w * h).map(|i| ((i * 7919 + seed * 104_729) % 251) as f32 / 251.0).collect()
+    }
+
+    fn rgb(grey: &[f32], w: usize, h: usize) -> RgbImage {
+        RgbImage { width: w, height: h, data: grey.iter().flat_map(|&g| [g, g, g]).collect() }
+    }
+
+    #[test]
+    fn a_constant_shift_is_recovered_from_an_estimate_a_few_pixels_off() {
+        let (w, h, shift) = (64, 24, 5);
+        let left = textured(w, h, 1);
+        // right(u) = left(u + shift).
+        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + shift).min(w - 1)]).collect();
+        let mut d = DisparityMap { width: w, height: h, data: vec![shift as f32 + 2.6; w * h] };
+        let cfg = LocalMatchConfig { radius: 4, window: 1, threads: 2, ..Default::default() };
+        let stats = refine(&rgb(&left, w, h), &rgb(&right, w, h), &mut d, &cfg).unwrap();
+        // Away from the borders (the window and the shift) every pixel is found exactly.
+        for y in 4..h - 4 {
+            for x in shift + 8..w - 8 {
+                assert!((d.get(x, y) - shift as f32).abs() < 0.05, "({x}, {y}): {}", d.get(x, y));
+            }
+        }
+        assert!(stats.replaced > 0.5, "{stats:?}");
+    }
+
+    #[test]
+    fn hostile_estimates_stay_or_are_replaced_by_finite_values() {
+        let (w, h) = (20, 9);
+        let img = rgb(&textured(w, h, 2), w, h);
+        let mut values = vec![f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -50.0, 1e9, 0.0, 3.5];
+        values.resize(w * h, 2.0);
+        let mut d = DisparityMap { width: w, height: h, data: values.clone() };
+        refine(&img, &img, &mut d, &LocalMatchConfig::default()).unwrap();
+        for (before, after) in values.iter().zip(&d.data) {
+            if before.is_finite() && before.abs() < 100.0 {
+                assert!(after.is_finite(), "{before} -> {after}");
+            } else {
+                assert!(before.to_bits() == after.to_bits(), "{before} -> {after} should stay");
+            }
+        }
+        // 1x1 images and mismatched sizes.
+        let one = rgb(&[0.5], 1, 1);
+        let mut d1 = DisparityMap { width: 1, height: 1, data: vec![0.0] };
+        refine(&one, &one, &mut d1, &LocalMatchConfig::default()).unwrap();
+        assert!(refine(&one, &img, &mut d1, &LocalMatchConfig::default()).is_err());
+    }
+}
