@@ -246,16 +246,34 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
             }
         }
         let y = y0 + i;
+        // The band of the previous pixel, when it had one: its start.
+        let mut previous: Option<i64> = None;
         for (x, d) in out_row.iter_mut().enumerate() {
-            let Some(start) = band_start(estimate[y * w + x], r, w) else { continue };
-            s.band.fill(0);
-            for dx in -win..=win {
-                let col = clamp(x as i64 + dx, w);
-                let base = (s.offset[col] as i64 + start - s.first[col]) as usize;
-                for (b, &v) in s.band.iter_mut().zip(&s.sums[base..base + n]) {
-                    *b += u32::from(v);
+            let Some(start) = band_start(estimate[y * w + x], r, w) else {
+                previous = None;
+                continue;
+            };
+            // Column x' holds candidate c at offset[x'] + c - first[x'].
+            let at = |col: usize| (s.offset[col] as i64 + start - s.first[col]) as usize;
+            let (entering, leaving) = (x as i64 + win, x as i64 - win - 1);
+            if previous == Some(start) && leaving >= 0 && entering < w as i64 {
+                // Same band as the pixel before, window away from the borders: slide it one
+                // column (both columns hold this band: each is within the window of a pixel
+                // that has it).
+                let (e, l) = (at(entering as usize), at(leaving as usize));
+                for ((b, &add), &sub) in s.band.iter_mut().zip(&s.sums[e..e + n]).zip(&s.sums[l..l + n]) {
+                    *b = *b + u32::from(add) - u32::from(sub);
+                }
+            } else {
+                s.band.fill(0);
+                for dx in -win..=win {
+                    let base = at(clamp(x as i64 + dx, w));
+                    for (b, &v) in s.band.iter_mut().zip(&s.sums[base..base + n]) {
+                        *b += u32::from(v);
+                    }
                 }
             }
+            previous = Some(start);
             if let Some(sub) = winner(&s.band, cfg) {
                 *d = start as f32 + sub;
                 replaced += 1;
@@ -312,6 +330,66 @@ mod tests {
             }
         }
         assert!(stats.replaced > 0.5, "{stats:?}");
+    }
+
+    /// C_W(p, c) summed pixel by pixel, straight from the definition (clamped window).
+    fn reference(cl: &[u64], cr: &[u64], w: usize, h: usize, d: &[f32], cfg: &LocalMatchConfig) -> Vec<f32> {
+        let (r, win) = (cfg.radius as i64, cfg.window as i64);
+        let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+        let mut out = d.to_vec();
+        for y in 0..h {
+            for x in 0..w {
+                let Some(start) = band_start(d[y * w + x], r, w) else { continue };
+                let band: Vec<u32> = (0..2 * r + 1)
+                    .map(|k| {
+                        let c = start + k;
+                        let mut sum = 0;
+                        for dy in -win..=win {
+                            for dx in -win..=win {
+                                let (yy, xx) = (clamp(y as i64 + dy, h), clamp(x as i64 + dx, w));
+                                let xr = xx as i64 - c;
+                                sum += if c < 0 || xr < 0 {
+                                    u32::from(census::MAX_COST)
+                                } else {
+                                    (cl[yy * w + xx] ^ cr[yy * w + xr as usize]).count_ones()
+                                };
+                            }
+                        }
+                        sum
+                    })
+                    .collect();
+                if let Some(sub) = winner(&band, cfg) {
+                    out[y * w + x] = start as f32 + sub;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn strips_and_sliding_sums_give_the_definition_exactly() {
+        let (w, h) = (57, 29);
+        let left = textured(w, h, 3);
+        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + 4).min(w - 1)]).collect();
+        // An estimate that wanders (runs of equal bands and jumps), with holes and out-of-range values.
+        let estimate: Vec<f32> = (0..w * h)
+            .map(|i| match i % 23 {
+                0 => f32::NAN,
+                1 => 500.0,
+                _ => 4.0 + ((i / 7) % 5) as f32 * 0.9 - 1.5,
+            })
+            .collect();
+        let (l, r) = (rgb(&left, w, h), rgb(&right, w, h));
+        let (cl, cr) = (census::of_image(&l, 1), census::of_image(&r, 1));
+        for (radius, window, threads) in [(3, 1, 1), (5, 2, 3), (2, 0, 2)] {
+            let cfg = LocalMatchConfig { radius, window, threads, ..Default::default() };
+            let mut d = DisparityMap { width: w, height: h, data: estimate.clone() };
+            refine(&l, &r, &mut d, &cfg).unwrap();
+            let expected = reference(&cl, &cr, w, h, &estimate, &cfg);
+            for (i, (a, b)) in d.data.iter().zip(&expected).enumerate() {
+                assert!(a.to_bits() == b.to_bits(), "{cfg:?} pixel {i}: {a} against {b}");
+            }
+        }
     }
 
     #[test]
