@@ -1,9 +1,9 @@
-# CPU, real time: the fast preset, online learning on with a small replay buffer and fewer steps
+# CPU, real time: the realtime preset, online learning on with a small replay buffer and fewer steps
 # between weight swaps; approximate sync for cameras that are not hardware-triggered.
 /**:
   ros__parameters:
     model:
-      preset: fast
+      preset: realtime
     device: cpu
     online_learning:
       enabled: true

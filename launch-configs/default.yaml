@@ -7,7 +7,7 @@
   ros__parameters:
     model:
       # Network preset.
-      preset: "fast"  # RO; fast | paper
+      preset: "realtime"  # RO; realtime | fast | paper
       # Path of the initial weights; empty = the weights shipped with the package.
       weights: ""  # RO
       # Maximum disparity of the cost volume in pixels; 0 = the preset's value.

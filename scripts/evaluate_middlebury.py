@@ -7,7 +7,7 @@
 Prints bad-0.5 / bad-1 per scene and the mean row, writes results.json and per-scene disparity and
 error PNGs under --out. Usage (after scripts/setup.sh):
 
-  .venv/bin/python scripts/evaluate_middlebury.py [--weights weights/fast.safetensors] [--steps 100]
+  .venv/bin/python scripts/evaluate_middlebury.py [--weights weights/realtime.safetensors] [--steps 100]
 """
 import argparse, json, os, subprocess, sys, time
 from concurrent.futures import ThreadPoolExecutor
@@ -31,7 +31,7 @@ def sssmnet_eval(scene, weights, steps, out, extra):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument('--weights', default=None, help='default: the shipped weights of the fast preset')
+    ap.add_argument('--weights', default=None, help='default: the shipped weights of the default preset (DEFAULT_PRESET, node/src/pipeline/settings.rs)')
     ap.add_argument('--steps', type=int, default=100)
     ap.add_argument('--scenes', nargs='*', default=None)
     ap.add_argument('--out', default=os.path.join(ROOT, 'runs', 'middlebury_eval'))
@@ -80,7 +80,7 @@ def main():
                'threads': a.threads, 'guided': a.guided, 'local_match': not a.no_local_match,
                'adapt': {'lr': float(a.adapt_lr), 'w_volume': float(a.adapt_w_volume), 'w_max_depth': float(a.adapt_w_max_depth),
                          'w_proxy': float(a.adapt_w_proxy)},
-               'weights': a.weights or 'weights/fast.safetensors'}, open(os.path.join(a.out, 'results.json'), 'w'), indent=1)
+               'weights': a.weights or 'the shipped weights of the default preset'}, open(os.path.join(a.out, 'results.json'), 'w'), indent=1)
 
 if __name__ == '__main__':
     main()

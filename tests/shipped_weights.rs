@@ -1,9 +1,11 @@
-//! The shipped weights (weights/fast.safetensors, made by scripts/pretrain.sh without ground truth)
-//! still work: on Motorcycle they beat a bound measured when they were shipped, with margin. A
-//! broken checkpoint, a changed network or a regression in the pipeline fails here.
+//! The shipped weights (weights/fast.safetensors, made by scripts/pretrain.sh, and
+//! weights/realtime.safetensors, by scripts/pretrain_realtime.sh, without ground truth) still work:
+//! on Motorcycle they beat a bound measured when they were shipped, with margin. A broken
+//! checkpoint, a changed network or a regression in the pipeline fails here.
 
 use std::path::Path;
 
+use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::metrics::evaluate_pair;
 use sssmnet::{checkpoint, NetConfig};
 use tch::Device;
@@ -26,4 +28,28 @@ fn shipped_fast_weights_beat_the_measured_bound_on_motorcycle() {
     let e = evaluate_pair(&disparity, pair.gt_left.as_ref().unwrap(), None);
     assert!(e.all.bad_3 < MAX_BAD3, "bad-3 {:.2} % (bound {MAX_BAD3} %)", e.all.bad_3);
     assert!(e.all.epe < MAX_EPE, "EPE {:.3} px (bound {MAX_EPE} px)", e.all.epe);
+}
+
+/// `realtime` with local matching, as the node runs it by default. Measured (weights/README.md):
+/// bad-1 19.68 %, bad-3 15.87 %, EPE 2.648 px (alone: 60.44 %, 27.94 %, 3.779 px).
+const REALTIME_MAX_BAD1: f64 = 23.0;
+const REALTIME_MAX_BAD3: f64 = 18.5;
+const REALTIME_MAX_EPE: f64 = 3.1;
+
+#[test]
+fn shipped_realtime_weights_with_local_matching_beat_the_measured_bound_on_motorcycle() {
+    tch::set_num_threads(2);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut model =
+        checkpoint::load(&root.join("weights/realtime.safetensors"), Device::Cpu).expect("shipped weights load");
+    assert_eq!(model.config(), &NetConfig::realtime(), "the shipped weights are the realtime preset");
+    model.set_local_match(Some(LocalMatchConfig::default()));
+    let pair =
+        sssmnet::dataset::discover(&root.join("../shared/data/motorcycle")).unwrap().remove(0).load(1.0).unwrap();
+    let (disparity, _) = model.predict_images(&pair.left, &pair.right).unwrap();
+    assert!(disparity.data.iter().all(|d| d.is_finite()));
+    let e = evaluate_pair(&disparity, pair.gt_left.as_ref().unwrap(), None);
+    assert!(e.all.bad_1 < REALTIME_MAX_BAD1, "bad-1 {:.2} % (bound {REALTIME_MAX_BAD1} %)", e.all.bad_1);
+    assert!(e.all.bad_3 < REALTIME_MAX_BAD3, "bad-3 {:.2} % (bound {REALTIME_MAX_BAD3} %)", e.all.bad_3);
+    assert!(e.all.epe < REALTIME_MAX_EPE, "EPE {:.3} px (bound {REALTIME_MAX_EPE} px)", e.all.epe);
 }

@@ -15,7 +15,7 @@
 //!   `checkpoint.dir` (none before: `checkpoint.interval_s` is 0); a restart resumes from it and
 //!   skips a corrupt newer file.
 //!
-//! Weights: `$SSSMNET_E2E_WEIGHTS` if set, else `weights/fast.safetensors` (the shipped ones)
+//! Weights: `$SSSMNET_E2E_WEIGHTS` if set, else `weights/realtime.safetensors` (the shipped ones of the default preset)
 //! when present, else a 1-step checkpoint made here with `sssmnet train` (then accuracy is not
 //! asserted, only shape, finiteness and agreement with in-process inference). With trained
 //! weights, bad-3 must beat the best constant disparity on the same ground truth (any network
@@ -33,7 +33,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use sssmnet::image_io::{load_pfm, load_rgb, DisparityMap, RgbImage};
+use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::{checkpoint, metrics};
+use sssmnet_node::pipeline::settings::PipelineSettings;
 
 mod common;
 
@@ -112,7 +114,7 @@ fn weights(dir: &Path) -> (PathBuf, bool) {
     if let Some(p) = std::env::var_os("SSSMNET_E2E_WEIGHTS") {
         return (PathBuf::from(p), true);
     }
-    let shipped = repo_root().join("weights/fast.safetensors");
+    let shipped = repo_root().join("weights/realtime.safetensors");
     if shipped.exists() {
         return (shipped, true);
     }
@@ -260,8 +262,10 @@ fn cyclone_camera_gets_an_accurate_disparity() {
     let got = result["frames"].as_array().unwrap();
     assert_eq!(got.len(), frames);
 
-    // The same weights, in this process, on exactly the bytes the node received.
-    let model = checkpoint::load(&weights, tch::Device::Cpu).unwrap();
+    // The same weights and inference settings, in this process, on exactly the bytes the node
+    // received.
+    let mut model = checkpoint::load(&weights, tch::Device::Cpu).unwrap();
+    model.set_local_match(PipelineSettings::default().local_match.then(LocalMatchConfig::default));
     let (raw, _) = model.predict_images(&s.left, &s.right).unwrap();
     let offset = (CX_OFFSET * s.scale) as f32;
     let max_search = model.config().output_max_disparity() as f32;

@@ -804,14 +804,17 @@ fn point_cloud_reprojects_to_its_pixels_with_depth_f_t_over_d() {
     assert_eq!(report["clouds"], 3);
     assert!(report["valid_points"].as_u64().unwrap() > 0, "{report}");
 
-    // A range limit turns the far points into NaN points (and no near one).
+    // A range limit turns the far points into NaN points (and no near one): just below the median
+    // depth, whatever the test weights infer, about half of them (off the median itself, so that
+    // no point sits on the limit).
+    let median = 0.999 * report["median_depth"].as_f64().expect("valid points have a median depth");
     let limited = dir.join("limited.mcap");
-    replay(&bag, &limited, false, &["--set", "publish_point_cloud=true", "--set", "point_cloud.max_range=2.5"])
-        .assert_ok();
-    let limited_report = check_points(&limited, Some(2.5));
+    let range = format!("point_cloud.max_range={median}");
+    replay(&bag, &limited, false, &["--set", "publish_point_cloud=true", "--set", &range]).assert_ok();
+    let limited_report = check_points(&limited, Some(median));
     assert!(
         limited_report["nan_points"].as_u64() > report["nan_points"].as_u64(),
-        "max_range 2.5 m leaves as many NaN points: {limited_report} vs {report}"
+        "max_range {median} m leaves as many NaN points: {limited_report} vs {report}"
     );
 }
 

@@ -24,6 +24,7 @@ use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 use sssmnet_msgs::std_msgs::Header;
 use sssmnet_msgs::stereo_msgs::DisparityImage;
 use sssmnet_node::params::ParamValue;
+use sssmnet_node::pipeline::settings::DEFAULT_PRESET;
 use sssmnet_node::ros::{run_node, run_node_until, FrameOutput, RosArgs, StereoBackend};
 use sssmnet_node::sync::SyncedPair;
 
@@ -130,6 +131,8 @@ fn parameter_services_both_layouts() {
             layout,
             "--value",
             &value.to_string(),
+            "--preset",
+            DEFAULT_PRESET,
         ]
         .map(String::from);
         let (ok, stdout) = run_peer("param_client.py", &args);

@@ -17,11 +17,11 @@ use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
 
 use super::common;
-use sssmnet_node::pipeline::settings::PipelineSettings;
+use sssmnet_node::pipeline::settings::{PipelineSettings, DEFAULT_PRESET};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    #[arg(long, default_value = "fast")]
+    #[arg(long, default_value = DEFAULT_PRESET)]
     preset: String,
     /// A network configuration file (YAML) instead of a preset.
     #[arg(long)]

@@ -7,7 +7,7 @@ use sssmnet::guidance::Guidance;
 use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::{checkpoint, Model, NetConfig};
 
-use sssmnet_node::pipeline::settings::PipelineSettings;
+use sssmnet_node::pipeline::settings::{PipelineSettings, DEFAULT_PRESET};
 use tch::Device;
 
 /// The weights shipped in the repository for a preset.
@@ -24,7 +24,7 @@ pub fn device(name: &str) -> Result<Device> {
 pub fn load_model(weights: Option<&Path>, preset: Option<&str>, device: Device) -> Result<Model> {
     let path = match weights {
         Some(p) => p.to_path_buf(),
-        None => shipped_weights(preset.unwrap_or("fast")),
+        None => shipped_weights(preset.unwrap_or(DEFAULT_PRESET)),
     };
     let model = checkpoint::load(&path, device).with_context(|| format!("loading weights {}", path.display()))?;
     if let Some(p) = preset {

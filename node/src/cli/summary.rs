@@ -5,12 +5,13 @@ use std::path::PathBuf;
 use anyhow::Result;
 use serde_json::json;
 use sssmnet::{checkpoint, Model, NetConfig};
+use sssmnet_node::pipeline::settings::DEFAULT_PRESET;
 use tch::Device;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// `paper`, `fast` or `realtime`.
-    #[arg(long, default_value = "fast")]
+    /// `realtime`, `fast` or `paper`.
+    #[arg(long, default_value = DEFAULT_PRESET)]
     preset: String,
     /// Describe the network stored in these weights instead of a preset.
     #[arg(long)]

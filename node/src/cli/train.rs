@@ -14,6 +14,7 @@ use sssmnet::trainer::{random_crop, Rng};
 use sssmnet::{checkpoint, LossConfig, Model, OptimConfig, Trainer};
 use tch::Tensor;
 
+use sssmnet_node::pipeline::settings::DEFAULT_PRESET;
 use sssmnet_node::replay::report;
 
 use super::common;
@@ -23,7 +24,7 @@ pub struct Args {
     /// Training pairs: scene folders, folders of scenes, or manifests (every view pair is used).
     #[arg(long, required = true)]
     data: Vec<PathBuf>,
-    #[arg(long, default_value = "fast")]
+    #[arg(long, default_value = DEFAULT_PRESET)]
     preset: String,
     /// A network configuration file (YAML) instead of a preset.
     #[arg(long)]

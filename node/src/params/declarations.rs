@@ -160,7 +160,7 @@ fn table() -> Vec<Decl> {
     use Slot::{Count, Count64, Flag, Int, MiB, Mode, Node, Real, Text};
     let d = Decl::new;
     vec![
-        d("model.preset", Text(|s| &mut s.preset), "Network preset.").read_only().choices(&["fast", "paper"]),
+        d("model.preset", Text(|s| &mut s.preset), "Network preset.").read_only().choices(&["realtime", "fast", "paper"]),
         d("model.weights", Text(|s| &mut s.weights),
             "Path of the initial weights; empty = the weights shipped with the package.").read_only(),
         d("model.max_disparity", Int(|s| &mut s.max_disparity),

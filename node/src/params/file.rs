@@ -182,8 +182,8 @@ sssmnet:
     #[test]
     fn launch_configs_load() {
         for (file, preset, device) in [
-            ("default.yaml", "fast", "auto"),
-            ("cpu_realtime.yaml", "fast", "cpu"),
+            ("default.yaml", "realtime", "auto"),
+            ("cpu_realtime.yaml", "realtime", "cpu"),
             ("gpu_paper.yaml", "paper", "cuda"),
         ] {
             let f = ParamFile::load(&launch_config(file)).unwrap();

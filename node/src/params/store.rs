@@ -250,7 +250,7 @@ mod tests {
         assert!(s.get_bool("online_learning.enabled").unwrap());
         assert_eq!(s.get_f64("online_learning.learning_rate").unwrap(), 1e-4);
         assert_eq!(s.get_i64("queue_size").unwrap(), 5);
-        assert_eq!(s.get_str("model.preset").unwrap(), "fast");
+        assert_eq!(s.get_str("model.preset").unwrap(), "realtime");
         assert!(s.get_i64("model.preset").is_err());
         assert!(s.get_bool("nope").is_err());
     }
@@ -315,7 +315,7 @@ mod tests {
     fn choices_enforced() {
         let mut s = ParamStore::new();
         let e = s.apply_overrides(&[("model.preset".into(), ParamValue::String("huge".into()))]).unwrap_err();
-        assert!(e.to_string().contains("must be one of [\"fast\", \"paper\"]"), "{e}");
+        assert!(e.to_string().contains("must be one of [\"realtime\", \"fast\", \"paper\"]"), "{e}");
         s.apply_overrides(&[("device".into(), ParamValue::String("cuda".into()))]).unwrap();
         assert_eq!(s.get_str("device").unwrap(), "cuda");
     }

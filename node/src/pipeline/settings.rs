@@ -42,6 +42,11 @@ pub const STREAM_STEPS_PER_SWAP: u64 = 2;
 /// stream benchmark did no worse with more, smaller steps (BENCHMARKS.md, "Live adaptation").
 pub const STREAM_CROP: (usize, usize) = (192, 256);
 
+/// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
+/// with local matching is as accurate as `fast` on the Middlebury protocol at a quarter of its
+/// inference time (BENCHMARKS.md, "Local matching").
+pub const DEFAULT_PRESET: &str = "realtime";
+
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineSettings {
@@ -96,7 +101,7 @@ impl Default for PipelineSettings {
                 publish_point_cloud: false,
                 point_cloud_max_range: 0.0,
             },
-            preset: "fast".into(),
+            preset: DEFAULT_PRESET.into(),
             weights: String::new(),
             refinement: true,
             guided: false,

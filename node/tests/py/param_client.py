@@ -89,6 +89,7 @@ def main():
     ap.add_argument("--node", required=True)
     ap.add_argument("--layout", choices=["cyclone", "plain"], required=True)
     ap.add_argument("--value", type=float, required=True, help="new online_learning.learning_rate")
+    ap.add_argument("--preset", required=True, help="the node's model.preset (its default)")
     args = ap.parse_args()
 
     failures = []
@@ -122,7 +123,7 @@ def main():
         r = clients["get_parameters"].call(names=["online_learning.learning_rate", "model.preset"])
         got = [rcl.python_value(v) for v in r.values]
         seen["get_before"] = got
-        check(len(got) == 2 and got[1] == "fast", "get: model.preset is 'fast'")
+        check(len(got) == 2 and got[1] == args.preset, f"get: model.preset is {args.preset!r}")
         check(len(got) == 2 and isinstance(got[0], float), "get: learning_rate is a double")
         r = clients["get_parameters"].call(names=["no.such.parameter"])
         check(len(r.values) == 0, "get: undeclared name answers an empty list (rclcpp)")

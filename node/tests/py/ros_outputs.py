@@ -81,6 +81,7 @@ def check_points(bag, max_range=0.0):
                 msg = reader.deserialize(raw, conn.msgtype)
                 by_topic.setdefault(conn.topic, {})[stamp(msg)] = msg
     clouds = by_topic.get('/stereo/points2', {})
+    depths = []
     failures, report = [], {'clouds': len(clouds), 'valid_points': 0, 'nan_points': 0,
                             'max_reprojection_px': 0.0, 'max_depth_rel_error': 0.0}
     for t, pc in sorted(clouds.items()):
@@ -119,6 +120,7 @@ def check_points(bag, max_range=0.0):
         report['max_reprojection_px'] = max(report['max_reprojection_px'], reproj)
         report['max_depth_rel_error'] = max(report['max_depth_rel_error'], rel)
         report['valid_points'] += int(both.sum())
+        depths.append(z)
         report['nan_points'] += int((~finite).sum())
         if reproj > 1e-3:
             failures.append(f'{t}: a point reprojects {reproj} px away from its pixel')
@@ -129,6 +131,8 @@ def check_points(bag, max_range=0.0):
         rgb = np.asarray(img.data, np.uint8).reshape(h, w, 3)
         if not np.array_equal(raw[:, :, 12:15], rgb[:, :, ::-1]):
             failures.append(f'{t}: rgb bytes are not the left image (b, g, r)')
+    # Where the depths lie, so that a caller can pick a range limit that cuts some of them.
+    report['median_depth'] = float(np.median(np.concatenate(depths))) if report['valid_points'] else None
     report['failures'] = failures
     print(json.dumps(report))
     sys.exit(1 if failures else 0)
