@@ -3,7 +3,7 @@
 # labels frames, guided inference, one online training step at the node's crop; the inference
 # module by module) for the `fast` and `realtime` presets at 1242x375 and 450x375, and OpenCV
 # SGBM-3way (scripts/dev/sgbm.py bench) at the same sizes; then the time of the paper's 100 online
-# iterations on a 450x370 Middlebury scene. Writes benchmarks/speed.json; BENCHMARKS.md quotes it.
+# iterations on a 450x370 Middlebury scene with each preset. Writes benchmarks/speed.json; BENCHMARKS.md quotes it.
 # Run it on an otherwise idle machine.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
@@ -12,14 +12,16 @@ out=benchmarks/speed.json
 bench() { ./target/release/sssmnet bench --threads 2 --profile "$@"; }
 {
   echo '{"fast_1242x375":'; bench --weights weights/fast.safetensors --width 1242 --height 375
-  echo ',"realtime_1242x375":'; bench --preset realtime --width 1242 --height 375
+  echo ',"realtime_1242x375":'; bench --weights weights/realtime.safetensors --width 1242 --height 375
   echo ',"fast_450x375":'; bench --weights weights/fast.safetensors --width 450 --height 375
-  echo ',"realtime_450x375":'; bench --preset realtime --width 450 --height 375
+  echo ',"realtime_450x375":'; bench --weights weights/realtime.safetensors --width 450 --height 375
   echo ',"sgbm":'; .venv/bin/python scripts/dev/sgbm.py bench
-  echo ',"adapt_100_iterations_art":'
-  ./target/release/sssmnet eval --data ../shared/data/middlebury/Art --scale 0.6667 --adapt-steps 100 \
-    --threads 2 --json /tmp/sssmnet_adapt_timing.json > /dev/null
-  .venv/bin/python -c 'import json; p = json.load(open("/tmp/sssmnet_adapt_timing.json"))["pairs"][0]; print(json.dumps({"size": p["size"], "adapt_seconds": p["adapt_seconds"]}))'
+  for preset in realtime fast; do
+    echo ",\"adapt_100_iterations_art_$preset\":"
+    ./target/release/sssmnet eval --preset "$preset" --data ../shared/data/middlebury/Art --scale 0.6667 \
+      --adapt-steps 100 --threads 2 --json /tmp/sssmnet_adapt_timing.json > /dev/null
+    .venv/bin/python -c 'import json; p = json.load(open("/tmp/sssmnet_adapt_timing.json"))["pairs"][0]; print(json.dumps({"size": p["size"], "adapt_seconds": p["adapt_seconds"]}))'
+  done
   echo '}'
 } > "$out.tmp"
 .venv/bin/python -c "import json, sys; json.dump(json.load(open('$out.tmp')), open('$out', 'w'), indent=1)"
