@@ -92,18 +92,21 @@ impl SsSMnet {
 
     /// Left-view disparity for left/right images [B, 3, H, W] in [0, 1].
     pub fn forward(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
-        self.forward_refining(left, right, left.size()[0], None, &mut Laps::off())
+        self.forward_refining(left, right, left.size()[0], None, usize::MAX, &mut Laps::off())
     }
 
     /// `forward`, with the refinement applied to the first `refine` items of the batch only (the
     /// others keep the volume's estimate): inference needs the left view refined, not the right.
     /// `guide`: hints [B, 1, H, W] (pixels, NaN without one) that steer the answer (`guidance`).
+    /// Only the first `stages` coarse-to-fine stages run.
+    #[allow(clippy::too_many_arguments)]
     fn forward_refining(
         &self,
         left: &Tensor,
         right: &Tensor,
         refine: i64,
         guide: Option<(&Tensor, &GuidanceConfig)>,
+        stages: usize,
         laps: &mut Laps,
     ) -> Result<Prediction> {
         let (b, c, h, w) = left.size4().map_err(|e| Error::Input(format!("left image: {e}")))?;
@@ -163,7 +166,7 @@ impl SsSMnet {
         if !self.stages.is_empty() && n > 0 {
             // Stage features: the stem's output at the stage's resolution (1/2 is level 0).
             let mut estimate = coarse.narrow(0, 0, n);
-            for stage in &self.stages {
+            for stage in self.stages.iter().take(stages) {
                 intermediate.push(crop(upsample_to(&estimate, hp, wp)));
                 let level = &pyramid[stage.downsample().trailing_zeros() as usize - 1];
                 estimate = stage.forward(&level.narrow(0, 0, n), &level.narrow(0, b, n), &estimate);
@@ -207,7 +210,7 @@ impl SsSMnet {
         right: &Tensor,
         refine: Views,
     ) -> Result<(Prediction, Prediction)> {
-        self.stereo_pass(left, right, refine, None, &mut Laps::off())
+        self.stereo_pass(left, right, refine, None, usize::MAX, &mut Laps::off())
     }
 
     /// `forward_stereo_refining`, timed module by module by `laps` (a profiled training step).
@@ -218,7 +221,7 @@ impl SsSMnet {
         refine: Views,
         laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
-        self.stereo_pass(left, right, refine, None, laps)
+        self.stereo_pass(left, right, refine, None, usize::MAX, laps)
     }
 
     /// `forward_stereo_refining`, guided by hints of both views and timed by `laps`.
@@ -228,6 +231,7 @@ impl SsSMnet {
         right: &Tensor,
         refine: Views,
         guide: Option<(&ProxyLabels, &GuidanceConfig)>,
+        stages: usize,
         laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
         let b = left.size()[0];
@@ -242,7 +246,7 @@ impl SsSMnet {
         // The right view's hints go with its mirrored problem.
         let hints = guide.map(|(labels, _)| Tensor::cat(&[labels.left.shallow_clone(), labels.right.flip([3])], 0));
         let guide = hints.as_ref().zip(guide.map(|g| g.1));
-        let p = self.forward_refining(&refs, &targets, n, guide, laps)?;
+        let p = self.forward_refining(&refs, &targets, n, guide, stages, laps)?;
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);
@@ -280,6 +284,8 @@ pub struct Model {
     guidance: Option<Guidance>,
     /// Local matching of `predict_images`'s estimate (`matcher::local`).
     local_match: Option<LocalMatchConfig>,
+    /// Coarse-to-fine stages that `predict` runs (None: all); training always runs all.
+    inference_stages: Option<usize>,
 }
 
 impl Model {
@@ -288,7 +294,7 @@ impl Model {
         tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let net = SsSMnet::new(&vs.root(), config)?;
-        Ok(Self { vs, net, refine_inference: true, guidance: None, local_match: None })
+        Ok(Self { vs, net, refine_inference: true, guidance: None, local_match: None, inference_stages: None })
     }
 
     /// Inference with or without the refinement: without it, the volume's estimate upsampled, at
@@ -307,6 +313,12 @@ impl Model {
     /// on the calling thread's intra-op thread count whatever `threads` says.
     pub fn set_local_match(&mut self, local_match: Option<LocalMatchConfig>) {
         self.local_match = local_match;
+    }
+
+    /// Inference stops after the first `stages` coarse-to-fine stages (None: all of them): the
+    /// finest is the costliest, and local matching does its sub-pixel work (BENCHMARKS.md).
+    pub fn set_inference_stages(&mut self, stages: Option<usize>) {
+        self.inference_stages = stages;
     }
 
     pub fn config(&self) -> &NetConfig {
@@ -357,7 +369,8 @@ impl Model {
         let d = self.device();
         let views = if self.refine_inference { Views::Left } else { Views::None };
         let (left, right) = (left.to_device(d), right.to_device(d));
-        tch::no_grad(|| self.net.stereo_pass(&left, &right, views, guide, laps)).map(|p| p.0)
+        let stages = self.inference_stages.unwrap_or(usize::MAX);
+        tch::no_grad(|| self.net.stereo_pass(&left, &right, views, guide, stages, laps)).map(|p| p.0)
     }
 
     /// Both views' predictions without autograd.

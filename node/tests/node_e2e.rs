@@ -33,7 +33,6 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use sssmnet::image_io::{load_pfm, load_rgb, DisparityMap, RgbImage};
-use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::{checkpoint, metrics};
 use sssmnet_node::pipeline::settings::PipelineSettings;
 
@@ -265,7 +264,7 @@ fn cyclone_camera_gets_an_accurate_disparity() {
     // The same weights and inference settings, in this process, on exactly the bytes the node
     // received.
     let mut model = checkpoint::load(&weights, tch::Device::Cpu).unwrap();
-    model.set_local_match(PipelineSettings::default().local_match.then(LocalMatchConfig::default));
+    PipelineSettings::default().configure_inference(&mut model);
     let (raw, _) = model.predict_images(&s.left, &s.right).unwrap();
     let offset = (CX_OFFSET * s.scale) as f32;
     let max_search = model.config().output_max_disparity() as f32;

@@ -43,6 +43,10 @@ pub struct Args {
     /// Runs of the semi-global matcher that labels admitted frames (0 skips them).
     #[arg(long, default_value_t = 3)]
     matcher_runs: usize,
+    /// Coarse-to-fine stages run at inference (`model.inference_stages`; 0 = all; default the
+    /// node's). The training step always runs all.
+    #[arg(long, default_value_t = PipelineSettings::default().inference_stages)]
+    inference_stages: i64,
     /// Runs of the local matching around the network's estimate (`model.local_match`; 0 skips them)
     #[arg(long, default_value_t = 5)]
     local_match_runs: usize,
@@ -101,6 +105,7 @@ pub fn run(args: Args) -> Result<()> {
         None => Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, 0)?,
     };
     model.set_inference_refinement(!args.no_refinement);
+    model.set_inference_stages((args.inference_stages > 0).then_some(args.inference_stages as usize));
     let opts = (Kind::Float, device);
     let left = Tensor::rand([1, 3, args.height, args.width], opts);
     let right = Tensor::rand([1, 3, args.height, args.width], opts);
@@ -207,7 +212,7 @@ pub fn run(args: Args) -> Result<()> {
         "device": format!("{device:?}"),
         "threads": tch::get_num_threads(),
         "size": [args.width, args.height],
-        "inference": {"both_views": !args.left_only, "refinement": !args.no_refinement && model_has_refinement, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
+        "inference": {"both_views": !args.left_only, "refinement": !args.no_refinement && model_has_refinement, "stages": args.inference_stages, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
         "inference_profile": profile,
         "matcher": {"median_ms": common::median(&mut matcher_ms), "runs": matcher_ms.len(), "levels": labeller.levels,
                     "paths": labeller.paths, "threads": labeller.threads},

@@ -3,8 +3,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use sssmnet::guidance::Guidance;
-use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::{checkpoint, Model, NetConfig};
 
 use sssmnet_node::pipeline::settings::{PipelineSettings, DEFAULT_PRESET};
@@ -44,11 +42,7 @@ pub fn load_pipeline_model(settings: &PipelineSettings) -> Result<Model> {
     let device = device(&settings.device)?;
     let weights = (!settings.weights.is_empty()).then(|| PathBuf::from(&settings.weights));
     let mut model = load_model(weights.as_deref(), Some(&settings.preset), device)?;
-    model.set_inference_refinement(settings.refinement);
-    model.set_guidance(
-        settings.guided.then(|| Guidance { matcher: settings.online.matcher.clone(), ..Default::default() }),
-    );
-    model.set_local_match(settings.local_match.then(LocalMatchConfig::default));
+    settings.configure_inference(&mut model);
     Ok(model)
 }
 

@@ -81,6 +81,10 @@ pub struct Args {
     /// on by default as in the node).
     #[arg(long)]
     no_local_match: bool,
+    /// Coarse-to-fine stages run at inference (`model.inference_stages`; 0 = all; default the
+    /// node's).
+    #[arg(long, default_value_t = PipelineSettings::default().inference_stages)]
+    inference_stages: i64,
     /// Write each pair's disparity, ground truth and error PNGs here.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -107,6 +111,8 @@ pub fn run(args: Args) -> Result<()> {
     base.set_guidance(guidance.clone());
     let local_match = (PipelineSettings::default().local_match && !args.no_local_match).then(LocalMatchConfig::default);
     base.set_local_match(local_match);
+    let stages = (args.inference_stages > 0).then_some(args.inference_stages as usize);
+    base.set_inference_stages(stages);
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -152,6 +158,7 @@ pub fn run(args: Args) -> Result<()> {
             tuned.set_inference_refinement(!args.no_refinement);
             tuned.set_guidance(guidance.clone());
             tuned.set_local_match(local_match);
+            tuned.set_inference_stages(stages);
             (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
         } else {
             (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
@@ -176,7 +183,7 @@ pub fn run(args: Args) -> Result<()> {
         let out = json!({
             "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
             "adapt_crop": args.adapt_crop,
-            "guided": args.guided, "local_match": local_match.is_some(),
+            "guided": args.guided, "local_match": local_match.is_some(), "inference_stages": args.inference_stages,
             "pairs": results.iter().map(|(n, e, s, w, h)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e})).collect::<Vec<_>>(),
             "mean": mean,
         });

@@ -169,6 +169,8 @@ fn table() -> Vec<Decl> {
             "Run the full-resolution refinement at inference (more accurate, slower); false = the cost volume's estimate upsampled.").read_only(),
         d("model.guided", Flag(|s| &mut s.guided),
             "Guide each frame's inference by the semi-global matcher's confident disparities (Guided Stereo Matching): more accurate before adaptation, and the matcher's time added to each frame.").read_only(),
+        d("model.inference_stages", Int(|s| &mut s.inference_stages),
+            "Coarse-to-fine stages run at inference (realtime has 3: 1/8, 1/4, 1/2); fewer is faster, and local matching does the finest stage's sub-pixel work; 0 = all.").read_only().int_range(0, 16),
         d("model.local_match", Flag(|s| &mut s.local_match),
             "Refine each frame's disparity by census matching within a few pixels of the network's estimate (sub-pixel, where unambiguous): more accurate, and its time (BENCHMARKS.md) added to each frame's.").read_only(),
         d("device", Text(|s| &mut s.device), "Compute device; auto = CUDA if available, else CPU.")

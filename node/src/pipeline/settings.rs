@@ -2,7 +2,10 @@
 //! parameters live (the declaration table reads them from here), and [`PipelineSettings::apply`]
 //! is the one setter, used at start-up ([`PipelineSettings::from_params`]) and on every change.
 
+use sssmnet::guidance::Guidance;
+use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::online::OnlineConfig;
+use sssmnet::Model;
 
 use super::convert::OutputOptions;
 use crate::params::{declaration, ParamError, ParamStore, ParamValue};
@@ -47,6 +50,11 @@ pub const STREAM_CROP: (usize, usize) = (192, 256);
 /// inference time (BENCHMARKS.md, "Local matching").
 pub const DEFAULT_PRESET: &str = "realtime";
 
+/// Inference runs `realtime`'s stages at 1/8 and 1/4 and skips the one at 1/2, a third of the
+/// network's time at 1242x375, whose sub-pixel work local matching does: on the Middlebury
+/// protocol 19.99 % mean bad-1 without it, 19.88 % with it (BENCHMARKS.md, "Local matching").
+pub const DEFAULT_INFERENCE_STAGES: i64 = 2;
+
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineSettings {
@@ -62,6 +70,8 @@ pub struct PipelineSettings {
     pub guided: bool,
     /// Local matching around the network's estimate (`model.local_match`).
     pub local_match: bool,
+    /// Coarse-to-fine stages run at inference, 0 = all (`model.inference_stages`).
+    pub inference_stages: i64,
     /// 0: the preset's; otherwise it must match the weights'.
     pub max_disparity: i64,
     pub device: String,
@@ -80,6 +90,18 @@ pub struct PipelineSettings {
     pub inference_threads: i64,
     /// Steps between two frames the trainer takes (admission costs about a step).
     pub steps_per_frame: u64,
+}
+
+impl PipelineSettings {
+    /// Sets the inference options of `model` (`model.refinement`, `model.guided`,
+    /// `model.local_match`, `model.inference_stages`) as the node and `replay` run them.
+    pub fn configure_inference(&self, model: &mut Model) {
+        model.set_inference_refinement(self.refinement);
+        model
+            .set_guidance(self.guided.then(|| Guidance { matcher: self.online.matcher.clone(), ..Default::default() }));
+        model.set_local_match(self.local_match.then(LocalMatchConfig::default));
+        model.set_inference_stages((self.inference_stages > 0).then_some(self.inference_stages as usize));
+    }
 }
 
 impl Default for PipelineSettings {
@@ -106,6 +128,7 @@ impl Default for PipelineSettings {
             refinement: true,
             guided: false,
             local_match: true,
+            inference_stages: DEFAULT_INFERENCE_STAGES,
             max_disparity: 0,
             device: "auto".into(),
             approximate_sync: false,
