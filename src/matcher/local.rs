@@ -14,6 +14,7 @@
 use std::thread;
 
 use super::census;
+use super::selection::unique_minimum;
 use crate::error::{Error, Result};
 use crate::image_io::{DisparityMap, RgbImage};
 
@@ -285,13 +286,8 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
 
 /// The sub-pixel position of the band's winner, or None where it is not to be trusted.
 fn winner(band: &[u32], cfg: &LocalMatchConfig) -> Option<f32> {
-    let best = *band.iter().min()?;
-    let i = band.iter().position(|&c| c == best)?;
+    let (i, best) = unique_minimum(band, cfg.uniqueness)?;
     if i == 0 || i + 1 == band.len() {
-        return None;
-    }
-    let rival = band[..i - 1].iter().chain(&band[i + 2..]).min();
-    if rival.is_some_and(|&c| (c as f32) * (1.0 - cfg.uniqueness) < best as f32) {
         return None;
     }
     let (a, b, c) = (band[i - 1] as f32, best as f32, band[i + 1] as f32);

@@ -5,24 +5,28 @@
 
 use super::aggregation::Aggregated;
 
-/// The winner of one pixel's costs: sub-pixel disparity, or NaN where the uniqueness test fails
-/// (some level outside best ± 1 costs less than best / (1 - uniqueness)).
-fn winner(costs: &[u16], uniqueness: f32) -> f32 {
+/// The first least cost and its index, or None where the uniqueness test fails (some level outside
+/// best ± 1 costs less than best / (1 - uniqueness)) or there is no cost.
+pub(super) fn unique_minimum<T: Copy + Ord + Into<u32>>(costs: &[T], uniqueness: f32) -> Option<(usize, T)> {
     // Plain min and position passes vectorise; `min_by_key` over an enumeration does not.
-    let Some(&best) = costs.iter().min() else {
-        return f32::NAN;
-    };
+    let best = *costs.iter().min()?;
     let best_d = costs.iter().position(|&c| c == best).unwrap_or(0);
-    let slice_min = |s: &[u16]| s.iter().copied().min();
+    let slice_min = |s: &[T]| s.iter().copied().min();
     let below = slice_min(&costs[..best_d.saturating_sub(1)]);
     let above = slice_min(costs.get(best_d + 2..).unwrap_or(&[]));
     let rival = match (below, above) {
         (Some(a), Some(b)) => Some(a.min(b)),
         (a, b) => a.or(b),
     };
-    if rival.is_some_and(|r| (r as f32) * (1.0 - uniqueness) < best as f32) {
+    let unique = !rival.is_some_and(|r| (r.into() as f32) * (1.0 - uniqueness) < best.into() as f32);
+    unique.then_some((best_d, best))
+}
+
+/// The winner of one pixel's costs: sub-pixel disparity, or NaN where `unique_minimum` fails.
+fn winner(costs: &[u16], uniqueness: f32) -> f32 {
+    let Some((best_d, best)) = unique_minimum(costs, uniqueness) else {
         return f32::NAN;
-    }
+    };
     let mut d = best_d as f32;
     if best_d > 0 && best_d + 1 < costs.len() {
         let (a, b, c) = (costs[best_d - 1] as f32, best as f32, costs[best_d + 1] as f32);

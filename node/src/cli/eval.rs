@@ -7,8 +7,6 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde_json::json;
 use sssmnet::dataset;
-use sssmnet::guidance::Guidance;
-use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::metrics::{self, Evaluation};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
 use sssmnet::LossConfig;
@@ -106,13 +104,15 @@ pub fn run(args: Args) -> Result<()> {
     common::set_threads(args.threads);
     let device = common::device(&args.device)?;
     let mut base = common::load_model(args.weights.as_deref(), args.preset.as_deref(), device)?;
-    base.set_inference_refinement(!args.no_refinement);
-    let guidance = args.guided.then(|| Guidance { matcher: OnlineConfig::default().matcher, ..Default::default() });
-    base.set_guidance(guidance.clone());
-    let local_match = (PipelineSettings::default().local_match && !args.no_local_match).then(LocalMatchConfig::default);
-    base.set_local_match(local_match);
-    let stages = (args.inference_stages > 0).then_some(args.inference_stages as usize);
-    base.set_inference_stages(stages);
+    // Inference as the node runs it, with this command's switches.
+    let inference = PipelineSettings {
+        refinement: !args.no_refinement,
+        guided: args.guided,
+        local_match: PipelineSettings::default().local_match && !args.no_local_match,
+        inference_stages: args.inference_stages,
+        ..PipelineSettings::default()
+    };
+    inference.configure_inference(&mut base);
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -155,10 +155,7 @@ pub fn run(args: Args) -> Result<()> {
             }
             let adapt_s = t.elapsed().as_secs_f64();
             let mut tuned = learner.model().duplicate()?;
-            tuned.set_inference_refinement(!args.no_refinement);
-            tuned.set_guidance(guidance.clone());
-            tuned.set_local_match(local_match);
-            tuned.set_inference_stages(stages);
+            inference.configure_inference(&mut tuned);
             (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
         } else {
             (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
@@ -183,7 +180,7 @@ pub fn run(args: Args) -> Result<()> {
         let out = json!({
             "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
             "adapt_crop": args.adapt_crop,
-            "guided": args.guided, "local_match": local_match.is_some(), "inference_stages": args.inference_stages,
+            "guided": args.guided, "local_match": inference.local_match, "inference_stages": args.inference_stages,
             "pairs": results.iter().map(|(n, e, s, w, h)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e})).collect::<Vec<_>>(),
             "mean": mean,
         });
