@@ -4,8 +4,7 @@
 //!
 //! Both directions come out of one batched pass: the right-view problem is the left-view problem on
 //! mirrored images (flip both views horizontally and swap them), so
-//! d_R = flip(f(flip(I_R), flip(I_L))). Batching the two also keeps PyTorch's CPU conv3d on its fast
-//! oneDNN path, which a batch of one small volume falls off.
+//! d_R = flip(f(flip(I_R), flip(I_L))). Training needs both; inference runs the left view alone.
 
 use tch::nn;
 use tch::{Device, Kind, Tensor};
@@ -334,8 +333,8 @@ impl Model {
         self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
     }
 
-    /// Left-view inference without autograd. It runs the batched two-view pass: on CPU that is
-    /// faster than the left view alone (a batch of one small volume leaves oneDNN's conv3d path).
+    /// Left-view inference without autograd: the left view's problem alone, half the work of the
+    /// two-view pass that training runs.
     pub fn predict(&self, left: &Tensor, right: &Tensor) -> Result<Prediction> {
         self.infer(left, right, None, &mut Laps::off())
     }
@@ -367,10 +366,11 @@ impl Model {
         laps: &mut Laps,
     ) -> Result<Prediction> {
         let d = self.device();
-        let views = if self.refine_inference { Views::Left } else { Views::None };
         let (left, right) = (left.to_device(d), right.to_device(d));
+        let refine = if self.refine_inference { left.size()[0] } else { 0 };
         let stages = self.inference_stages.unwrap_or(usize::MAX);
-        tch::no_grad(|| self.net.stereo_pass(&left, &right, views, guide, stages, laps)).map(|p| p.0)
+        let guide = guide.map(|(labels, cfg)| (&labels.left, cfg));
+        tch::no_grad(|| self.net.forward_refining(&left, &right, refine, guide, stages, laps))
     }
 
     /// Both views' predictions without autograd.

@@ -4,26 +4,40 @@
 //! R_i of the same scale. The result is one matching cost per (d, v, u).
 
 use tch::nn::{self, Module};
-use tch::Tensor;
+use tch::{Device, Kind, Tensor};
 
 use crate::config::RegularizerConfig;
 use crate::features::norm;
+
+/// A 3x3x3 convolution with padding 1. On CPU it calls oneDNN directly: for a batch of one
+/// volume PyTorch's size heuristic picks its `slow_conv3d` kernel instead, an order of magnitude
+/// slower on the volume's input layer (BENCHMARKS.md, "Speed"), and inference runs a batch of one.
+/// For larger batches the heuristic already picks oneDNN, so this changes nothing there.
+fn conv3d(conv: &nn::Conv3D, x: &Tensor, stride: i64) -> Tensor {
+    let direct = x.device() == Device::Cpu && x.kind() == Kind::Float && tch::utils::has_mkldnn();
+    if direct {
+        x.mkldnn_convolution(&conv.ws, conv.bs.as_ref(), [1, 1, 1], [stride; 3], [1, 1, 1], 1)
+    } else {
+        x.conv3d(&conv.ws, conv.bs.as_ref(), [stride; 3], [1, 1, 1], [1, 1, 1], 1)
+    }
+}
 
 /// 3x3x3 convolution followed by group normalisation (see `features::norm`).
 #[derive(Debug)]
 struct Conv3 {
     conv: nn::Conv3D,
+    stride: i64,
     norm: nn::GroupNorm,
 }
 
 impl Conv3 {
     fn new(vs: nn::Path, cin: i64, cout: i64, stride: i64) -> Self {
         let cfg = nn::ConvConfig { stride, padding: 1, bias: false, ..Default::default() };
-        Self { conv: nn::conv3d(&vs / "conv", cin, cout, 3, cfg), norm: norm(&vs / "norm", cout) }
+        Self { conv: nn::conv3d(&vs / "conv", cin, cout, 3, cfg), stride, norm: norm(&vs / "norm", cout) }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
-        self.norm.forward(&self.conv.forward(x))
+        self.norm.forward(&conv3d(&self.conv, x, self.stride))
     }
 }
 
@@ -111,6 +125,6 @@ impl ResTdm {
         for (i, dc) in self.up.iter().enumerate().rev() {
             y = dc.norm.forward(&dc.conv.forward(&y)).leaky_relu() + self.residual[i].forward(&skips[i]);
         }
-        self.output.forward(&y).squeeze_dim(1)
+        conv3d(&self.output, &y, 1).squeeze_dim(1)
     }
 }
