@@ -26,41 +26,74 @@ pub fn of_image(image: &RgbImage, threads: usize) -> Vec<u64> {
 }
 
 /// The census string of every pixel of a `width` x `height` grey image; the window is clamped at the
-/// borders (replicated edge pixels).
+/// borders (replicated edge pixels). Bits run over the window row by row, left to right, the
+/// first neighbour in the highest bit.
 pub fn transform(grey: &[f32], width: usize, height: usize, threads: usize) -> Vec<u64> {
-    let (hw, hh) = ((WINDOW.0 / 2) as isize, (WINDOW.1 / 2) as isize);
-    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-    let columns: Vec<[usize; WINDOW.0]> =
-        (0..width).map(|x| std::array::from_fn(|i| clamp(x as isize + i as isize - hw, width))).collect();
     let mut out = vec![0u64; width * height];
+    if width * height == 0 {
+        return out;
+    }
+    let (hw, hh) = (WINDOW.0 / 2, WINDOW.1 / 2);
+    // The image with its border replicated, so that every neighbour of a row is one slice.
+    let pw = width + 2 * hw;
+    let padded: Vec<f32> = (0..height + 2 * hh)
+        .flat_map(|py| {
+            let row = &grey[py.saturating_sub(hh).min(height - 1) * width..][..width];
+            (0..pw).map(move |px| row[px.saturating_sub(hw).min(width - 1)])
+        })
+        .collect();
     let rows_per = height.div_ceil(threads.max(1)).max(1);
     thread::scope(|s| {
         for (chunk_index, chunk) in out.chunks_mut(rows_per * width).enumerate() {
-            let columns = &columns;
+            let padded = &padded;
             s.spawn(move || {
                 for (i, row_out) in chunk.chunks_mut(width).enumerate() {
                     let y = chunk_index * rows_per + i;
-                    let rows: [&[f32]; WINDOW.1] = std::array::from_fn(|j| {
-                        let r = clamp(y as isize + j as isize - hh, height);
-                        &grey[r * width..(r + 1) * width]
-                    });
-                    for (x, bits_out) in row_out.iter_mut().enumerate() {
-                        let centre = grey[y * width + x];
-                        let mut bits = 0u64;
-                        for (j, row) in rows.iter().enumerate() {
-                            for (k, &c) in columns[x].iter().enumerate() {
-                                if j as isize != hh || k as isize != hw {
-                                    bits = (bits << 1) | u64::from(row[c] < centre);
-                                }
-                            }
-                        }
-                        *bits_out = bits;
-                    }
+                    transform_row_best(&padded[y * pw..(y + WINDOW.1) * pw], pw, row_out);
                 }
             });
         }
     });
     out
+}
+
+/// One row of census strings from the `WINDOW.1` padded rows around it (`pw` values each): one
+/// pass along the row per neighbour, so that each pass compares and shifts whole vectors. The
+/// bits gather in two 32-bit halves, whose lanes are as wide as the f32 comparisons' (twice the
+/// pixels per instruction of 64-bit lanes).
+#[inline(always)]
+fn transform_row(rows: &[f32], pw: usize, out: &mut [u64]) {
+    let (hw, hh) = (WINDOW.0 / 2, WINDOW.1 / 2);
+    let width = out.len();
+    let centre = &rows[hh * pw + hw..][..width];
+    let (mut high, mut low) = (vec![0u32; width], vec![0u32; width]);
+    let neighbours = (0..WINDOW.1).flat_map(|j| (0..WINDOW.0).map(move |k| (j, k))).filter(|&jk| jk != (hh, hw));
+    for (i, (j, k)) in neighbours.enumerate() {
+        // The last 32 neighbours fill the low half.
+        let half = if i < WINDOW.0 * WINDOW.1 - 1 - 32 { &mut high } else { &mut low };
+        let neighbour = &rows[j * pw + k..][..width];
+        for ((bits, &n), &c) in half.iter_mut().zip(neighbour).zip(centre) {
+            *bits = (*bits << 1) | u32::from(n < c);
+        }
+    }
+    for ((bits, &h), &l) in out.iter_mut().zip(&high).zip(&low) {
+        *bits = (u64::from(h) << 32) | u64::from(l);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn transform_row_avx2(rows: &[f32], pw: usize, out: &mut [u64]) {
+    transform_row(rows, pw, out)
+}
+
+fn transform_row_best(rows: &[f32], pw: usize, out: &mut [u64]) {
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above); the body is safe Rust.
+        return unsafe { transform_row_avx2(rows, pw, out) };
+    }
+    transform_row(rows, pw, out)
 }
 
 /// Matching cost C(u, v, d) = Hamming(census_L(u, v), census_R(u - d, v)) for d in 0..`levels`, laid
@@ -136,5 +169,28 @@ mod tests {
         assert_eq!(at(shift), 0);
         assert!((0..8).filter(|&d| d != shift).all(|d| at(d) > 0));
         assert_eq!(cost[(v * w + 1) * 8 + 5], MAX_COST, "u - d < 0 has no match");
+    }
+
+    #[test]
+    fn census_matches_its_definition_at_the_borders_too() {
+        let (w, h) = (13, 9);
+        let grey: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 23) as f32).collect();
+        let at =
+            |x: isize, y: isize| grey[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize];
+        let fast = transform(&grey, w, h, 3);
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let mut bits = 0u64;
+                for j in -3..=3 {
+                    for k in -4..=4 {
+                        if (j, k) != (0, 0) {
+                            bits = (bits << 1) | u64::from(at(x + k, y + j) < at(x, y));
+                        }
+                    }
+                }
+                assert_eq!(fast[y as usize * w + x as usize], bits, "({x}, {y})");
+            }
+        }
+        assert_eq!(transform(&[0.5], 1, 1, 2), vec![0]);
     }
 }
