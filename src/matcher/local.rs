@@ -40,11 +40,16 @@ impl Default for LocalMatchConfig {
     }
 }
 
+/// Largest half-size of the window: its sums, (2w + 1)^2 census costs of at most 62, fit a `u16`,
+/// twice the lanes per vector instruction of a `u32`.
+const MAX_WINDOW: usize = 15;
+const _: () = assert!((2 * MAX_WINDOW + 1).pow(2) * (census::MAX_COST as usize) < u16::MAX as usize);
+
 impl LocalMatchConfig {
     pub fn validate(&self) -> Result<()> {
-        if self.radius < 1 || self.radius > 64 || self.window > 16 {
+        if self.radius < 1 || self.radius > 64 || self.window > MAX_WINDOW {
             return Err(Error::Config(format!(
-                "local matching: radius must be in [1, 64] and window in [0, 16], got {} and {}",
+                "local matching: radius must be in [1, 64] and window in [0, {MAX_WINDOW}], got {} and {}",
                 self.radius, self.window
             )));
         }
@@ -88,7 +93,8 @@ pub fn refine(
     }
     let threads = cfg.threads.max(1);
     let (cl, cr) = (census::of_image(left, threads), census::of_image(right, threads));
-    let estimate = disparity.data.clone();
+    let r = cfg.radius as i64;
+    let starts: Vec<i32> = disparity.data.iter().map(|&d| band_start(d, r, w).map_or(NO_BAND, |s| s as i32)).collect();
     // Whole strips per thread, so that each strip's column sums slide down its rows.
     let rows_per = h.div_ceil(threads).div_ceil(STRIP) * STRIP;
     let replaced: usize = thread::scope(|s| {
@@ -97,14 +103,14 @@ pub fn refine(
             .chunks_mut(rows_per * w)
             .enumerate()
             .map(|(chunk, out)| {
-                let (cl, cr, estimate) = (&cl, &cr, &estimate);
+                let (cl, cr, starts) = (&cl, &cr, &starts);
                 s.spawn(move || {
                     let mut scratch = Scratch::default();
                     out.chunks_mut(STRIP * w)
                         .enumerate()
                         .map(|(i, strip)| {
                             let y0 = chunk * rows_per + i * STRIP;
-                            let image = Image { cl, cr, width: w, height: h, estimate };
+                            let image = Image { cl, cr, width: w, height: h, starts };
                             refine_strip_best(&image, y0, strip, cfg, &mut scratch)
                         })
                         .sum::<usize>()
@@ -119,7 +125,7 @@ pub fn refine(
 /// Rows matched together: the window's column sums C_col(x, c) = sum over its rows of the census
 /// cost slide from one row to the next (add the row entering, subtract the one leaving), so each
 /// cost is computed (STRIP + 2w) / STRIP times instead of 2w + 1 times.
-const STRIP: usize = 8;
+const STRIP: usize = 16;
 
 /// What every strip reads.
 struct Image<'a> {
@@ -127,8 +133,9 @@ struct Image<'a> {
     cr: &'a [u64],
     width: usize,
     height: usize,
-    /// The estimate being refined, [v][u].
-    estimate: &'a [f32],
+    /// The first candidate of each pixel's band ([v][u]; `NO_BAND` where there is none), from
+    /// the estimate being refined.
+    starts: &'a [i32],
 }
 
 /// Buffers of one strip, kept between strips.
@@ -141,11 +148,17 @@ struct Scratch {
     count: Vec<usize>,
     /// The census cost of each column's candidates on each row the strip's windows cover.
     costs: Vec<u8>,
+    /// Per column: the lowest and highest band start over the strip's rows.
+    column_lo: Vec<i32>,
+    column_hi: Vec<i32>,
     /// Column sums over one pixel row's window.
     sums: Vec<u16>,
     /// One pixel's aggregated costs over its band.
-    band: Vec<u32>,
+    band: Vec<u16>,
 }
+
+/// A pixel without a band: its estimate stays.
+const NO_BAND: i32 = i32::MIN;
 
 /// The band's first candidate of an estimate, or None when there is none to search.
 fn band_start(d: f32, radius: i64, width: usize) -> Option<i64> {
@@ -180,7 +193,7 @@ fn refine_strip_best(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatch
 /// Refines the rows y0.. of `out` (a whole number of rows, at most `STRIP`).
 #[inline(always)]
 fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfig, s: &mut Scratch) -> usize {
-    let Image { cl, cr, width: w, height: h, estimate } = *image;
+    let Image { cl, cr, width: w, height: h, starts } = *image;
     let strip_rows = out.len() / w;
     let (r, win) = (cfg.radius as i64, cfg.window as i64);
     let n = 2 * r as usize + 1;
@@ -191,18 +204,24 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
     s.first.clear();
     s.offset.clear();
     s.count.clear();
+    // Each column's lowest and highest band start over the strip's rows (`NO_BAND` counts in
+    // neither), then over the columns of the windows that cover it.
+    s.column_lo.clear();
+    s.column_lo.resize(w, i32::MAX);
+    s.column_hi.clear();
+    s.column_hi.resize(w, i32::MIN);
+    for row in starts[y0 * w..(y0 + strip_rows) * w].chunks_exact(w) {
+        for ((lo, hi), &start) in s.column_lo.iter_mut().zip(s.column_hi.iter_mut()).zip(row) {
+            *lo = (*lo).min(if start == NO_BAND { i32::MAX } else { start });
+            *hi = (*hi).max(start);
+        }
+    }
     let mut total = 0;
     for x in 0..w as i64 {
-        let (mut lo, mut hi) = (i64::MAX, i64::MIN);
-        for y in y0..y0 + strip_rows {
-            for p in (x - win).max(0)..=(x + win).min(w as i64 - 1) {
-                if let Some(start) = band_start(estimate[y * w + p as usize], r, w) {
-                    lo = lo.min(start);
-                    hi = hi.max(start + n as i64 - 1);
-                }
-            }
-        }
-        let count = if lo <= hi { (hi - lo + 1) as usize } else { 0 };
+        let columns = (x - win).max(0) as usize..=(x + win).min(w as i64 - 1) as usize;
+        let lo = i64::from(s.column_lo[columns.clone()].iter().copied().min().unwrap_or(i32::MAX));
+        let hi = i64::from(s.column_hi[columns].iter().copied().max().unwrap_or(NO_BAND)) + n as i64 - 1;
+        let count = if lo <= hi && lo != i64::from(i32::MAX) { (hi - lo + 1) as usize } else { 0 };
         s.first.push(lo);
         s.offset.push(total);
         s.count.push(count);
@@ -250,10 +269,12 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
         // The band of the previous pixel, when it had one: its start.
         let mut previous: Option<i64> = None;
         for (x, d) in out_row.iter_mut().enumerate() {
-            let Some(start) = band_start(estimate[y * w + x], r, w) else {
+            let start = starts[y * w + x];
+            if start == NO_BAND {
                 previous = None;
                 continue;
-            };
+            }
+            let start = i64::from(start);
             // Column x' holds candidate c at offset[x'] + c - first[x'].
             let at = |col: usize| (s.offset[col] as i64 + start - s.first[col]) as usize;
             let (entering, leaving) = (x as i64 + win, x as i64 - win - 1);
@@ -262,20 +283,20 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
                 // column (both columns hold this band: each is within the window of a pixel
                 // that has it).
                 let (e, l) = (at(entering as usize), at(leaving as usize));
-                for ((b, &add), &sub) in s.band.iter_mut().zip(&s.sums[e..e + n]).zip(&s.sums[l..l + n]) {
-                    *b = *b + u32::from(add) - u32::from(sub);
+                for ((b, &add), &sub) in s.band[..n].iter_mut().zip(&s.sums[e..e + n]).zip(&s.sums[l..l + n]) {
+                    *b = *b + add - sub;
                 }
             } else {
-                s.band.fill(0);
+                s.band[..n].fill(0);
                 for dx in -win..=win {
                     let base = at(clamp(x as i64 + dx, w));
-                    for (b, &v) in s.band.iter_mut().zip(&s.sums[base..base + n]) {
-                        *b += u32::from(v);
+                    for (b, &v) in s.band[..n].iter_mut().zip(&s.sums[base..base + n]) {
+                        *b += v;
                     }
                 }
             }
             previous = Some(start);
-            if let Some(sub) = winner(&s.band, cfg) {
+            if let Some(sub) = winner(&s.band[..n], cfg) {
                 *d = start as f32 + sub;
                 replaced += 1;
             }
@@ -284,8 +305,10 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
     replaced
 }
 
-/// The sub-pixel position of the band's winner, or None where it is not to be trusted.
-fn winner(band: &[u32], cfg: &LocalMatchConfig) -> Option<f32> {
+/// The sub-pixel position of the band's winner, or None where it is not to be trusted. Inlined so
+/// that its passes over the band are compiled with the strip's target features.
+#[inline(always)]
+fn winner(band: &[u16], cfg: &LocalMatchConfig) -> Option<f32> {
     let (i, best) = unique_minimum(band, cfg.uniqueness)?;
     if i == 0 || i + 1 == band.len() {
         return None;
@@ -336,7 +359,7 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let Some(start) = band_start(d[y * w + x], r, w) else { continue };
-                let band: Vec<u32> = (0..2 * r + 1)
+                let band: Vec<u16> = (0..2 * r + 1)
                     .map(|k| {
                         let c = start + k;
                         let mut sum = 0;
@@ -351,7 +374,7 @@ mod tests {
                                 };
                             }
                         }
-                        sum
+                        u16::try_from(sum).expect("window sums fit u16")
                     })
                     .collect();
                 if let Some(sub) = winner(&band, cfg) {

@@ -7,6 +7,7 @@ use super::aggregation::Aggregated;
 
 /// The first least cost and its index, or None where the uniqueness test fails (some level outside
 /// best ± 1 costs less than best / (1 - uniqueness)) or there is no cost.
+#[inline(always)]
 pub(super) fn unique_minimum<T: Copy + Ord + Into<u32>>(costs: &[T], uniqueness: f32) -> Option<(usize, T)> {
     // Plain min and position passes vectorise; `min_by_key` over an enumeration does not.
     let best = *costs.iter().min()?;
