@@ -1,5 +1,6 @@
 //! `sssmnet bench`: inference, matcher (proxy labels) and online training-step time for a preset at
-//! a given size. Random inputs: speed does not depend on the content. The figures: BENCHMARKS.md.
+//! a given size, on random images or on a real pair (`--pair`: local matching's time depends a
+//! little on the content). The figures: BENCHMARKS.md.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -8,8 +9,9 @@ use anyhow::Result;
 use serde_json::json;
 use sssmnet::config::Optimizer;
 use sssmnet::guidance::GuidanceConfig;
-use sssmnet::image_io::{DisparityMap, RgbImage};
+use sssmnet::image_io::{load_rgb, DisparityMap, RgbImage};
 use sssmnet::matcher::{self, local, local::LocalMatchConfig};
+use sssmnet::model::Views;
 use sssmnet::modular::blocks_of;
 use sssmnet::profile::Laps;
 use sssmnet::proxy::{labeller_for, ProxyLabels};
@@ -29,6 +31,10 @@ pub struct Args {
     /// Time these weights' network instead of a fresh preset.
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Time on this rectified pair (left and right image files) at its own size instead of
+    /// random images of `--width` x `--height`.
+    #[arg(long, num_args = 2, value_names = ["LEFT", "RIGHT"])]
+    pair: Option<Vec<PathBuf>>,
     #[arg(long, default_value_t = 1242)]
     width: i64,
     #[arg(long, default_value_t = 375)]
@@ -62,9 +68,10 @@ pub struct Args {
     /// image at the size; 0 skips them).
     #[arg(long, default_value_t = 5)]
     decode_runs: usize,
-    /// Time a batch-1 left-view pass instead of the product's batched two-view pass.
+    /// Time the two-view pass that training runs (without autograd) instead of inference's
+    /// left-view pass.
     #[arg(long)]
-    left_only: bool,
+    both_views: bool,
     /// Time inference without the refinement (`model.refinement: false`).
     #[arg(long)]
     no_refinement: bool,
@@ -107,8 +114,19 @@ pub fn run(args: Args) -> Result<()> {
     model.set_inference_refinement(!args.no_refinement);
     model.set_inference_stages((args.inference_stages > 0).then_some(args.inference_stages as usize));
     let opts = (Kind::Float, device);
-    let left = Tensor::rand([1, 3, args.height, args.width], opts);
-    let right = Tensor::rand([1, 3, args.height, args.width], opts);
+    let (left, right) = match &args.pair {
+        Some(p) => (load_rgb(&p[0])?.to_tensor().to_device(device), load_rgb(&p[1])?.to_tensor().to_device(device)),
+        None => {
+            (Tensor::rand([1, 3, args.height, args.width], opts), Tensor::rand([1, 3, args.height, args.width], opts))
+        }
+    };
+    anyhow::ensure!(
+        left.size() == right.size(),
+        "the pair's images differ in size: {:?} and {:?}",
+        left.size(),
+        right.size()
+    );
+    let (height, width) = (left.size()[2], left.size()[3]);
     let sync = || {
         if let tch::Device::Cuda(i) = device {
             tch::Cuda::synchronize(i as i64);
@@ -117,8 +135,8 @@ pub fn run(args: Args) -> Result<()> {
     let mut infer_ms = Vec::new();
     for i in 0..args.warmup + args.runs {
         let t = Instant::now();
-        let d = if args.left_only {
-            tch::no_grad(|| model.net.forward(&left, &right))?.disparity
+        let d = if args.both_views {
+            tch::no_grad(|| model.net.forward_stereo_refining(&left, &right, Views::Left))?.0.disparity
         } else {
             model.predict(&left, &right)?.disparity
         };
@@ -167,10 +185,28 @@ pub fn run(args: Args) -> Result<()> {
         local_replaced = local::refine(&cpu_left, &cpu_right, &mut d, &local_cfg)?.replaced;
         local_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
+    // What the node does with a pair, as its parameters default: images in, the network, local
+    // matching, the disparity map out. The figure to compare with SGBM's.
+    let mut node_model = model.duplicate()?;
+    let node_settings = PipelineSettings {
+        inference_stages: args.inference_stages,
+        refinement: !args.no_refinement,
+        ..Default::default()
+    };
+    node_settings.configure_inference(&mut node_model);
+    let mut end_to_end_ms = Vec::new();
+    for i in 0..args.warmup.min(1) + args.runs {
+        let t = Instant::now();
+        node_model.predict_images(&cpu_left, &cpu_right)?;
+        if i >= args.warmup.min(1) {
+            end_to_end_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let end_to_end_median = common::median(&mut end_to_end_ms);
     let decode = decode_times(&cpu_left, args.decode_runs)?;
     // One online step as the node's trainer takes it: its crop, its loss, labels of the crop.
     let crop = args.crop.as_deref().map_or(online.max_crop, |c| (c[0], c[1]));
-    let (ch, cw) = (crop.0.min(args.height as usize) as i64, crop.1.min(args.width as usize) as i64);
+    let (ch, cw) = (crop.0.min(height as usize) as i64, crop.1.min(width as usize) as i64);
     let (crop_left, crop_right) = (left.narrow(2, 0, ch).narrow(3, 0, cw), right.narrow(2, 0, ch).narrow(3, 0, cw));
     let labels = ProxyLabels::compute(&crop_left, &crop_right, &labeller)?;
     let (mut train_ms, mut modular_ms) = (Vec::new(), Vec::new());
@@ -211,8 +247,12 @@ pub fn run(args: Args) -> Result<()> {
         "preset": preset,
         "device": format!("{device:?}"),
         "threads": tch::get_num_threads(),
-        "size": [args.width, args.height],
-        "inference": {"both_views": !args.left_only, "refinement": !args.no_refinement && model_has_refinement, "stages": args.inference_stages, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
+        "size": [width, height],
+        "images": args.pair.as_ref().map_or("random".to_string(), |p| format!("{} {}", p[0].display(), p[1].display())),
+        "end_to_end": {"median_ms": end_to_end_median, "fps": 1e3 / end_to_end_median, "runs": end_to_end_ms.len(),
+                       "local_match": node_settings.local_match, "guided": node_settings.guided,
+                       "note": "the node's inference as its parameters default: image pair in, network, local matching, disparity map out"},
+        "inference": {"both_views": args.both_views, "refinement": !args.no_refinement && model_has_refinement, "stages": args.inference_stages, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
         "inference_profile": profile,
         "matcher": {"median_ms": common::median(&mut matcher_ms), "runs": matcher_ms.len(), "levels": labeller.levels,
                     "paths": labeller.paths, "threads": labeller.threads},
@@ -221,7 +261,7 @@ pub fn run(args: Args) -> Result<()> {
                        "modular_median_ms": modular, "profile": train_profile},
         "local_match": {"median_ms": common::median(&mut local_ms), "runs": local_ms.len(), "replaced": local_replaced,
                         "radius": local_cfg.radius, "window": local_cfg.window, "threads": local_cfg.threads,
-                        "note": "model.local_match (on in the node by default): its time comes on top of inference's"},
+                        "note": "model.local_match (on in the node by default): its time comes on top of inference's (end_to_end has both)"},
         "guided_network": {"median_ms": common::median(&mut guided_ms), "runs": guided_ms.len(),
                            "note": "guided inference without the matcher's time (add matcher.median_ms)"},
         "decode": decode,
