@@ -14,6 +14,7 @@
 use std::thread;
 
 use super::census;
+use super::local_avx2;
 use super::selection::unique_minimum;
 use crate::error::{Error, Result};
 use crate::image_io::{DisparityMap, RgbImage};
@@ -158,7 +159,7 @@ struct Scratch {
 }
 
 /// A pixel without a band: its estimate stays.
-const NO_BAND: i32 = i32::MIN;
+pub(super) const NO_BAND: i32 = i32::MIN;
 
 /// The band's first candidate of an estimate, or None when there is none to search.
 fn band_start(d: f32, radius: i64, width: usize) -> Option<i64> {
@@ -168,9 +169,10 @@ fn band_start(d: f32, radius: i64, width: usize) -> Option<i64> {
     Some(d.round() as i64 - radius)
 }
 
-/// `count_ones` needs the POPCNT instruction to be one (see `census::cost_volume`).
+/// `count_ones` needs the POPCNT instruction to be one (see `census::cost_volume`); bands that fit
+/// `local_avx2`'s registers take its per-pixel pass.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,popcnt")]
+#[target_feature(enable = "avx2,popcnt,sse4.1")]
 unsafe fn refine_strip_avx2(
     image: &Image,
     y0: usize,
@@ -178,21 +180,30 @@ unsafe fn refine_strip_avx2(
     cfg: &LocalMatchConfig,
     s: &mut Scratch,
 ) -> usize {
-    refine_strip(image, y0, out, cfg, s)
+    let n = 2 * cfg.radius + 1;
+    refine_strip(image, y0, out, cfg, s, n <= local_avx2::LANES)
 }
 
 fn refine_strip_best(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfig, s: &mut Scratch) -> usize {
     #[cfg(target_arch = "x86_64")]
-    if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt") {
-        // SAFETY: the CPU has both features (checked just above); the body is safe Rust.
+    if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("popcnt") && is_x86_feature_detected!("sse4.1") {
+        // SAFETY: the CPU has the three features (checked just above).
         return unsafe { refine_strip_avx2(image, y0, out, cfg, s) };
     }
-    refine_strip(image, y0, out, cfg, s)
+    refine_strip(image, y0, out, cfg, s, false)
 }
 
-/// Refines the rows y0.. of `out` (a whole number of rows, at most `STRIP`).
+/// Refines the rows y0.. of `out` (a whole number of rows, at most `STRIP`); `simd` picks
+/// `local_avx2`'s per-pixel pass, for a CPU with AVX2 and a band that fits its registers.
 #[inline(always)]
-fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfig, s: &mut Scratch) -> usize {
+fn refine_strip(
+    image: &Image,
+    y0: usize,
+    out: &mut [f32],
+    cfg: &LocalMatchConfig,
+    s: &mut Scratch,
+    simd: bool,
+) -> usize {
     let Image { cl, cr, width: w, height: h, starts } = *image;
     let strip_rows = out.len() / w;
     let (r, win) = (cfg.radius as i64, cfg.window as i64);
@@ -255,51 +266,103 @@ fn refine_strip(image: &Image, y0: usize, out: &mut [f32], cfg: &LocalMatchConfi
     for costs in s.costs.chunks_exact(total.max(1)).take(span) {
         s.sums.iter_mut().zip(costs).for_each(|(v, &c)| *v += u16::from(c));
     }
-    let mut replaced = 0;
+    // Room for the vector pass's whole-register loads past the last column.
+    s.sums.resize(total + local_avx2::LANES, 0);
     s.band.resize(n, 0);
+    let mut replaced = 0;
     for (i, out_row) in out.chunks_exact_mut(w).enumerate() {
         if i > 0 {
             // The window moves down a row.
             let (entering, leaving) = (&s.costs[(i + span - 1) * total..], &s.costs[(i - 1) * total..]);
-            for ((v, &e), &l) in s.sums.iter_mut().zip(entering).zip(leaving) {
+            for ((v, &e), &l) in s.sums[..total].iter_mut().zip(entering).zip(leaving) {
                 *v = *v + u16::from(e) - u16::from(l);
             }
         }
         let y = y0 + i;
-        // The band of the previous pixel, when it had one: its start.
-        let mut previous: Option<i64> = None;
-        for (x, d) in out_row.iter_mut().enumerate() {
-            let start = starts[y * w + x];
-            if start == NO_BAND {
-                previous = None;
-                continue;
+        let row =
+            Row { starts: &starts[y * w..(y + 1) * w], sums: &s.sums, offset: &s.offset, first: &s.first, n, win };
+        replaced += match simd {
+            // SAFETY: `simd` is set only where the CPU has AVX2 and the band fits its registers.
+            #[cfg(target_arch = "x86_64")]
+            true => unsafe { local_avx2::match_row(&row, out_row, cfg) },
+            _ => match_row(&row, out_row, cfg, &mut s.band),
+        };
+    }
+    replaced
+}
+
+/// One pixel row of a strip: what its per-pixel pass reads.
+pub(super) struct Row<'a> {
+    /// Each pixel's band start (`NO_BAND` where there is none).
+    pub starts: &'a [i32],
+    /// Column sums over the row's window, laid out as `Scratch::sums`, with
+    /// `local_avx2::LANES` values of padding at the end.
+    pub sums: &'a [u16],
+    pub offset: &'a [usize],
+    pub first: &'a [i64],
+    /// Candidates per band, 2r + 1.
+    pub n: usize,
+    /// Half-size of the window.
+    pub win: i64,
+}
+
+impl Row<'_> {
+    /// Where column `col`'s sums of the band starting at `start` begin: column x' holds candidate
+    /// c at offset[x'] + c - first[x'].
+    #[inline(always)]
+    pub fn at(&self, col: usize, start: i64) -> usize {
+        (self.offset[col] as i64 + start - self.first[col]) as usize
+    }
+
+    /// Whether the pixel at x can slide the band of the pixel before it (same band start) one
+    /// column instead of summing its window again: the window is away from the borders (both
+    /// columns hold this band: each is within the window of a pixel that has it).
+    #[inline(always)]
+    pub fn slides(&self, x: usize, previous: Option<i64>, start: i64) -> bool {
+        let (leaving, entering) = (x as i64 - self.win - 1, x as i64 + self.win);
+        previous == Some(start) && leaving >= 0 && entering < self.starts.len() as i64
+    }
+
+    /// The columns of the window around x, clamped at the borders as the window is.
+    #[inline(always)]
+    pub fn window(&self, x: usize) -> impl Iterator<Item = usize> + '_ {
+        let w = self.starts.len() as i64;
+        (-self.win..=self.win).map(move |dx| (x as i64 + dx).clamp(0, w - 1) as usize)
+    }
+}
+
+/// The per-pixel pass: each pixel's band of window sums, slid along the row where it can be, and
+/// its winner. Returns the number of pixels replaced.
+fn match_row(row: &Row, out_row: &mut [f32], cfg: &LocalMatchConfig, band: &mut [u16]) -> usize {
+    let (n, win) = (row.n, row.win as usize);
+    let mut replaced = 0;
+    // The band of the previous pixel, when it had one: its start.
+    let mut previous: Option<i64> = None;
+    for (x, d) in out_row.iter_mut().enumerate() {
+        let start = row.starts[x];
+        if start == NO_BAND {
+            previous = None;
+            continue;
+        }
+        let start = i64::from(start);
+        if row.slides(x, previous, start) {
+            let (e, l) = (row.at(x + win, start), row.at(x - win - 1, start));
+            for ((b, &add), &sub) in band.iter_mut().zip(&row.sums[e..e + n]).zip(&row.sums[l..l + n]) {
+                *b = *b + add - sub;
             }
-            let start = i64::from(start);
-            // Column x' holds candidate c at offset[x'] + c - first[x'].
-            let at = |col: usize| (s.offset[col] as i64 + start - s.first[col]) as usize;
-            let (entering, leaving) = (x as i64 + win, x as i64 - win - 1);
-            if previous == Some(start) && leaving >= 0 && entering < w as i64 {
-                // Same band as the pixel before, window away from the borders: slide it one
-                // column (both columns hold this band: each is within the window of a pixel
-                // that has it).
-                let (e, l) = (at(entering as usize), at(leaving as usize));
-                for ((b, &add), &sub) in s.band[..n].iter_mut().zip(&s.sums[e..e + n]).zip(&s.sums[l..l + n]) {
-                    *b = *b + add - sub;
+        } else {
+            band.fill(0);
+            for col in row.window(x) {
+                let base = row.at(col, start);
+                for (b, &v) in band.iter_mut().zip(&row.sums[base..base + n]) {
+                    *b += v;
                 }
-            } else {
-                s.band[..n].fill(0);
-                for dx in -win..=win {
-                    let base = at(clamp(x as i64 + dx, w));
-                    for (b, &v) in s.band[..n].iter_mut().zip(&s.sums[base..base + n]) {
-                        *b += v;
-                    }
-                }
             }
-            previous = Some(start);
-            if let Some(sub) = winner(&s.band[..n], cfg) {
-                *d = start as f32 + sub;
-                replaced += 1;
-            }
+        }
+        previous = Some(start);
+        if let Some(sub) = winner(band, cfg) {
+            *d = start as f32 + sub;
+            replaced += 1;
         }
     }
     replaced
@@ -313,7 +376,14 @@ fn winner(band: &[u16], cfg: &LocalMatchConfig) -> Option<f32> {
     if i == 0 || i + 1 == band.len() {
         return None;
     }
-    let (a, b, c) = (band[i - 1] as f32, best as f32, band[i + 1] as f32);
+    sub_pixel(i, [band[i - 1], best, band[i + 1]], cfg)
+}
+
+/// The parabola through a unique winner i (not at the band's edge) and its neighbours' costs
+/// [C(i - 1), C(i), C(i + 1)]: its vertex, or None where it is too flat to be trusted.
+#[inline(always)]
+pub(super) fn sub_pixel(i: usize, costs: [u16; 3], cfg: &LocalMatchConfig) -> Option<f32> {
+    let [a, b, c] = costs.map(f32::from);
     let curvature = a - 2.0 * b + c;
     if curvature < cfg.min_curvature || curvature <= 0.0 {
         return None;
@@ -400,7 +470,9 @@ mod tests {
             .collect();
         let (l, r) = (rgb(&left, w, h), rgb(&right, w, h));
         let (cl, cr) = (census::of_image(&l, 1), census::of_image(&r, 1));
-        for (radius, window, threads) in [(3, 1, 1), (5, 2, 3), (2, 0, 2)] {
+        // Radius 15 is the widest band of the vector pass (where the CPU has one), 16 takes the
+        // scalar pass everywhere.
+        for (radius, window, threads) in [(3, 1, 1), (5, 2, 3), (2, 0, 2), (15, 2, 1), (16, 1, 2)] {
             let cfg = LocalMatchConfig { radius, window, threads, ..Default::default() };
             let mut d = DisparityMap { width: w, height: h, data: estimate.clone() };
             refine(&l, &r, &mut d, &cfg).unwrap();

@@ -7,6 +7,7 @@
 pub mod aggregation;
 pub mod census;
 pub mod local;
+mod local_avx2;
 pub mod selection;
 pub mod speckle;
 
