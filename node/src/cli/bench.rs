@@ -31,14 +31,17 @@ pub struct Args {
     /// Time these weights' network instead of a fresh preset.
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Time on this rectified pair (left and right image files) at its own size instead of
-    /// random images of `--width` x `--height`.
+    /// Time on this rectified pair (left and right image files) instead of random images: at its
+    /// own size, or area-resized to `--width` x `--height` where they are given (as
+    /// `scripts/dev/sgbm.py bench` resizes Motorcycle).
     #[arg(long, num_args = 2, value_names = ["LEFT", "RIGHT"])]
     pair: Option<Vec<PathBuf>>,
-    #[arg(long, default_value_t = 1242)]
-    width: i64,
-    #[arg(long, default_value_t = 375)]
-    height: i64,
+    /// Image width [default: 1242, or the pair's].
+    #[arg(long)]
+    width: Option<i64>,
+    /// Image height [default: 375, or the pair's].
+    #[arg(long)]
+    height: Option<i64>,
     #[arg(long, default_value_t = 3)]
     warmup: usize,
     #[arg(long, default_value_t = 10)]
@@ -115,9 +118,19 @@ pub fn run(args: Args) -> Result<()> {
     model.set_inference_stages((args.inference_stages > 0).then_some(args.inference_stages as usize));
     let opts = (Kind::Float, device);
     let (left, right) = match &args.pair {
-        Some(p) => (load_rgb(&p[0])?.to_tensor().to_device(device), load_rgb(&p[1])?.to_tensor().to_device(device)),
+        Some(p) => {
+            let load = |path: &PathBuf| -> Result<Tensor> {
+                let image = load_rgb(path)?;
+                let (w, h) = (image.width, image.height);
+                let size = (args.width.map_or(w, |v| v as usize), args.height.map_or(h, |v| v as usize));
+                let image = if size == (w, h) { image } else { image.resize_area(size.0, size.1)? };
+                Ok(image.to_tensor().to_device(device))
+            };
+            (load(&p[0])?, load(&p[1])?)
+        }
         None => {
-            (Tensor::rand([1, 3, args.height, args.width], opts), Tensor::rand([1, 3, args.height, args.width], opts))
+            let size = [1, 3, args.height.unwrap_or(375), args.width.unwrap_or(1242)];
+            (Tensor::rand(size, opts), Tensor::rand(size, opts))
         }
     };
     anyhow::ensure!(
