@@ -13,48 +13,82 @@ pub const WINDOW: (usize, usize) = (9, 7);
 /// Largest Hamming distance the window can give.
 pub const MAX_COST: u8 = (WINDOW.0 * WINDOW.1 - 1) as u8;
 
-/// Luminance (ITU-R BT.601) of interleaved RGB.
-pub fn luminance(rgb: &[f32]) -> Vec<f32> {
-    rgb.chunks_exact(3).map(|p| 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]).collect()
+/// Luminance (ITU-R BT.601) of one interleaved RGB pixel.
+#[inline(always)]
+fn luminance(p: &[f32]) -> f32 {
+    0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]
 }
 
 /// The census strings of an RGB image's luminance. Non-finite pixels compare false both ways in
 /// the census: they are set to 0 so that they cannot poison a window.
 pub fn of_image(image: &RgbImage, threads: usize) -> Vec<u64> {
-    let grey: Vec<f32> = luminance(&image.data).into_iter().map(|g| if g.is_finite() { g } else { 0.0 }).collect();
-    transform(&grey, image.width, image.height, threads)
+    let padded = Padded::new(image.width, image.height, |y, row| {
+        for (g, p) in row.iter_mut().zip(image.data[y * image.width * 3..].chunks_exact(3)) {
+            let v = luminance(p);
+            *g = if v.is_finite() { v } else { 0.0 };
+        }
+    });
+    padded.transform(threads)
 }
 
 /// The census string of every pixel of a `width` x `height` grey image; the window is clamped at the
 /// borders (replicated edge pixels). Bits run over the window row by row, left to right, the
 /// first neighbour in the highest bit.
 pub fn transform(grey: &[f32], width: usize, height: usize, threads: usize) -> Vec<u64> {
-    let mut out = vec![0u64; width * height];
-    if width * height == 0 {
-        return out;
-    }
-    let (hw, hh) = (WINDOW.0 / 2, WINDOW.1 / 2);
-    // The image with its border replicated, so that every neighbour of a row is one slice.
-    let pw = width + 2 * hw;
-    let padded: Vec<f32> = (0..height + 2 * hh)
-        .flat_map(|py| {
-            let row = &grey[py.saturating_sub(hh).min(height - 1) * width..][..width];
-            (0..pw).map(move |px| row[px.saturating_sub(hw).min(width - 1)])
-        })
-        .collect();
-    let rows_per = height.div_ceil(threads.max(1)).max(1);
-    thread::scope(|s| {
-        for (chunk_index, chunk) in out.chunks_mut(rows_per * width).enumerate() {
-            let padded = &padded;
-            s.spawn(move || {
-                for (i, row_out) in chunk.chunks_mut(width).enumerate() {
-                    let y = chunk_index * rows_per + i;
-                    transform_row_best(&padded[y * pw..(y + WINDOW.1) * pw], pw, row_out);
-                }
-            });
+    Padded::new(width, height, |y, row| row.copy_from_slice(&grey[y * width..(y + 1) * width])).transform(threads)
+}
+
+/// A grey image with its border replicated by the window's half-sizes, so that every neighbour of
+/// a row is one slice.
+struct Padded {
+    data: Vec<f32>,
+    width: usize,
+    height: usize,
+}
+
+impl Padded {
+    /// `row(y, out)` writes the grey values of image row y into `out` (`width` values).
+    fn new(width: usize, height: usize, mut row: impl FnMut(usize, &mut [f32])) -> Self {
+        let (hw, hh) = (WINDOW.0 / 2, WINDOW.1 / 2);
+        let pw = width + 2 * hw;
+        let mut data = vec![0f32; (height + 2 * hh) * pw];
+        if width * height == 0 {
+            return Self { data, width, height };
         }
-    });
-    out
+        for (y, padded_row) in data.chunks_exact_mut(pw).skip(hh).take(height).enumerate() {
+            row(y, &mut padded_row[hw..hw + width]);
+            let (first, last) = (padded_row[hw], padded_row[hw + width - 1]);
+            padded_row[..hw].fill(first);
+            padded_row[hw + width..].fill(last);
+        }
+        let (top, rest) = data.split_at_mut(hh * pw);
+        top.chunks_exact_mut(pw).for_each(|r| r.copy_from_slice(&rest[..pw]));
+        let (rest, bottom) = data.split_at_mut((hh + height) * pw);
+        bottom.chunks_exact_mut(pw).for_each(|r| r.copy_from_slice(&rest[rest.len() - pw..]));
+        Self { data, width, height }
+    }
+
+    fn transform(&self, threads: usize) -> Vec<u64> {
+        let (width, height) = (self.width, self.height);
+        let mut out = vec![0u64; width * height];
+        if width * height == 0 {
+            return out;
+        }
+        let pw = width + 2 * (WINDOW.0 / 2);
+        let rows_per = height.div_ceil(threads.max(1)).max(1);
+        thread::scope(|s| {
+            for (chunk_index, chunk) in out.chunks_mut(rows_per * width).enumerate() {
+                let padded = &self.data;
+                s.spawn(move || {
+                    for (i, row_out) in chunk.chunks_mut(width).enumerate() {
+                        let y = chunk_index * rows_per + i;
+                        transform_row_best(&padded[y * pw..(y + WINDOW.1) * pw], pw, row_out);
+                    }
+                });
+            }
+        });
+        out
+    }
 }
 
 /// One row of census strings from the `WINDOW.1` padded rows around it (`pw` values each): one

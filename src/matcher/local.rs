@@ -95,9 +95,18 @@ pub fn refine(
     let threads = cfg.threads.max(1);
     let (cl, cr) = (census::of_image(left, threads), census::of_image(right, threads));
     let r = cfg.radius as i64;
-    let starts: Vec<i32> = disparity.data.iter().map(|&d| band_start(d, r, w).map_or(NO_BAND, |s| s as i32)).collect();
     // Whole strips per thread, so that each strip's column sums slide down its rows.
     let rows_per = h.div_ceil(threads).div_ceil(STRIP) * STRIP;
+    let mut starts = vec![NO_BAND; w * h];
+    thread::scope(|s| {
+        for (out, estimate) in starts.chunks_mut(rows_per * w).zip(disparity.data.chunks(rows_per * w)) {
+            s.spawn(move || {
+                for (start, &d) in out.iter_mut().zip(estimate) {
+                    *start = band_start(d, r, w).map_or(NO_BAND, |s| s as i32);
+                }
+            });
+        }
+    });
     let replaced: usize = thread::scope(|s| {
         let workers: Vec<_> = disparity
             .data
