@@ -30,8 +30,8 @@ fn shipped_fast_weights_beat_the_measured_bound_on_motorcycle() {
     assert!(e.all.epe < MAX_EPE, "EPE {:.3} px (bound {MAX_EPE} px)", e.all.epe);
 }
 
-/// `realtime` with local matching, as the node runs it by default. Measured (weights/README.md):
-/// bad-1 19.68 %, bad-3 15.87 %, EPE 2.648 px (alone: 60.44 %, 27.94 %, 3.779 px).
+/// `realtime` with local matching, all stages at inference (the node skips the finest). Measured:
+/// weights/README.md, the Motorcycle table.
 const REALTIME_MAX_BAD1: f64 = 23.0;
 const REALTIME_MAX_BAD3: f64 = 18.5;
 const REALTIME_MAX_EPE: f64 = 3.1;
