@@ -142,3 +142,23 @@ impl DisparityMap {
         Ok(Self { width: w as usize, height: h as usize, data })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn to_tensor_puts_each_channel_in_its_plane_and_from_tensor_undoes_it() {
+        let (w, h) = (5, 3);
+        let image = RgbImage { width: w, height: h, data: (0..w * h * 3).map(|i| i as f32).collect() };
+        let t = image.to_tensor();
+        assert_eq!(t.size(), [1, 3, h as i64, w as i64]);
+        for (y, x, c) in [(0, 0, 0), (2, 4, 2), (1, 3, 1)] {
+            let expected = image.data[(y * w + x) * 3 + c];
+            assert_eq!(t.double_value(&[0, c as i64, y as i64, x as i64]) as f32, expected);
+        }
+        assert_eq!(RgbImage::from_tensor(&t).unwrap().data, image.data);
+        let empty = RgbImage { width: 0, height: 0, data: vec![] };
+        assert_eq!(empty.to_tensor().size(), [1, 3, 0, 0]);
+    }
+}
