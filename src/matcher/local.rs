@@ -95,8 +95,8 @@ pub fn refine(
     let threads = cfg.threads.max(1);
     let (cl, cr) = (census::of_image(left, threads), census::of_image(right, threads));
     let r = cfg.radius as i64;
-    // Whole strips per thread, so that each strip's column sums slide down its rows.
-    let rows_per = h.div_ceil(threads).div_ceil(STRIP) * STRIP;
+    // An equal share of rows per thread, matched in strips (the last of each share may be shorter).
+    let rows_per = h.div_ceil(threads);
     let mut starts = vec![NO_BAND; w * h];
     thread::scope(|s| {
         for (out, estimate) in starts.chunks_mut(rows_per * w).zip(disparity.data.chunks(rows_per * w)) {
@@ -134,8 +134,10 @@ pub fn refine(
 
 /// Rows matched together: the window's column sums C_col(x, c) = sum over its rows of the census
 /// cost slide from one row to the next (add the row entering, subtract the one leaving), so each
-/// cost is computed (STRIP + 2w) / STRIP times instead of 2w + 1 times.
-const STRIP: usize = 16;
+/// cost is computed (STRIP + 2w) / STRIP times instead of 2w + 1 times. Taller strips compute
+/// fewer rows twice but take the union of more rows' bands: on Motorcycle (741x500, one thread)
+/// 16 rows took 30-42 ms, 32 rows 28-42 and 48 rows 28-30 (six interleaved runs each).
+const STRIP: usize = 48;
 
 /// What every strip reads.
 struct Image<'a> {
@@ -466,7 +468,8 @@ mod tests {
 
     #[test]
     fn strips_and_sliding_sums_give_the_definition_exactly() {
-        let (w, h) = (57, 29);
+        // Several strips per thread and a last strip shorter than the others.
+        let (w, h) = (57, 2 * STRIP + 11);
         let left = textured(w, h, 3);
         let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + 4).min(w - 1)]).collect();
         // An estimate that wanders (runs of equal bands and jumps), with holes and out-of-range values.
