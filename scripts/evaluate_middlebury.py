@@ -45,12 +45,15 @@ def main():
     ap.add_argument('--no-local-match', action='store_true',
                     help="score the network's estimate without the local matching around it (model.local_match, src/matcher/local.rs)")
     ap.add_argument('--jobs', type=int, default=1, help='scenes evaluated at once (with --threads 1: one per core)')
+    ap.add_argument('--inference-stages', default=None,
+                    help="coarse-to-fine stages run at inference (model.inference_stages; 0 = all; default: eval's, the node's)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     scenes = a.scenes or sorted(d for d in os.listdir(DATA) if os.path.isdir(os.path.join(DATA, d)))
     extra = ['--adapt-lr', a.adapt_lr, '--adapt-w-volume', a.adapt_w_volume, '--adapt-w-max-depth', a.adapt_w_max_depth,
              '--adapt-w-proxy', a.adapt_w_proxy] + (['--threads', a.threads] if a.threads else []) \
-        + (['--guided'] if a.guided else []) + (['--no-local-match'] if a.no_local_match else [])
+        + (['--guided'] if a.guided else []) + (['--no-local-match'] if a.no_local_match else []) \
+        + (['--inference-stages', a.inference_stages] if a.inference_stages else [])
     sgbm = json.loads(subprocess.run([sys.executable, os.path.join(ROOT, 'scripts', 'dev', 'sgbm.py'), 'eval',
                                       *[os.path.join(DATA, s) for s in scenes], '--scale', SCALE,
                                       '--out', os.path.join(a.out, 'sgbm')],
@@ -78,6 +81,7 @@ def main():
           f"mean adaptation time {sum(r['adapt_seconds'] for r in rows) / len(rows):.1f} s for {a.steps} iterations")
     json.dump({'rows': rows, 'mean': means, 'relative_bad1_reduction_pct': rel, 'steps': a.steps, 'jobs': a.jobs,
                'threads': a.threads, 'guided': a.guided, 'local_match': not a.no_local_match,
+               'inference_stages': a.inference_stages,
                'adapt': {'lr': float(a.adapt_lr), 'w_volume': float(a.adapt_w_volume), 'w_max_depth': float(a.adapt_w_max_depth),
                          'w_proxy': float(a.adapt_w_proxy)},
                'weights': a.weights or 'the shipped weights of the default preset'}, open(os.path.join(a.out, 'results.json'), 'w'), indent=1)
