@@ -17,7 +17,7 @@
       # Guide each frame's inference by the semi-global matcher's confident disparities (Guided Stereo Matching): more accurate before adaptation, and the matcher's time added to each frame.
       guided: false  # RO
       # Coarse-to-fine stages run at inference (realtime has 3: 1/8, 1/4, 1/2); fewer is faster, and local matching does the finest stage's sub-pixel work; 0 = all.
-      inference_stages: 2  # RO; [0, 16]
+      inference_stages: 1  # RO; [0, 16]
       # Refine each frame's disparity by census matching within a few pixels of the network's estimate (sub-pixel, where unambiguous): more accurate, and its time (BENCHMARKS.md) added to each frame's.
       local_match: true  # RO
     # Compute device; auto = CUDA if available, else CPU.

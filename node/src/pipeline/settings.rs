@@ -50,10 +50,11 @@ pub const STREAM_CROP: (usize, usize) = (192, 256);
 /// inference time (BENCHMARKS.md, "Local matching").
 pub const DEFAULT_PRESET: &str = "realtime";
 
-/// Inference runs `realtime`'s stages at 1/8 and 1/4 and skips the one at 1/2, a third of the
-/// network's time at 1242x375, whose sub-pixel work local matching does: on the Middlebury
-/// protocol 19.99 % mean bad-1 without it, 19.88 % with it (BENCHMARKS.md, "Local matching").
-pub const DEFAULT_INFERENCE_STAGES: i64 = 2;
+/// Inference runs `realtime`'s first stage (1/8) only, whose estimate local matching then puts on
+/// the pixel: the stage at 1/4 costs a sixth of the node's inference time at 1242x375 for a third
+/// of a point of mean bad-1 after adaptation, and the one at 1/2 a third of the network's time for
+/// a tenth of a point (BENCHMARKS.md, "Local matching"; 2 or 0 = all buy them back).
+pub const DEFAULT_INFERENCE_STAGES: i64 = 1;
 
 /// Everything the pipeline reads from the parameters.
 #[derive(Debug, Clone, PartialEq)]
