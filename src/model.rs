@@ -209,7 +209,7 @@ impl SsSMnet {
         right: &Tensor,
         refine: Views,
     ) -> Result<(Prediction, Prediction)> {
-        self.stereo_pass(left, right, refine, None, usize::MAX, &mut Laps::off())
+        self.stereo_pass(left, right, refine, &mut Laps::off())
     }
 
     /// `forward_stereo_refining`, timed module by module by `laps` (a profiled training step).
@@ -220,17 +220,15 @@ impl SsSMnet {
         refine: Views,
         laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
-        self.stereo_pass(left, right, refine, None, usize::MAX, laps)
+        self.stereo_pass(left, right, refine, laps)
     }
 
-    /// `forward_stereo_refining`, guided by hints of both views and timed by `laps`.
+    /// `forward_stereo_refining`, timed by `laps`; every coarse-to-fine stage runs (training's pass).
     fn stereo_pass(
         &self,
         left: &Tensor,
         right: &Tensor,
         refine: Views,
-        guide: Option<(&ProxyLabels, &GuidanceConfig)>,
-        stages: usize,
         laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
         let b = left.size()[0];
@@ -242,10 +240,7 @@ impl SsSMnet {
             Views::None => 0,
         };
         laps.mark(|| "mirror".into());
-        // The right view's hints go with its mirrored problem.
-        let hints = guide.map(|(labels, _)| Tensor::cat(&[labels.left.shallow_clone(), labels.right.flip([3])], 0));
-        let guide = hints.as_ref().zip(guide.map(|g| g.1));
-        let p = self.forward_refining(&refs, &targets, n, guide, stages, laps)?;
+        let p = self.forward_refining(&refs, &targets, n, None, usize::MAX, laps)?;
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);
