@@ -342,10 +342,62 @@ impl Row<'_> {
     }
 }
 
-/// The per-pixel pass: each pixel's band of window sums, slid along the row where it can be, and
-/// its winner. Returns the number of pixels replaced.
+/// One pixel's band of window sums, as a per-pixel pass holds it: a slice (`match_row`) or vector
+/// registers (`local_avx2::match_row`).
+pub(super) trait BandSums {
+    /// The band from scratch: the sum of the column sums in `sums` that start at `bases`.
+    fn rebuild(&mut self, sums: &[u16], bases: impl Iterator<Item = usize>);
+    /// One column on: add the column sums starting at `entering`, subtract those at `leaving`.
+    fn slide(&mut self, sums: &[u16], entering: usize, leaving: usize);
+    /// `winner` of the band.
+    fn winner(&self, cfg: &LocalMatchConfig) -> Option<f32>;
+}
+
+/// The band as a slice of its 2r + 1 sums.
+struct Slice<'a>(&'a mut [u16]);
+
+impl BandSums for Slice<'_> {
+    #[inline(always)]
+    fn rebuild(&mut self, sums: &[u16], bases: impl Iterator<Item = usize>) {
+        let n = self.0.len();
+        self.0.fill(0);
+        for base in bases {
+            for (b, &v) in self.0.iter_mut().zip(&sums[base..base + n]) {
+                *b += v;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn slide(&mut self, sums: &[u16], entering: usize, leaving: usize) {
+        let n = self.0.len();
+        for ((b, &add), &sub) in self.0.iter_mut().zip(&sums[entering..entering + n]).zip(&sums[leaving..leaving + n]) {
+            *b = *b + add - sub;
+        }
+    }
+
+    #[inline(always)]
+    fn winner(&self, cfg: &LocalMatchConfig) -> Option<f32> {
+        winner(self.0, cfg)
+    }
+}
+
+/// The per-pixel pass with the band in a slice.
 fn match_row(row: &Row, out_row: &mut [f32], cfg: &LocalMatchConfig, band: &mut [u16]) -> usize {
-    let (n, win) = (row.n, row.win as usize);
+    match_row_with(row, out_row, cfg, &mut Slice(band))
+}
+
+/// The per-pixel pass: each pixel's band of window sums, slid along the row where it can be, and
+/// its winner. Returns the number of pixels replaced. Inlined into each caller, so that the band's
+/// operations are compiled with the caller's target features.
+#[inline(always)]
+pub(super) fn match_row_with(
+    row: &Row,
+    out_row: &mut [f32],
+    cfg: &LocalMatchConfig,
+    band: &mut impl BandSums,
+) -> usize {
+    let win = row.win as usize;
     let mut replaced = 0;
     // The band of the previous pixel, when it had one: its start.
     let mut previous: Option<i64> = None;
@@ -357,21 +409,12 @@ fn match_row(row: &Row, out_row: &mut [f32], cfg: &LocalMatchConfig, band: &mut 
         }
         let start = i64::from(start);
         if row.slides(x, previous, start) {
-            let (e, l) = (row.at(x + win, start), row.at(x - win - 1, start));
-            for ((b, &add), &sub) in band.iter_mut().zip(&row.sums[e..e + n]).zip(&row.sums[l..l + n]) {
-                *b = *b + add - sub;
-            }
+            band.slide(row.sums, row.at(x + win, start), row.at(x - win - 1, start));
         } else {
-            band.fill(0);
-            for col in row.window(x) {
-                let base = row.at(col, start);
-                for (b, &v) in band.iter_mut().zip(&row.sums[base..base + n]) {
-                    *b += v;
-                }
-            }
+            band.rebuild(row.sums, row.window(x).map(|col| row.at(col, start)));
         }
         previous = Some(start);
-        if let Some(sub) = winner(band, cfg) {
+        if let Some(sub) = band.winner(cfg) {
             *d = start as f32 + sub;
             replaced += 1;
         }

@@ -15,7 +15,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::LANES;
-    use crate::matcher::local::{sub_pixel, LocalMatchConfig, Row, NO_BAND};
+    use crate::matcher::local::{match_row_with, sub_pixel, BandSums, LocalMatchConfig, Row};
 
     /// A band of `LANES` candidates; lanes past the band's length hold whatever followed it in
     /// the column sums, and `Band::padded` masks them.
@@ -121,37 +121,49 @@ mod x86 {
         sub_pixel(i, [costs[i - 1], best, costs[i + 1]], cfg)
     }
 
+    /// A band of n <= `LANES` candidates in registers, for `local::match_row_with`.
+    struct Registers {
+        band: Band,
+        /// All ones in the lanes past n.
+        beyond: Band,
+        n: usize,
+    }
+
+    impl Registers {
+        #[target_feature(enable = "avx2")]
+        fn new(n: usize) -> Self {
+            assert!(n <= LANES, "a band of {n} does not fit the registers");
+            Self { band: Band::zero(), beyond: Band::lanes_between(n as i16 - 1, LANES as i16), n }
+        }
+    }
+
+    // SAFETY (each `unsafe` block below): a `Registers` is only made by `Registers::new`, which
+    // needs AVX2, and only inside `match_row`, which the caller runs on a CPU with AVX2 and SSE4.1.
+    impl BandSums for Registers {
+        #[inline(always)]
+        fn rebuild(&mut self, sums: &[u16], bases: impl Iterator<Item = usize>) {
+            unsafe {
+                self.band = Band::zero();
+                for base in bases {
+                    self.band = self.band.add(Band::load(sums, base));
+                }
+            }
+        }
+
+        #[inline(always)]
+        fn slide(&mut self, sums: &[u16], entering: usize, leaving: usize) {
+            unsafe { self.band = self.band.add(Band::load(sums, entering)).sub(Band::load(sums, leaving)) }
+        }
+
+        #[inline(always)]
+        fn winner(&self, cfg: &LocalMatchConfig) -> Option<f32> {
+            unsafe { winner(self.band, self.beyond, self.n, cfg) }
+        }
+    }
+
     /// `local::match_row` for bands of at most `LANES` candidates.
     #[target_feature(enable = "avx2,sse4.1")]
     pub(in crate::matcher) fn match_row(row: &Row, out_row: &mut [f32], cfg: &LocalMatchConfig) -> usize {
-        let (n, win) = (row.n, row.win as usize);
-        assert!(n <= LANES, "a band of {n} does not fit the registers");
-        let beyond = Band::lanes_between(n as i16 - 1, LANES as i16);
-        let mut band = Band::zero();
-        let mut replaced = 0;
-        let mut previous: Option<i64> = None;
-        for (x, d) in out_row.iter_mut().enumerate() {
-            let start = row.starts[x];
-            if start == NO_BAND {
-                previous = None;
-                continue;
-            }
-            let start = i64::from(start);
-            if row.slides(x, previous, start) {
-                let entering = Band::load(row.sums, row.at(x + win, start));
-                band = band.add(entering).sub(Band::load(row.sums, row.at(x - win - 1, start)));
-            } else {
-                band = Band::zero();
-                for col in row.window(x) {
-                    band = band.add(Band::load(row.sums, row.at(col, start)));
-                }
-            }
-            previous = Some(start);
-            if let Some(sub) = winner(band, beyond, n, cfg) {
-                *d = start as f32 + sub;
-                replaced += 1;
-            }
-        }
-        replaced
+        match_row_with(row, out_row, cfg, &mut Registers::new(row.n))
     }
 }
