@@ -209,26 +209,18 @@ impl SsSMnet {
         right: &Tensor,
         refine: Views,
     ) -> Result<(Prediction, Prediction)> {
-        self.stereo_pass(left, right, refine, &mut Laps::off())
+        self.forward_stereo_stages(left, right, refine, usize::MAX, &mut Laps::off())
     }
 
-    /// `forward_stereo_refining`, timed module by module by `laps` (a profiled training step).
-    pub fn forward_stereo_timed(
+    /// `forward_stereo_refining` through the first `stages` coarse-to-fine stages only (training
+    /// what inference runs, `model.inference_stages`), timed module by module by `laps` (a
+    /// profiled training step).
+    pub fn forward_stereo_stages(
         &self,
         left: &Tensor,
         right: &Tensor,
         refine: Views,
-        laps: &mut Laps,
-    ) -> Result<(Prediction, Prediction)> {
-        self.stereo_pass(left, right, refine, laps)
-    }
-
-    /// `forward_stereo_refining`, timed by `laps`; every coarse-to-fine stage runs (training's pass).
-    fn stereo_pass(
-        &self,
-        left: &Tensor,
-        right: &Tensor,
-        refine: Views,
+        stages: usize,
         laps: &mut Laps,
     ) -> Result<(Prediction, Prediction)> {
         let b = left.size()[0];
@@ -240,7 +232,7 @@ impl SsSMnet {
             Views::None => 0,
         };
         laps.mark(|| "mirror".into());
-        let p = self.forward_refining(&refs, &targets, n, None, usize::MAX, laps)?;
+        let p = self.forward_refining(&refs, &targets, n, None, stages, laps)?;
         let split = |t: &Tensor| (t.narrow(0, 0, b), t.narrow(0, b, b).flip([3]));
         let (dl, dr) = split(&p.disparity);
         let (cl, cr) = split(&p.confidence);

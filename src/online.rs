@@ -1,7 +1,8 @@
 //! Online self-improvement (section 4) made safe for a robot: training steps on mini-batches from
 //! the replay buffer, a collapse guard that rolls back to the last good weights (MADNet's reset,
-//! improved: it restores the last weights that were good, not the initial ones), and new weights
-//! published to the inference side every `steps_per_swap` steps.
+//! improved: it restores the last weights that were good, not the initial ones), new weights
+//! published to the inference side every `steps_per_swap` steps, and one adapted set of weights
+//! per scene ([`crate::scene_memory`]), so that what one scene taught does not spoil the next.
 
 use tch::Tensor;
 
@@ -12,6 +13,7 @@ use crate::model::Model;
 use crate::modular::{blocks_of, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
+use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
 use crate::trainer::{Rng, StepReport, Trainer};
 use crate::validation::{HeldOut, Verdict};
 
@@ -75,6 +77,15 @@ pub struct OnlineConfig {
     /// Share of the training crops drawn from the newest frame in the replay buffer, the rest
     /// uniformly from all of it: more follows the current scene faster, less remembers more.
     pub recent_share: f64,
+    /// Scenes whose adapted weights are kept ([`crate::scene_memory`]); 0 = one set of weights
+    /// adapted across all scenes.
+    pub scene_memory: usize,
+    /// Hellinger distance of appearance beyond which a frame is of another scene.
+    pub scene_threshold: f64,
+    /// Coarse-to-fine stages the steps train and the drift guard judges (None: all). Inference
+    /// that runs fewer stages gains nothing from training the others, and steps through only its
+    /// own are cheaper.
+    pub stages: Option<usize>,
 }
 
 /// Steps over which the learning rate ramps up after the optimiser (re)starts. Adam's first
@@ -110,6 +121,9 @@ impl Default for OnlineConfig {
             validation_frames: 3,
             validation_tolerance: 0.02,
             recent_share: 0.0,
+            scene_memory: 0,
+            scene_threshold: crate::scene_memory::DEFAULT_THRESHOLD,
+            stages: None,
         }
     }
 }
@@ -175,44 +189,72 @@ pub struct OnlineCounters {
     pub validation_rejections: u64,
     /// The last validation's mean error relative to the published weights' (NaN before one).
     pub last_validation_ratio: f64,
+    /// Scene changes, recalls of remembered scenes and scenes forgotten (scene memory).
+    pub scenes: MemoryCounters,
+    /// The number of the scene in view (0 before the first frame, or without scene memory).
+    pub scene: u64,
+    pub scenes_remembered: usize,
 }
 
-pub struct OnlineLearner {
+/// What the learner adapts for one scene: the weights being trained and their optimiser, the
+/// weights last published (the fallback of a rollback), and the guards' state.
+struct SceneState {
     trainer: Trainer,
-    /// The weights last published (validated), and the fallback of a rollback.
     last_good: Model,
-    /// The weights the learner started from: validation never accepts worse.
-    initial: Model,
-    held_out: HeldOut,
-    pub buffer: ReplayBuffer,
-    config: OnlineConfig,
     /// The collapse guard's running loss, per block in modular mode (their losses differ in
     /// scale), one for the whole network otherwise.
     guards: Vec<RunningStats>,
-    blocks: Vec<Block>,
     sampler: BlockSampler,
-    rng: Rng,
     /// Steps since the optimiser (re)started: the warm-up's clock.
     optimiser_steps: u64,
+}
+
+impl SceneState {
+    /// Adaptation starting from `initial`'s weights.
+    fn fresh(initial: &Model, config: &OnlineConfig, blocks: usize) -> Result<Self> {
+        Ok(Self {
+            trainer: OnlineLearner::make_trainer(initial.duplicate()?, config)?,
+            last_good: initial.duplicate()?,
+            guards: vec![RunningStats::new(GUARD_RATE); blocks + 1],
+            sampler: BlockSampler::new(blocks),
+            optimiser_steps: 0,
+        })
+    }
+}
+
+pub struct OnlineLearner {
+    /// The adaptation of the scene in view.
+    scene: SceneState,
+    /// The other scenes' (with `scene_memory` > 0).
+    memory: SceneMemory<SceneState>,
+    /// A scene change since the last [`OnlineLearner::take_scene_change`].
+    scene_changed: bool,
+    /// The weights the learner started from: validation never accepts worse, and a new scene
+    /// starts from them.
+    initial: Model,
+    /// Frames of the scene in view held back to validate weights.
+    held_out: HeldOut,
+    /// Frames of the scene in view.
+    pub buffer: ReplayBuffer,
+    config: OnlineConfig,
+    blocks: Vec<Block>,
+    rng: Rng,
     pub counters: OnlineCounters,
 }
 
 impl OnlineLearner {
     /// Starts from a copy of `initial`'s weights.
     pub fn new(initial: &Model, config: OnlineConfig) -> Result<Self> {
-        let trainer = Self::make_trainer(initial.duplicate()?, &config)?;
-        let blocks = blocks_of(&trainer.model);
+        let blocks = blocks_of(initial);
         Ok(Self {
-            trainer,
-            last_good: initial.duplicate()?,
+            scene: SceneState::fresh(initial, &config, blocks.len())?,
+            memory: SceneMemory::new(config.scene_memory, config.scene_threshold),
+            scene_changed: false,
             initial: initial.duplicate()?,
-            held_out: HeldOut::new(config.validation_frames, config.validation_crop()),
+            held_out: HeldOut::new(config.validation_frames, config.validation_crop(), config.stages),
             buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
             rng: Rng::new(config.seed),
-            optimiser_steps: 0,
             config,
-            guards: vec![RunningStats::new(GUARD_RATE); blocks.len() + 1],
-            sampler: BlockSampler::new(blocks.len()),
             blocks,
             counters: OnlineCounters {
                 last_block: AdaptMode::Full.as_str(),
@@ -225,8 +267,7 @@ impl OnlineLearner {
     fn make_trainer(model: Model, config: &OnlineConfig) -> Result<Trainer> {
         let optim = OptimConfig { optimizer: Optimizer::Adam, ..OptimConfig::default() };
         let mut t = Trainer::new(model, config.loss.clone(), optim)?;
-        t.learning_rate_override = Some(config.learning_rate);
-        t.smoothness_override = Some(config.smoothness_weight);
+        Self::configure_trainer(&mut t, config);
         Ok(t)
     }
 
@@ -236,13 +277,24 @@ impl OnlineLearner {
 
     /// Applies changed knobs at once (the next step uses them).
     pub fn reconfigure(&mut self, config: OnlineConfig) {
-        self.trainer.learning_rate_override = Some(config.learning_rate);
-        self.trainer.smoothness_override = Some(config.smoothness_weight);
-        self.trainer.loss = config.loss.clone();
+        Self::configure_trainer(&mut self.scene.trainer, &config);
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
+        if config.stages != self.config.stages {
+            // The held-back frames' reference errors were another network's output.
+            self.held_out = HeldOut::new(config.validation_frames, config.validation_crop(), config.stages);
+        }
         self.held_out.set_capacity(config.validation_frames, config.validation_crop());
+        self.memory.set_limits(config.scene_memory, config.scene_threshold);
         self.config = config;
+    }
+
+    /// The trainer's knobs from `config` (a parked scene gets them when it comes back).
+    fn configure_trainer(trainer: &mut Trainer, config: &OnlineConfig) {
+        trainer.learning_rate_override = Some(config.learning_rate);
+        trainer.smoothness_override = Some(config.smoothness_weight);
+        trainer.loss = config.loss.clone();
+        trainer.stages = config.stages;
     }
 
     /// Frames held back for validation now.
@@ -252,12 +304,79 @@ impl OnlineLearner {
 
     /// The weights being trained.
     pub fn model(&self) -> &Model {
-        &self.trainer.model
+        &self.scene.trainer.model
+    }
+
+    /// The weights last published for the scene in view (validated, when the drift guard is on).
+    pub fn published(&self) -> &Model {
+        &self.scene.last_good
+    }
+
+    /// The number and appearance of the scene the learner adapts to (None without scene memory,
+    /// or before the first frame): inference compares its frames with it.
+    pub fn scene(&self) -> Option<(u64, SceneDescriptor)> {
+        let key = self.memory.active_key().filter(|_| self.config.scene_memory > 0)?;
+        Some((self.memory.active_id(), key.clone()))
+    }
+
+    /// True once after each change of the scene in view: inference is to get
+    /// [`OnlineLearner::published`] at once, the weights of the scene now in view.
+    pub fn take_scene_change(&mut self) -> bool {
+        std::mem::take(&mut self.scene_changed)
+    }
+
+    /// Whether `left` ([1, 3, H, W]) shows another scene than the one in view (always false
+    /// without scene memory): the frame to take for training now, even between due frames.
+    pub fn is_new_scene(&self, left: &Tensor) -> bool {
+        self.config.scene_memory > 0
+            && SceneDescriptor::of(left).is_ok_and(|d| self.memory.recognise(&d) != Recognition::Same)
+    }
+
+    /// Brings the adaptation of the scene `left` shows into view: the scene in view goes on, a
+    /// remembered one comes back, or a new one starts from the initial weights. The replay buffer
+    /// and held-back frames are the scene's: they are emptied at a change. [`OnlineLearner::observe`]
+    /// does this first; the node calls it alone to hand a new scene's weights to inference before
+    /// the frame's admission.
+    pub fn recognise_scene(&mut self, left: &Tensor) -> Result<()> {
+        if self.config.scene_memory == 0 {
+            return Ok(());
+        }
+        let descriptor = SceneDescriptor::of(left)?;
+        let recognition = self.memory.recognise(&descriptor);
+        if recognition == Recognition::Same {
+            self.memory.stay(&descriptor);
+            return Ok(());
+        }
+        if self.memory.is_empty() {
+            // The first scene seen: what was adapted so far (scene memory switched on while
+            // running) is its own.
+            self.memory.enter(recognition, &descriptor, None);
+        } else {
+            let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
+            let leaving = std::mem::replace(&mut self.scene, fresh);
+            if let Entered::Recalled(mut state) = self.memory.enter(recognition, &descriptor, Some(leaving)) {
+                Self::configure_trainer(&mut state.trainer, &self.config);
+                self.scene = state;
+            }
+            self.buffer.clear();
+            self.held_out.clear();
+            self.scene_changed = true;
+        }
+        self.counters.scenes = self.memory.counters;
+        self.counters.scene = self.memory.active_id();
+        self.counters.scenes_remembered = self.memory.len();
+        Ok(())
     }
 
     /// Offers a frame ([1, 3, H, W] in [0, 1]) to the replay buffer, gated by the current loss on
     /// it; an admitted frame is labelled by the matcher when the loss has a proxy term.
     pub fn observe(&mut self, left: &Tensor, right: &Tensor, stamp_ns: i64) -> Result<Admission> {
+        self.recognise_scene(left)?;
+        self.admit(left, right, stamp_ns)
+    }
+
+    /// [`OnlineLearner::observe`] of a frame whose scene is already recognised.
+    pub fn admit(&mut self, left: &Tensor, right: &Tensor, stamp_ns: i64) -> Result<Admission> {
         let size = left.size();
         if size.len() != 4 || size[2] < MIN_FRAME_SIDE || size[3] < MIN_FRAME_SIDE {
             self.buffer.counters.too_small += 1;
@@ -274,12 +393,12 @@ impl OnlineLearner {
         // pass would cost more than a step, for every frame offered.
         let loss = if self.config.novelty_gate {
             let (l, r) = centre_crop(left, right, self.config.max_crop);
-            Some(self.trainer.evaluate_loss(&l, &r)?.total)
+            Some(self.scene.trainer.evaluate_loss(&l, &r)?.total)
         } else {
             None
         };
         let want_labels = self.config.loss.w_proxy > 0.0;
-        let matcher = labeller_for(&self.config.matcher, self.trainer.model.config());
+        let matcher = labeller_for(&self.config.matcher, self.scene.trainer.model.config());
         let counters = &mut self.counters;
         let admission = self.buffer.offer(frame, loss, |f| {
             if !want_labels {
@@ -298,7 +417,7 @@ impl OnlineLearner {
         });
         if admission == Admission::Admitted && self.held_out.claims_next() {
             if let Some(frame) = self.buffer.take_newest() {
-                self.held_out.hold(&frame, &self.initial, &self.last_good)?;
+                self.held_out.hold(&frame, &self.initial, &self.scene.last_good)?;
                 return Ok(Admission::HeldOut);
             }
         }
@@ -312,13 +431,14 @@ impl OnlineLearner {
             return Ok(StepOutcome::Idle);
         };
         let block = (self.config.mode == AdaptMode::Modular && !self.blocks.is_empty())
-            .then(|| self.sampler.sample(&mut self.rng));
-        let warmup = ((self.optimiser_steps + 1) as f64 / WARMUP_STEPS as f64).min(1.0);
-        self.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
-        self.optimiser_steps += 1;
+            .then(|| self.scene.sampler.sample(&mut self.rng));
+        let scene = &mut self.scene;
+        let warmup = ((scene.optimiser_steps + 1) as f64 / WARMUP_STEPS as f64).min(1.0);
+        scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
+        scene.optimiser_steps += 1;
         let result = match block {
-            Some(b) => self.trainer.train_block_step(&left, &right, proxy.as_ref(), &self.blocks[b]),
-            None => self.trainer.train_step(&left, &right, proxy.as_ref()),
+            Some(b) => scene.trainer.train_block_step(&left, &right, proxy.as_ref(), &self.blocks[b]),
+            None => scene.trainer.train_step(&left, &right, proxy.as_ref()),
         };
         let loss = match &result {
             Ok(StepReport { terms, .. }) => terms.total,
@@ -327,10 +447,10 @@ impl OnlineLearner {
         self.counters.last_loss = loss;
         self.counters.last_block = block.map_or(AdaptMode::Full.as_str(), |b| self.blocks[b].name);
         if let Some(b) = block {
-            self.sampler.update(b, loss);
+            scene.sampler.update(b, loss);
         }
         // The guard of the full network is the last one.
-        let guard = &mut self.guards[block.unwrap_or(self.blocks.len())];
+        let guard = &mut scene.guards[block.unwrap_or(self.blocks.len())];
         let spiked = guard.count >= 10 && loss > self.config.rollback_factor * guard.mean;
         if !loss.is_finite() || spiked {
             self.rollback_to_last_good()?;
@@ -342,7 +462,7 @@ impl OnlineLearner {
         self.counters.loss_mean = guard.mean;
         let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
-            match self.held_out.judge(&self.trainer.model, self.config.validation_tolerance)? {
+            match self.held_out.judge(&self.scene.trainer.model, self.config.validation_tolerance)? {
                 Verdict::Rejected { ratio, ratio_to_initial } => {
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_rejections += 1;
@@ -354,7 +474,7 @@ impl OnlineLearner {
             }
             // Weights that trained without a spike for a whole swap period, and did no worse on
             // the held-back frames, are published and become the fallback.
-            self.last_good.copy_weights_from(&self.trainer.model)?;
+            self.scene.last_good.copy_weights_from(&self.scene.trainer.model)?;
             self.counters.swaps += 1;
         }
         Ok(StepOutcome::Trained { loss, swap_due })
@@ -362,10 +482,11 @@ impl OnlineLearner {
 
     /// Restores the last good weights and a fresh optimiser (its running averages may be poisoned).
     fn rollback_to_last_good(&mut self) -> Result<()> {
-        let step = self.trainer.step;
-        self.trainer = Self::make_trainer(self.last_good.duplicate()?, &self.config)?;
-        self.trainer.step = step;
-        self.optimiser_steps = 0;
+        let scene = &mut self.scene;
+        let step = scene.trainer.step;
+        scene.trainer = Self::make_trainer(scene.last_good.duplicate()?, &self.config)?;
+        scene.trainer.step = step;
+        scene.optimiser_steps = 0;
         Ok(())
     }
 
@@ -434,7 +555,7 @@ mod tests {
         let mut rates = Vec::new();
         for _ in 0..WARMUP_STEPS + 2 {
             assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
-            rates.push(learner.trainer.learning_rate());
+            rates.push(learner.scene.trainer.learning_rate());
         }
         assert!((rates[0] - lr / WARMUP_STEPS as f64).abs() < 1e-12, "first step at {}", rates[0]);
         assert!(rates.windows(2).all(|w| w[1] >= w[0]), "{rates:?}");
@@ -442,7 +563,32 @@ mod tests {
         // A rollback restarts the optimiser, and the ramp with it.
         learner.rollback_to_last_good().unwrap();
         learner.step().unwrap();
-        assert!((learner.trainer.learning_rate() - lr / WARMUP_STEPS as f64).abs() < 1e-12);
+        assert!((learner.scene.trainer.learning_rate() - lr / WARMUP_STEPS as f64).abs() < 1e-12);
+    }
+
+    #[test]
+    fn steps_through_the_first_stage_leave_the_stages_after_it_untouched() {
+        let model = Model::new(&NetConfig::realtime(), Device::Cpu, 0).unwrap();
+        let cfg = OnlineConfig {
+            novelty_gate: false,
+            max_crop: (64, 128),
+            validation_frames: 0,
+            stages: Some(1),
+            ..OnlineConfig::default()
+        };
+        let mut learner = OnlineLearner::new(&model, cfg).unwrap();
+        tch::manual_seed(2);
+        let left = Tensor::rand([1, 3, 64, 128], (Kind::Float, Device::Cpu));
+        learner.observe(&left, &left.roll([-3], [3]), 0).unwrap();
+        let before = snapshot(learner.model());
+        for _ in 0..2 {
+            assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+        }
+        let changed = |prefix: &str| {
+            before.iter().zip(snapshot(learner.model())).any(|((n, a), (_, b))| n.starts_with(prefix) && !a.equal(&b))
+        };
+        assert!(changed("stages.0.") && changed("features.") && changed("regularizer."));
+        assert!(!changed("stages.1.") && !changed("stages.2."), "a stage inference does not run was trained");
     }
 
     fn snapshot(m: &Model) -> Vec<(String, Tensor)> {

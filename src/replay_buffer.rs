@@ -193,6 +193,13 @@ impl ReplayBuffer {
         }
     }
 
+    /// Forgets every frame and the loss statistics of the gate (they were another model's).
+    pub fn clear(&mut self) {
+        self.frames.clear();
+        self.bytes = 0;
+        self.stats = RunningStats::new(self.stats.rate);
+    }
+
     /// A uniformly drawn frame.
     pub fn sample(&self, rng: &mut Rng) -> Option<&ReplayFrame> {
         if self.frames.is_empty() {

@@ -23,6 +23,8 @@ pub struct Trainer {
     /// Runtime overrides (the node's parameters), in place of the schedules.
     pub learning_rate_override: Option<f64>,
     pub smoothness_override: Option<f64>,
+    /// Coarse-to-fine stages the steps run and train (None: all): the stages inference runs.
+    pub stages: Option<usize>,
 }
 
 /// Outcome of one step.
@@ -36,7 +38,16 @@ pub struct StepReport {
 impl Trainer {
     pub fn new(model: Model, loss: LossConfig, optim: OptimConfig) -> Result<Self> {
         let opt = Optim::new(&model.vs, optim.optimizer, optim.learning_rate);
-        Ok(Self { model, opt, loss, optim, step: 0, learning_rate_override: None, smoothness_override: None })
+        Ok(Self {
+            model,
+            opt,
+            loss,
+            optim,
+            step: 0,
+            learning_rate_override: None,
+            smoothness_override: None,
+            stages: None,
+        })
     }
 
     /// The optimiser's moments, for a checkpoint that a later session resumes from.
@@ -107,7 +118,8 @@ impl Trainer {
         let (left, right) = (left.to_device(device), right.to_device(device));
         let (lr, w_s) = (self.learning_rate(), self.smoothness_weight());
         self.opt.learning_rate = lr;
-        let (pl, pr) = self.model.net.forward_stereo_timed(&left, &right, views, laps)?;
+        let stages = self.stages.unwrap_or(usize::MAX);
+        let (pl, pr) = self.model.net.forward_stereo_stages(&left, &right, views, stages, laps)?;
         let w_m = self.loss.max_depth_weight(self.step);
         let held = self.step < self.loss.photometric_hold && self.loss.w_volume > 0.0;
         let cfg = if held { LossConfig { w_p: 0.0, w_c: 0.0, ..self.loss.clone() } } else { self.loss.clone() };

@@ -16,6 +16,7 @@ use crate::error::Result;
 use crate::losses::{proxy_term, total_loss};
 use crate::model::{Model, Views};
 use crate::online::centre_window;
+use crate::profile::Laps;
 use crate::proxy::ProxyLabels;
 use crate::replay_buffer::ReplayFrame;
 
@@ -50,19 +51,28 @@ pub enum Verdict {
     },
 }
 
-/// The error of `model` on a held-back pair: mean |d - d_proxy| on the labelled pixels of the
-/// left view when there are labels, the paper's loss (equation 6) otherwise.
-pub fn probe_error(model: &Model, left: &Tensor, right: &Tensor, labels: Option<&ProxyLabels>) -> Result<f64> {
+/// The error of `model` through its first `stages` coarse-to-fine stages (None: all) on a
+/// held-back pair: mean |d - d_proxy| on the labelled pixels of the left view when there are
+/// labels, the paper's loss (equation 6) otherwise.
+pub fn probe_error(
+    model: &Model,
+    left: &Tensor,
+    right: &Tensor,
+    labels: Option<&ProxyLabels>,
+    stages: Option<usize>,
+) -> Result<f64> {
     tch::no_grad(|| {
         let device = model.device();
         let (l, r) = (left.to_device(device), right.to_device(device));
+        let stages = stages.unwrap_or(usize::MAX);
+        let off = &mut Laps::off();
         match labels {
             Some(p) => {
-                let (pl, _) = model.net.forward_stereo_refining(&l, &r, Views::Left)?;
+                let (pl, _) = model.net.forward_stereo_stages(&l, &r, Views::Left, stages, off)?;
                 Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
             }
             None => {
-                let (pl, pr) = model.net.forward_stereo(&l, &r)?;
+                let (pl, pr) = model.net.forward_stereo_stages(&l, &r, Views::Both, stages, off)?;
                 let cfg = crate::config::LossConfig::default();
                 Ok(total_loss(&l, &r, &pl.disparity, &pr.disparity, &cfg, 0.01, 0.0).1.total)
             }
@@ -75,15 +85,16 @@ pub fn probe_error(model: &Model, left: &Tensor, right: &Tensor, labels: Option<
 pub struct HeldOut {
     capacity: usize,
     crop: (usize, usize),
+    stages: Option<usize>,
     probes: VecDeque<Probe>,
     admitted: u64,
 }
 
 impl HeldOut {
     /// Up to `capacity` frames (0 = no validation), each judged on its centre crop of at most
-    /// `crop` (height, width).
-    pub fn new(capacity: usize, crop: (usize, usize)) -> Self {
-        Self { capacity, crop, probes: VecDeque::new(), admitted: 0 }
+    /// `crop` (height, width), through the first `stages` stages of the network (None: all).
+    pub fn new(capacity: usize, crop: (usize, usize), stages: Option<usize>) -> Self {
+        Self { capacity, crop, stages, probes: VecDeque::new(), admitted: 0 }
     }
 
     pub fn len(&self) -> usize {
@@ -102,6 +113,12 @@ impl HeldOut {
         }
     }
 
+    /// Forgets the held-back frames; the next admissions count from the first again.
+    pub fn clear(&mut self) {
+        self.probes.clear();
+        self.admitted = 0;
+    }
+
     /// Counts an admission; true when this admitted frame is to be held back.
     pub fn claims_next(&mut self) -> bool {
         self.admitted += 1;
@@ -117,8 +134,8 @@ impl HeldOut {
         let c = |t: &Tensor| t.narrow(2, y, h).narrow(3, x, w).contiguous();
         let (left, right) = (c(&frame.left), c(&frame.right));
         let labels = frame.proxy.as_ref().map(|p| p.crop(y, x, h, w));
-        let initial = probe_error(initial, &left, &right, labels.as_ref())?;
-        let accepted = probe_error(accepted, &left, &right, labels.as_ref())?;
+        let initial = probe_error(initial, &left, &right, labels.as_ref(), self.stages)?;
+        let accepted = probe_error(accepted, &left, &right, labels.as_ref(), self.stages)?;
         self.probes.push_back(Probe { left, right, labels, initial, accepted });
         while self.probes.len() > self.capacity {
             self.probes.pop_front();
@@ -134,7 +151,7 @@ impl HeldOut {
         }
         let mut errors = Vec::with_capacity(self.probes.len());
         for p in &self.probes {
-            errors.push(probe_error(candidate, &p.left, &p.right, p.labels.as_ref())?);
+            errors.push(probe_error(candidate, &p.left, &p.right, p.labels.as_ref(), self.stages)?);
         }
         // Relative errors, so that frames of different difficulty weigh alike; a reference error
         // of 0 (a perfect fit) admits only another perfect fit.
@@ -181,11 +198,11 @@ mod tests {
 
     #[test]
     fn every_fourth_admission_from_the_second_is_held_back() {
-        let mut h = HeldOut::new(3, (64, 64));
+        let mut h = HeldOut::new(3, (64, 64), None);
         let claimed: Vec<bool> = (0..11).map(|_| h.claims_next()).collect();
         let at: Vec<usize> = claimed.iter().enumerate().filter(|(_, c)| **c).map(|(i, _)| i + 1).collect();
         assert_eq!(at, vec![2, 6, 10]);
-        let mut off = HeldOut::new(0, (64, 64));
+        let mut off = HeldOut::new(0, (64, 64), None);
         assert!((0..10).all(|_| !off.claims_next()));
     }
 }

@@ -1,0 +1,139 @@
+//! Scene memory (src/scene_memory.rs) on the dev Middlebury scenes: the views of one scene are one
+//! scene and different scenes are not, at the default threshold; and the online learner keeps a
+//! set of weights per scene: a new scene starts from the initial weights, a revisited one gets
+//! back what it learnt, and the replay buffer holds the scene in view only.
+
+use std::path::Path;
+
+use sssmnet::image_io::{load_rgb, RgbImage};
+use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
+use sssmnet::scene_memory::{SceneDescriptor, DEFAULT_THRESHOLD};
+use sssmnet::{checkpoint, Model};
+use tch::{Device, Tensor};
+
+const SCENES: [&str; 13] = [
+    "Art",
+    "Books",
+    "Bowling1",
+    "Bowling2",
+    "Flowerpots",
+    "Lampshade1",
+    "Lampshade2",
+    "Midd1",
+    "Midd2",
+    "Monopoly",
+    "Plastic",
+    "Wood1",
+    "Wood2",
+];
+
+/// Two arrangements of the same objects in the same room: one scene to the memory.
+const SAME_ROOM: (&str, &str) = ("Midd1", "Midd2");
+
+fn view(scene: &str, i: usize, scale: f64) -> RgbImage {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let img = load_rgb(&root.join(format!("../shared/data/middlebury/{scene}/view{i}.png"))).unwrap();
+    let (w, h) = ((img.width as f64 * scale).round() as usize, (img.height as f64 * scale).round() as usize);
+    img.resize_area(w, h).unwrap()
+}
+
+#[test]
+fn the_views_of_a_scene_are_one_scene_and_other_scenes_are_not() {
+    tch::set_num_threads(1);
+    // The stream benchmark's size: two thirds of the data's.
+    let descriptors: Vec<Vec<SceneDescriptor>> =
+        SCENES.iter().map(|s| (0..7).map(|i| SceneDescriptor::of_rgb(&view(s, i, 2.0 / 3.0))).collect()).collect();
+    let mut within = (0.0, "");
+    for (s, views) in SCENES.iter().zip(&descriptors) {
+        for a in views {
+            for b in views {
+                if a.distance(b) > within.0 {
+                    within = (a.distance(b), s);
+                }
+            }
+        }
+    }
+    let mut between = (1.0, "", "");
+    for (i, (s, vs)) in SCENES.iter().zip(&descriptors).enumerate() {
+        for (t, vt) in SCENES.iter().zip(&descriptors).skip(i + 1) {
+            if (*s, *t) == SAME_ROOM {
+                continue;
+            }
+            let d = vs.iter().flat_map(|a| vt.iter().map(|b| a.distance(b))).fold(1.0, f64::min);
+            if d < between.0 {
+                between = (d, s, t);
+            }
+        }
+    }
+    eprintln!(
+        "views of one scene at most {:.3} apart ({}), scenes at least {:.3} ({}, {})",
+        within.0, within.1, between.0, between.1, between.2
+    );
+    assert!(within.0 < DEFAULT_THRESHOLD, "two views of {} are {:.3} apart", within.1, within.0);
+    assert!(between.0 > DEFAULT_THRESHOLD, "{} and {} are {:.3} apart", between.1, between.2, between.0);
+}
+
+fn weights(m: &Model) -> Vec<Tensor> {
+    let mut v: Vec<_> = m.vs.variables().into_iter().collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v.into_iter().map(|(_, t)| t.copy()).collect()
+}
+
+fn same(a: &[Tensor], b: &[Tensor]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.equal(y))
+}
+
+#[test]
+fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
+    tch::set_num_threads(1);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped = checkpoint::load(&root.join("weights/fast.safetensors"), Device::Cpu).unwrap();
+    let config = OnlineConfig {
+        learning_rate: 1e-3,
+        novelty_gate: false,
+        steps_per_swap: 1,
+        validation_frames: 0,
+        max_crop: (64, 96),
+        scene_memory: 4,
+        ..OnlineConfig::default()
+    };
+    let initial = weights(&shipped);
+    let mut learner = OnlineLearner::new(&shipped, config.clone()).unwrap();
+    let pair = |scene: &str| {
+        let (l, r) = (view(scene, 1, 0.25), view(scene, 5, 0.25));
+        (l.to_tensor(), r.to_tensor())
+    };
+    let (art, books) = (pair("Art"), pair("Books"));
+    let train = |learner: &mut OnlineLearner| {
+        for _ in 0..3 {
+            assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+        }
+    };
+
+    learner.observe(&art.0, &art.1, 0).unwrap();
+    assert!(!learner.take_scene_change(), "the first scene is not a change");
+    train(&mut learner);
+    let art_weights = weights(learner.model());
+    assert!(!same(&art_weights, &initial), "the steps did not change the weights");
+
+    learner.observe(&books.0, &books.1, 1).unwrap();
+    assert!(learner.take_scene_change());
+    assert!(same(&weights(learner.model()), &initial), "a new scene does not start from the initial weights");
+    assert!(same(&weights(learner.published()), &initial));
+    assert_eq!(learner.buffer.len(), 1, "the buffer holds Art's frame besides Books'");
+    train(&mut learner);
+
+    learner.observe(&art.0, &art.1, 2).unwrap();
+    assert!(learner.take_scene_change());
+    assert!(same(&weights(learner.model()), &art_weights), "Art's weights did not come back");
+    assert!(same(&weights(learner.published()), &art_weights), "steps_per_swap 1: Art's last step was published");
+    let c = learner.counters;
+    assert_eq!((c.scene, c.scenes_remembered, c.scenes.switches, c.scenes.recalls), (1, 2, 2, 1));
+
+    // A memory of one scene: Books is forgotten, and comes back as a new scene.
+    learner.reconfigure(OnlineConfig { scene_memory: 1, ..config });
+    learner.observe(&books.0, &books.1, 3).unwrap();
+    assert!(learner.take_scene_change());
+    assert!(same(&weights(learner.model()), &initial), "a forgotten scene does not start afresh");
+    assert_eq!((learner.counters.scene, learner.counters.scenes_remembered), (3, 1));
+}
