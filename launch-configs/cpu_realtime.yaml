@@ -7,7 +7,6 @@
     device: cpu
     online_learning:
       enabled: true
-      learning_rate: 1.0e-4
       steps_per_swap: 5
       replay_capacity: 16
       replay_capacity_mb: 128

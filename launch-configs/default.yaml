@@ -26,7 +26,7 @@
       # Keep adapting the network to the incoming images (self-supervised); false = inference only.
       enabled: true
       # Optimiser learning rate for online adaptation.
-      learning_rate: 1.0e-4  # [0.0, 0.01]
+      learning_rate: 0.001  # [0.0, 0.01]
       # Training steps between publishing updated weights to the inference model.
       steps_per_swap: 2  # [1, 10000]
       # Replay buffer size in frames.
@@ -44,15 +44,15 @@
       # Frames per training step, drawn from the replay buffer.
       batch_size: 1  # [1, 16]
       # Height of the random training crop in pixels (frames smaller than the crop are used whole).
-      crop_height: 192  # [16, 4096]
+      crop_height: 384  # [16, 4096]
       # Width of the random training crop in pixels (frames smaller than the crop are used whole).
-      crop_width: 256  # [16, 4096]
+      crop_width: 512  # [16, 4096]
       # full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.
       mode: "full"  # full | modular
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
       train_share: 1.0  # [0.01, 1.0]
       # Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels).
-      steps_per_frame: 2  # [1, 1000]
+      steps_per_frame: 4  # [1, 1000]
       # Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.
       train_threads: 1  # [1, 256]
       # Store a frame in the replay buffer only if its loss is unusual versus the running statistics.
@@ -65,6 +65,10 @@
       validation_tolerance: 0.02  # [0.0, 10.0]
       # Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.
       recent_share: 0.0  # [0.0, 1.0]
+      # Scenes whose adapted weights are kept: a frame whose colour histograms are farther than online_learning.scene_threshold from the scene in view switches to the nearest remembered scene's weights, or starts a new scene from the initial weights (the least recently seen one forgotten when full); 0 = one set of weights adapted across all scenes.
+      scene_memory: 32  # [0, 256]
+      # Hellinger distance between the colour histograms of the left view beyond which a frame shows another scene (0 = identical, 1 = nothing in common).
+      scene_threshold: 0.18  # [0.0, 1.0]
     # Intra-op threads of inference; 0 = one per core.
     inference_threads: 1  # [0, 256]
     # Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.

@@ -666,7 +666,10 @@ fn params_file_is_applied_and_invalid_values_fail_clearly() {
 
     // Out of range in a parameter file: the file is named too.
     let bad_file = dir.join("bad_lr.yaml");
-    std::fs::write(&bad_file, text.replace("learning_rate: 1.0e-4", "learning_rate: 5.0")).unwrap();
+    let lr_line =
+        text.lines().find(|l| l.trim_start().starts_with("learning_rate:")).expect("default.yaml layout changed");
+    let indent = &lr_line[..lr_line.len() - lr_line.trim_start().len()];
+    std::fs::write(&bad_file, text.replace(lr_line, &format!("{indent}learning_rate: 5.0"))).unwrap();
     let out = dir.join("bad_lr_file.mcap");
     let run = replay(&bag, &out, false, &["--params", bad_file.to_str().unwrap()]);
     run.assert_no_panic();

@@ -146,6 +146,8 @@ pub fn run(args: Args) -> Result<()> {
                     ..OnlineConfig::default().loss
                 },
                 seed: args.seed,
+                // The stages inference runs, as the node trains them.
+                stages: inference.online_config().stages,
                 ..Default::default()
             };
             let mut learner = OnlineLearner::new(&base, config)?;

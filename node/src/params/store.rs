@@ -248,7 +248,10 @@ mod tests {
             assert!(s.check(name, Some(v), Origin::Startup).is_ok(), "{name}");
         }
         assert!(s.get_bool("online_learning.enabled").unwrap());
-        assert_eq!(s.get_f64("online_learning.learning_rate").unwrap(), 1e-4);
+        assert_eq!(
+            s.get_f64("online_learning.learning_rate").unwrap(),
+            crate::pipeline::settings::STREAM_LEARNING_RATE
+        );
         assert_eq!(s.get_i64("queue_size").unwrap(), 5);
         assert_eq!(s.get_str("model.preset").unwrap(), "realtime");
         assert!(s.get_i64("model.preset").is_err());

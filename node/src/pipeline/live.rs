@@ -18,6 +18,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::OnlineLearner;
+use sssmnet::scene_memory::{MemoryCounters, SceneDescriptor};
 use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
@@ -27,6 +28,7 @@ pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::health::{health, HealthInputs, HealthPrev};
 pub use super::health::{weights_finite, SUPERSEDED_WARN_SHARE, TRAINER_STALL_S};
+use super::scene_weights::{Choice, SceneWeights};
 use super::settings::PipelineSettings;
 use super::trainer_thread::trainer_loop;
 use crate::drops::{DropCounters, DropReason};
@@ -88,16 +90,29 @@ pub(super) struct Stats {
     pub(super) budget: BudgetMeter,
     /// The block the last step trained (`full` outside modular mode).
     pub(super) last_block: &'static str,
+    /// The scene memory: the scene in view, its changes, and the scenes remembered.
+    pub(super) scene: u64,
+    pub(super) scenes: MemoryCounters,
+    pub(super) scenes_remembered: usize,
+    /// Scene changes inference made before the trainer's handover (super::scene_weights).
+    pub(super) scene_switches_ahead: u64,
     /// Running means of the trainer's time per admission of a frame and per step.
     pub(super) admission_ms: f64,
     pub(super) step_ms: f64,
+}
+
+/// Weights the trainer hands to inference, and the number and appearance of the scene they were
+/// adapted to (None: any scene, as without scene memory).
+pub(super) struct Handover {
+    pub(super) weights: Model,
+    pub(super) scene: Option<(u64, SceneDescriptor)>,
 }
 
 pub(super) struct Shared {
     pub(super) input: Mutex<Option<Pair>>,
     pub(super) input_cv: Condvar,
     pub(super) outputs: Mutex<VecDeque<FrameOutput>>,
-    pub(super) new_weights: Mutex<Option<Model>>,
+    pub(super) new_weights: Mutex<Option<Handover>>,
     pub(super) train_frames: Mutex<VecDeque<PreparedFrame>>,
     pub(super) train_cv: Condvar,
     pub(super) enabled: AtomicBool,
@@ -168,9 +183,11 @@ impl LiveBackend {
             trainer_doing: Mutex::new(("starting", Instant::now())),
         });
         let learner = OnlineLearner::new(&model, settings.online_config())?;
+        let initial = model.duplicate()?;
         let s1 = shared.clone();
-        let inference =
-            std::thread::Builder::new().name("sssmnet-inference".into()).spawn(move || inference_loop(&s1, model))?;
+        let inference = std::thread::Builder::new()
+            .name("sssmnet-inference".into())
+            .spawn(move || inference_loop(&s1, model, initial))?;
         let s2 = shared.clone();
         let trainer = std::thread::Builder::new().name(TRAINER_THREAD.into()).spawn(move || {
             // Whatever ends the thread (a panic outside the guarded calls included) is reported.
@@ -294,7 +311,8 @@ impl Drop for LiveBackend {
     }
 }
 
-fn inference_loop(shared: &Shared, mut model: Model) {
+fn inference_loop(shared: &Shared, mut model: Model, initial: Model) {
+    let mut scenes = SceneWeights::default();
     while !shared.shutdown.load(Ordering::SeqCst) {
         let pair = {
             let mut slot = lock(&shared.input);
@@ -311,18 +329,23 @@ fn inference_loop(shared: &Shared, mut model: Model) {
             }
         };
         // Before the first kernel of the iteration (the weight copy is one).
-        let (options, threads) = {
+        let (options, threads, scene_threshold, scene_memory) = {
             let s = lock(&shared.settings);
-            (s.output, s.inference_threads)
+            (s.output, s.inference_threads, s.online.scene_threshold, s.online.scene_memory)
         };
         use_intra_op_threads(threads);
-        if let Some(w) = lock(&shared.new_weights).take() {
+        if let Some(h) = lock(&shared.new_weights).take() {
             // Weights that are not finite would blank every output until the next swap.
-            if !weights_finite(&w) {
+            if !weights_finite(&h.weights) {
                 log::error!("weight swap refused: the trainer's weights are not finite; inference keeps its weights");
                 lock(&shared.stats).weight_swaps_refused += 1;
-            } else if let Err(e) = model.copy_weights_from(&w) {
+            } else if let Err(e) = model.copy_weights_from(&h.weights) {
                 log::error!("weight swap failed: {e}");
+            } else {
+                match h.scene {
+                    Some((id, key)) => scenes.store(id, key, h.weights, scene_memory),
+                    None => scenes.forget_all(),
+                }
             }
         }
         let t = Instant::now();
@@ -336,6 +359,17 @@ fn inference_loop(shared: &Shared, mut model: Model) {
         };
         if frame.non_finite_pixels > 0 {
             lock(&shared.stats).input_pixels_non_finite += frame.non_finite_pixels as u64;
+        }
+        // Weights adapted to one scene are not used on another (super::scene_weights).
+        let switched = match scenes.choose(&SceneDescriptor::of_rgb(&frame.left), scene_threshold) {
+            Choice::Keep => Ok(false),
+            Choice::Scene(w) => model.copy_weights_from(w).map(|()| true),
+            Choice::Initial => model.copy_weights_from(&initial).map(|()| true),
+        };
+        match switched {
+            Ok(true) => lock(&shared.stats).scene_switches_ahead += 1,
+            Ok(false) => {}
+            Err(e) => log::error!("changing weights for another scene failed: {e}"),
         }
         match infer(&model, &frame, &options) {
             Ok(result) => {
@@ -469,6 +503,12 @@ impl StereoBackend for LiveBackend {
             kv("train_frames_too_small", st.train_frames_too_small.to_string()),
             kv("online_learning_mode", settings.online.mode.as_str().to_string()),
             kv("trainer_block", st.last_block.to_string()),
+            kv("scene", st.scene.to_string()),
+            kv("scenes_remembered", st.scenes_remembered.to_string()),
+            kv("scene_changes", st.scenes.switches.to_string()),
+            kv("scene_recalls", st.scenes.recalls.to_string()),
+            kv("scenes_forgotten", st.scenes.forgotten.to_string()),
+            kv("inference_scene_switches_ahead", st.scene_switches_ahead.to_string()),
             kv("train_share", settings.train_share.to_string()),
             kv("train_share_measured", format!("{share_measured:.3}")),
             kv("trainer_steps_per_s", format!("{steps_per_s:.3}")),

@@ -8,5 +8,6 @@ pub mod frame;
 pub mod health;
 pub mod live;
 pub mod processor;
+mod scene_weights;
 pub mod settings;
 mod trainer_thread;

@@ -31,19 +31,37 @@ pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
 pub const DEFAULT_TRAIN_THREADS: usize = 1;
 
 /// Steps between two frames taken by the trainer: taking one costs a forward pass on its centre
-/// crop (the novelty gate) and, when admitted, the matcher on the whole frame; at 463x370 on one
-/// thread that is about a modular step (BENCHMARKS.md), so every second step takes a frame.
-pub const DEFAULT_STEPS_PER_FRAME: u64 = 2;
+/// crop (the novelty gate) and, when admitted, the matcher on the whole frame, about 300 ms at
+/// 463x370 on one thread, most of a whole-frame step. At 2 a third of the trainer's time went to
+/// admissions; at 4 the stream benchmark got 11 % more steps and came out better (BENCHMARKS.md,
+/// "Live adaptation", rows X and AA). A new scene is taken at once whatever this says.
+pub const DEFAULT_STEPS_PER_FRAME: u64 = 4;
 
 /// Steps between weight swaps on the stream: at the one step a second or less that two shared
 /// cores give (BENCHMARKS.md), the core's 10 left inference on its first weights for the first
 /// 10 to 40 s of a stream (seen: 7 steps in a 28 s replay, none of them reaching inference).
 pub const STREAM_STEPS_PER_SWAP: u64 = 2;
 
-/// The stream's training crop (height, width): a fifth of the pixels of the learning core's
-/// default (384x640), so that the trainer takes more than a step a second on its core; the
-/// stream benchmark did no worse with more, smaller steps (BENCHMARKS.md, "Live adaptation").
-pub const STREAM_CROP: (usize, usize) = (192, 256);
+/// The stream's training crop (height, width): the stream benchmark's frames (463x370) whole, at
+/// about two steps a second on one core, and 384x512 of a 640x480 camera's. Crops of 192x256
+/// and of 128 or 192 rows of the whole width made scenes worse where whole frames made them
+/// better, at the same steps per frame (BENCHMARKS.md, "Live adaptation", "Crops and learning
+/// rates").
+pub const STREAM_CROP: (usize, usize) = (384, 512);
+
+/// The stream's learning rate: a scene gets the few steps of its visits, which at 1e-4 gained
+/// nothing (row P); 2e-3 did no better on the stream (row W), and 3e-3, the per-scene protocol's
+/// rate, did worse than 1e-3 on the scenes alone (BENCHMARKS.md, "Live adaptation", "Crops and
+/// learning rates").
+pub const STREAM_LEARNING_RATE: f64 = 1e-3;
+
+/// Scenes whose adapted weights the stream keeps (`online_learning.scene_memory`): one set of
+/// weights adapted across scenes carried each scene's lessons into the next (BENCHMARKS.md, "Live
+/// adaptation", row T); a set per scene does not. A scene costs six copies of the weights (the
+/// trained ones and their gradients, Adam's two moments, the published ones and inference's
+/// copy): about 2.2 MiB with `realtime`'s. A memory smaller than the scenes a stream cycles through forgets each one just
+/// before it comes back (8 on the benchmark's 13 scenes: no scene recalled, row U), hence 32.
+pub const STREAM_SCENE_MEMORY: usize = 32;
 
 /// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
 /// with local matching is as accurate as `fast` on the Middlebury protocol at a quarter of its
@@ -113,6 +131,8 @@ impl Default for PipelineSettings {
                 smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
                 max_crop: STREAM_CROP,
                 steps_per_swap: STREAM_STEPS_PER_SWAP,
+                scene_memory: STREAM_SCENE_MEMORY,
+                learning_rate: STREAM_LEARNING_RATE,
                 // Full steps, the learning core's default: on the stream benchmark modular steps
                 // drifted (BENCHMARKS.md, live adaptation).
                 ..OnlineConfig::default()
@@ -163,10 +183,13 @@ impl PipelineSettings {
         declaration(name).is_some_and(|d| d.slot.write(self, value))
     }
 
-    /// The online learner's configuration: its matcher labels with the trainer's threads.
+    /// The online learner's configuration: its matcher labels with the trainer's threads, and its
+    /// steps train the coarse-to-fine stages inference runs.
     pub fn online_config(&self) -> OnlineConfig {
         let mut c = self.online.clone();
         c.matcher.threads = self.train_threads;
+        // Steps train the stages inference runs, not the ones it skips.
+        c.stages = (self.inference_stages > 0).then_some(self.inference_stages as usize);
         c
     }
 
@@ -198,13 +221,15 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_and_swaps() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_swaps_scenes_and_rate() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
         let stream = OnlineConfig {
             smoothness_weight: STREAM_SMOOTHNESS_WEIGHT,
             max_crop: STREAM_CROP,
             steps_per_swap: STREAM_STEPS_PER_SWAP,
+            scene_memory: STREAM_SCENE_MEMORY,
+            learning_rate: STREAM_LEARNING_RATE,
             ..core
         };
         assert_eq!(s.online, stream);

@@ -15,7 +15,7 @@ use super::budget::{rest_after, use_intra_op_threads};
 use super::checkpoints;
 use super::frame::PreparedFrame;
 use super::health::weights_finite;
-use super::live::{lock, take_fault, Fault, Shared};
+use super::live::{lock, take_fault, Fault, Handover, Shared};
 
 /// What the trainer does now, for the shutdown's log.
 fn doing(shared: &Shared, what: &'static str) {
@@ -58,7 +58,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         // forward pass (and the matcher when admitted), which frames arriving faster than steps
         // would otherwise spend the budget on.
         let steps = learner.counters.steps;
-        let take = learner.buffer.is_empty() || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame);
+        let take = learner.buffer.is_empty()
+            || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame)
+            || newest_is_new_scene(shared, &learner);
         let frames: Vec<PreparedFrame> = if !take {
             Vec::new()
         } else {
@@ -79,11 +81,22 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             if shared.shutdown.load(Ordering::SeqCst) {
                 break;
             }
-            // Admission runs the loss and the matcher on the frame: as guarded as a step.
             doing(shared, "admitting a frame");
-            match catch_unwind(AssertUnwindSafe(|| {
-                learner.observe(&f.left.to_tensor(), &f.right.to_tensor(), f.stamp_ns)
-            })) {
+            let (left, right) = (f.left.to_tensor(), f.right.to_tensor());
+            // The scene first, so that another scene's weights reach inference before the
+            // admission; both as guarded as a step (admission runs the loss and the matcher).
+            match catch_unwind(AssertUnwindSafe(|| learner.recognise_scene(&left))) {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => log::warn!("scene of the frame at {} ns not recognised: {e}", f.stamp_ns),
+                Err(_) => {
+                    lock(&shared.stats).trainer_panics += 1;
+                    log::error!("recognising the scene of the frame at {} ns panicked", f.stamp_ns);
+                }
+            }
+            if learner.take_scene_change() {
+                publish(shared, learner.published(), &learner);
+            }
+            match catch_unwind(AssertUnwindSafe(|| learner.admit(&left, &right, f.stamp_ns))) {
                 Ok(Ok(_)) => {}
                 Ok(Err(e)) => log::warn!("replay buffer: frame at {} ns not admitted: {e}", f.stamp_ns),
                 Err(_) => {
@@ -125,21 +138,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 let q = lock(&shared.train_frames);
                 let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(50));
             }
-            Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => {
-                match learner.model().duplicate() {
-                    Ok(m) => {
-                        if take_fault(shared, Fault::NanSwapWeights) {
-                            tch::no_grad(|| {
-                                for (_, mut t) in m.vs.variables() {
-                                    let _ = t.fill_(f64::NAN);
-                                }
-                            });
-                        }
-                        *lock(&shared.new_weights) = Some(m)
-                    }
-                    Err(e) => log::error!("cannot copy weights for the swap: {e}"),
-                }
-            }
+            Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => publish(shared, learner.model(), &learner),
             Ok(Ok(StepOutcome::Trained { .. })) => {}
             Ok(Ok(StepOutcome::RolledBack { loss })) => {
                 log::warn!("loss {loss} spiked: rolled back to the last good weights")
@@ -174,6 +173,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.proxy_label_density = c.last_label_density;
         st.proxy_label_errors = c.label_errors;
         st.last_block = c.last_block;
+        st.scene = c.scene;
+        st.scenes = c.scenes;
+        st.scenes_remembered = c.scenes_remembered;
         st.budget.record(busy, c.steps);
         if offered {
             running_mean(&mut st.admission_ms, admitting.as_secs_f64() * 1e3);
@@ -186,6 +188,35 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         rest(shared, rest_after(busy, share));
     }
     maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
+}
+
+/// Hands a copy of `weights` (the learner's) to inference, which swaps them in before its next
+/// frame, with the scene they are for.
+fn publish(shared: &Shared, weights: &sssmnet::Model, learner: &OnlineLearner) {
+    match weights.duplicate() {
+        Ok(m) => {
+            if take_fault(shared, Fault::NanSwapWeights) {
+                tch::no_grad(|| {
+                    for (_, mut t) in m.vs.variables() {
+                        let _ = t.fill_(f64::NAN);
+                    }
+                });
+            }
+            *lock(&shared.new_weights) = Some(Handover { weights: m, scene: learner.scene() })
+        }
+        Err(e) => log::error!("cannot copy weights for the swap: {e}"),
+    }
+}
+
+/// Whether the newest frame waiting for the trainer shows another scene than the one it adapts
+/// to: taken at once, so that inference gets that scene's weights within a step.
+fn newest_is_new_scene(shared: &Shared, learner: &OnlineLearner) -> bool {
+    if learner.config().scene_memory == 0 {
+        return false;
+    }
+    // A copy, so that the descriptor is not computed under the hand-off's lock.
+    let Some(left) = lock(&shared.train_frames).back().map(|f| f.left.clone()) else { return false };
+    learner.is_new_scene(&left.to_tensor())
 }
 
 /// An exponential running mean (rate 0.1) that starts at the first value (NaN before it).

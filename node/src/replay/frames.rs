@@ -119,6 +119,10 @@ fn learn(
     // node.
     if frame.non_finite_pixels == 0 {
         learner.observe(&l, &r, frame.stamp_ns)?;
+        if learner.take_scene_change() {
+            // Another scene: its weights infer this frame, as the node's trainer hands them over.
+            inference.copy_weights_from(learner.published())?;
+        }
     }
     let n = adapt_steps.max(1);
     let (mut sum, mut count, mut swap) = (0.0, 0u64, false);
