@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: set up, build, then replay a sample bag with online learning and print accuracy.
-# The paper's per-frame protocol (--adapt-steps) on the learning core's crop, 384x640: the live
-# stream's default (192x256) is sized for its compute budget (BENCHMARKS.md).
+# The paper's per-frame protocol (--adapt-steps) on the learning core's crop, 384x640: a little
+# more accurate here than the live stream's 384x512, sized for its compute budget (BENCHMARKS.md).
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 cargo build --release --workspace --bins

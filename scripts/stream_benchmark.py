@@ -20,7 +20,8 @@ learning off and on. OpenCV SGBM-3way (hole filling) runs on every scored pair o
 off grey, on red, SGBM blue; scene boundaries as ticks) and results.json with the targets of the
 issue evaluated at each rate:
   - inference rate with learning on >= 80 % of learning off; trainer >= 1 step/s;
-  - every scene: its last scored frames better than its first (learning on, first pass);
+  - every scene: its last scored frames better than its first (learning on, first pass), and the
+    mean relative gain;
   - no scene ends more than 10 % worse than learning off;
   - second pass: no scene worse than at the end of the first.
 """
@@ -187,6 +188,13 @@ def pass_differences(seq, on, off):
     return out
 
 
+def mean_relative_gain(scenes):
+    """The mean over the scenes of (first - last) / first, learning on, first pass (the paper's
+    protocol: 44 %)."""
+    gains = [(v['first'] - v['last']) / v['first'] for v in scenes.values() if v['pairs_first_last'] and v['first'] > 0]
+    return float(np.mean(gains)) if gains else float('nan')
+
+
 def all_scenes(scenes, key):
     """True or False over the scenes where the comparison could be made, None if in none."""
     vals = [v[key] for v in scenes.values() if v[key] is not None]
@@ -260,6 +268,7 @@ def main():
             'superseded': {'off': off_rt['pairs_superseded'], 'on': on_rt['pairs_superseded']},
             'mean_bad1': {'off': mean(off), 'on': mean(on), 'sgbm': mean(sgbm)},
             'on_minus_off': pass_differences(seq, on, off),
+            'mean_relative_gain': mean_relative_gain(scenes),
             'scenes': scenes,
             'targets': {
                 'inference_rate_at_least_80pct': on_rt['inferred_per_s'] >= 0.8 * off_rt['inferred_per_s'],
