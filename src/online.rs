@@ -325,11 +325,10 @@ impl OnlineLearner {
         std::mem::take(&mut self.scene_changed)
     }
 
-    /// Whether `left` ([1, 3, H, W]) shows another scene than the one in view (always false
-    /// without scene memory): the frame to take for training now, even between due frames.
-    pub fn is_new_scene(&self, left: &Tensor) -> bool {
-        self.config.scene_memory > 0
-            && SceneDescriptor::of(left).is_ok_and(|d| self.memory.recognise(&d) != Recognition::Same)
+    /// Whether a frame of appearance `frame` shows another scene than the one in view (always
+    /// false without scene memory): the frame to take for training now, even between due frames.
+    pub fn is_new_scene(&self, frame: &SceneDescriptor) -> bool {
+        self.config.scene_memory > 0 && self.memory.recognise(frame) != Recognition::Same
     }
 
     /// Brings the adaptation of the scene `left` shows into view: the scene in view goes on, a

@@ -22,8 +22,13 @@ pub const BINS: usize = 8;
 /// Scenes farther apart than this (Hellinger distance of their descriptors) are different. On the
 /// dev Middlebury scenes at the stream benchmark's size, the views 0-6 of one scene are at most
 /// 0.16 apart and different scenes at least 0.20, but for Midd1 and Midd2 (0.07), two
-/// arrangements of the same objects in the same light (`scripts/scene_distances.py`).
+/// arrangements of the same objects in the same light (`tests/scene_memory.rs` prints and checks
+/// it).
 pub const DEFAULT_THRESHOLD: f64 = 0.18;
+
+/// Every STRIDE-th pixel of every STRIDE-th row is counted: the histograms hardly change, and
+/// inference computes one per frame.
+const STRIDE: usize = 2;
 
 /// Rate at which a scene's descriptor follows the frames recognised as that scene, so that a
 /// scene that changes slowly (the light of the day, the robot moving along) stays one scene.
@@ -41,15 +46,19 @@ impl SceneDescriptor {
         if size.len() != 4 || size[0] != 1 || size[1] != 3 {
             return Err(Error::Input(format!("scene descriptor of a [1, 3, H, W] image, got {size:?}")));
         }
+        let step = STRIDE as i64;
+        let sampled = image.slice(2, 0, None, step).slice(3, 0, None, step);
         let planes =
-            Vec::<f32>::try_from(image.to_device(tch::Device::Cpu).to_kind(Kind::Float).contiguous().view(-1))?;
-        let plane = ((size[2] * size[3]) as usize).max(1);
-        Ok(Self::histograms(planes.iter().enumerate().map(|(i, v)| (i / plane, *v))))
+            Vec::<f32>::try_from(sampled.to_device(tch::Device::Cpu).to_kind(Kind::Float).contiguous().view(-1))?;
+        let plane = (sampled.size()[2] * sampled.size()[3]) as usize;
+        Ok(Self::histograms(planes.iter().enumerate().map(|(i, v)| (i / plane.max(1), *v))))
     }
 
     /// The descriptor of an interleaved RGB image (the node's frames, before any tensor).
     pub fn of_rgb(image: &RgbImage) -> Self {
-        Self::histograms(image.data.iter().enumerate().map(|(i, v)| (i % 3, *v)))
+        let w = image.width;
+        let pixels = (0..image.height).step_by(STRIDE).flat_map(|y| (0..w).step_by(STRIDE).map(move |x| y * w + x));
+        Self::histograms(pixels.flat_map(|p| (0..3).map(move |c| (c, image.data[3 * p + c]))))
     }
 
     /// From (channel, value) samples; values that are not finite are left out.

@@ -54,21 +54,22 @@ fn the_views_of_a_scene_are_one_scene_and_other_scenes_are_not() {
         }
     }
     let mut between = (1.0, "", "");
+    let mut same_room = 1.0;
     for (i, (s, vs)) in SCENES.iter().zip(&descriptors).enumerate() {
         for (t, vt) in SCENES.iter().zip(&descriptors).skip(i + 1) {
-            if (*s, *t) == SAME_ROOM {
-                continue;
-            }
             let d = vs.iter().flat_map(|a| vt.iter().map(|b| a.distance(b))).fold(1.0, f64::min);
-            if d < between.0 {
+            if (*s, *t) == SAME_ROOM {
+                same_room = d;
+            } else if d < between.0 {
                 between = (d, s, t);
             }
         }
     }
     eprintln!(
-        "views of one scene at most {:.3} apart ({}), scenes at least {:.3} ({}, {})",
-        within.0, within.1, between.0, between.1, between.2
+        "views of one scene at most {:.3} apart ({}), scenes at least {:.3} ({}, {}), {} and {} {same_room:.3}",
+        within.0, within.1, between.0, between.1, between.2, SAME_ROOM.0, SAME_ROOM.1
     );
+    assert!(same_room < DEFAULT_THRESHOLD, "{SAME_ROOM:?} are {same_room:.3} apart: no longer one scene");
     assert!(within.0 < DEFAULT_THRESHOLD, "two views of {} are {:.3} apart", within.1, within.0);
     assert!(between.0 > DEFAULT_THRESHOLD, "{} and {} are {:.3} apart", between.1, between.2, between.0);
 }

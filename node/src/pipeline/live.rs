@@ -361,7 +361,7 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model) {
             lock(&shared.stats).input_pixels_non_finite += frame.non_finite_pixels as u64;
         }
         // Weights adapted to one scene are not used on another (super::scene_weights).
-        let switched = match scenes.choose(&SceneDescriptor::of_rgb(&frame.left), scene_threshold) {
+        let switched = match scenes.choose(|| SceneDescriptor::of_rgb(&frame.left), scene_threshold) {
             Choice::Keep => Ok(false),
             Choice::Scene(w) => model.copy_weights_from(w).map(|()| true),
             Choice::Initial => model.copy_weights_from(&initial).map(|()| true),

@@ -57,8 +57,10 @@ impl SceneWeights {
     /// The weights for a frame of appearance `frame`: those in use while the frame is within
     /// `threshold` of their scene, else the nearest remembered scene's within it, else the
     /// initial weights. Only the trainer's handovers decide which scene initial weights are for.
-    pub(super) fn choose(&mut self, frame: &SceneDescriptor, threshold: f64) -> Choice<'_> {
+    /// `frame` is computed only when weights for one scene are in use.
+    pub(super) fn choose(&mut self, frame: impl FnOnce() -> SceneDescriptor, threshold: f64) -> Choice<'_> {
         let Some(in_use) = self.in_use else { return Choice::Keep };
+        let frame = &frame();
         if (self.entries.iter().find(|e| e.id == in_use)).is_some_and(|e| e.key.distance(frame) <= threshold) {
             return Choice::Keep;
         }
@@ -108,21 +110,21 @@ mod tests {
         let (ta, tb) = (tag(&wa), tag(&wb));
         assert_ne!(ta, tb);
         let mut w = SceneWeights::default();
-        assert!(matches!(w.choose(&a, 0.2), Choice::Keep), "before any handover, any scene");
+        assert!(matches!(w.choose(|| a.clone(), 0.2), Choice::Keep), "before any handover, any scene");
         w.store(1, a.clone(), wa, 4);
         w.store(2, b.clone(), wb, 4);
-        assert!(matches!(w.choose(&b, 0.2), Choice::Keep));
-        match w.choose(&a, 0.2) {
+        assert!(matches!(w.choose(|| b.clone(), 0.2), Choice::Keep));
+        match w.choose(|| a.clone(), 0.2) {
             Choice::Scene(m) => assert_eq!(tag(m), ta),
             _ => panic!("scene 1's weights were not chosen"),
         }
-        assert!(matches!(w.choose(&c, 0.2), Choice::Initial), "an unknown scene");
+        assert!(matches!(w.choose(|| c.clone(), 0.2), Choice::Initial), "an unknown scene");
         // The initial weights are for any scene, until the next handover.
-        assert!(matches!(w.choose(&b, 0.2), Choice::Keep));
+        assert!(matches!(w.choose(|| b.clone(), 0.2), Choice::Keep));
         // A memory of one keeps the scene handed over last.
         w.store(3, c.clone(), model(3), 1);
-        assert!(matches!(w.choose(&a, 0.2), Choice::Initial));
+        assert!(matches!(w.choose(|| a.clone(), 0.2), Choice::Initial));
         w.forget_all();
-        assert!(matches!(w.choose(&c, 0.2), Choice::Keep));
+        assert!(matches!(w.choose(|| c.clone(), 0.2), Choice::Keep));
     }
 }

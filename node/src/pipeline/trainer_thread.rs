@@ -10,6 +10,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::scene_memory::SceneDescriptor;
 
 use super::budget::{rest_after, use_intra_op_threads};
 use super::checkpoints;
@@ -214,9 +215,11 @@ fn newest_is_new_scene(shared: &Shared, learner: &OnlineLearner) -> bool {
     if learner.config().scene_memory == 0 {
         return false;
     }
-    // A copy, so that the descriptor is not computed under the hand-off's lock.
-    let Some(left) = lock(&shared.train_frames).back().map(|f| f.left.clone()) else { return false };
-    learner.is_new_scene(&left.to_tensor())
+    // Under the hand-off's lock: a subsampled histogram is cheaper than a copy of the frame.
+    let Some(frame) = lock(&shared.train_frames).back().map(|f| SceneDescriptor::of_rgb(&f.left)) else {
+        return false;
+    };
+    learner.is_new_scene(&frame)
 }
 
 /// An exponential running mean (rate 0.1) that starts at the first value (NaN before it).
