@@ -89,6 +89,27 @@ impl SceneDescriptor {
     }
 }
 
+/// Which of the scenes `keys` a frame of appearance `frame` shows, `active` (an index into `keys`)
+/// in view: the active scene while the frame is within `threshold` of it, even if another one is
+/// nearer (scenes do not flicker on frames between two), else the nearest other within it. The
+/// one rule of the learner's memory and of inference's copy of its weights, so the two agree.
+pub fn recognise_among<'a>(
+    keys: impl Iterator<Item = &'a SceneDescriptor>,
+    active: Option<usize>,
+    frame: &SceneDescriptor,
+    threshold: f64,
+) -> Recognition {
+    let distances: Vec<f64> = keys.map(|k| k.distance(frame)).collect();
+    if active.and_then(|a| distances.get(a)).is_some_and(|&d| d <= threshold) {
+        return Recognition::Same;
+    }
+    let nearest = (distances.iter().enumerate()).filter(|(i, _)| Some(*i) != active).min_by(|a, b| a.1.total_cmp(b.1));
+    match nearest {
+        Some((i, &d)) if d <= threshold => Recognition::Seen(i),
+        _ => Recognition::New,
+    }
+}
+
 /// What a frame's descriptor says about the scene in view.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Recognition {
@@ -180,22 +201,9 @@ impl<S> SceneMemory<S> {
         while self.slots.len() > self.capacity && self.forget_least_recent() {}
     }
 
-    /// Which scene `frame` shows. The active scene is kept while the frame is within the threshold
-    /// of it, even if another one is nearer: scenes do not flicker on frames between two.
+    /// Which scene `frame` shows ([`recognise_among`] the remembered scenes).
     pub fn recognise(&self, frame: &SceneDescriptor) -> Recognition {
-        if let Some(a) = self.active {
-            if self.slots[a].key.distance(frame) <= self.threshold {
-                return Recognition::Same;
-            }
-        }
-        let nearest = (self.slots.iter().enumerate())
-            .filter(|(i, _)| Some(*i) != self.active)
-            .map(|(i, s)| (i, s.key.distance(frame)))
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        match nearest {
-            Some((i, d)) if d <= self.threshold => Recognition::Seen(i),
-            _ => Recognition::New,
-        }
+        recognise_among(self.slots.iter().map(|s| &s.key), self.active, frame, self.threshold)
     }
 
     /// Notes a frame of the active scene: its descriptor follows the frame.

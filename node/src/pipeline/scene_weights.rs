@@ -4,7 +4,7 @@
 //! admission (about 0.8 s at 463x370 on one core, BENCHMARKS.md): a remembered scene would
 //! otherwise be inferred with the last scene's weights for the first few frames.
 
-use sssmnet::scene_memory::SceneDescriptor;
+use sssmnet::scene_memory::{recognise_among, Recognition, SceneDescriptor};
 use sssmnet::Model;
 
 struct Entry {
@@ -54,29 +54,23 @@ impl SceneWeights {
         self.in_use = None;
     }
 
-    /// The weights for a frame of appearance `frame`: those in use while the frame is within
-    /// `threshold` of their scene, else the nearest remembered scene's within it, else the
-    /// initial weights. Only the trainer's handovers decide which scene initial weights are for.
-    /// `frame` is computed only when weights for one scene are in use.
+    /// The weights for a frame of appearance `frame`, by the learner's rule
+    /// ([`recognise_among`]): those in use while the frame is their scene's, else a remembered
+    /// scene's, else the initial weights. Only the trainer's handovers decide which scene initial
+    /// weights are for. `frame` is computed only when weights for one scene are in use.
     pub(super) fn choose(&mut self, frame: impl FnOnce() -> SceneDescriptor, threshold: f64) -> Choice<'_> {
         let Some(in_use) = self.in_use else { return Choice::Keep };
-        let frame = &frame();
-        if (self.entries.iter().find(|e| e.id == in_use)).is_some_and(|e| e.key.distance(frame) <= threshold) {
-            return Choice::Keep;
-        }
-        self.clock += 1;
-        let nearest = (self.entries.iter_mut())
-            .filter(|e| e.id != in_use)
-            .map(|e| (e.key.distance(frame), e))
-            .filter(|(d, _)| *d <= threshold)
-            .min_by(|a, b| a.0.total_cmp(&b.0));
-        match nearest {
-            Some((_, e)) => {
+        let active = self.entries.iter().position(|e| e.id == in_use);
+        match recognise_among(self.entries.iter().map(|e| &e.key), active, &frame(), threshold) {
+            Recognition::Same => Choice::Keep,
+            Recognition::Seen(i) => {
+                self.clock += 1;
+                let e = &mut self.entries[i];
                 e.used_at = self.clock;
                 self.in_use = Some(e.id);
                 Choice::Scene(&e.weights)
             }
-            None => {
+            Recognition::New => {
                 self.in_use = None;
                 Choice::Initial
             }
