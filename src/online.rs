@@ -331,29 +331,29 @@ impl OnlineLearner {
         self.config.scene_memory > 0 && self.memory.recognise(frame) != Recognition::Same
     }
 
-    /// Brings the adaptation of the scene `left` shows into view: the scene in view goes on, a
-    /// remembered one comes back, or a new one starts from the initial weights. The replay buffer
-    /// and held-back frames are the scene's: they are emptied at a change. [`OnlineLearner::observe`]
-    /// does this first; the node calls it alone to hand a new scene's weights to inference before
-    /// the frame's admission.
-    pub fn recognise_scene(&mut self, left: &Tensor) -> Result<()> {
+    /// Brings the adaptation of the scene of a frame of appearance `descriptor` into view: the
+    /// scene in view goes on, a remembered one comes back, or a new one starts from the initial
+    /// weights. The replay buffer and held-back frames are the scene's: they are emptied at a
+    /// change. [`OnlineLearner::observe`] does this first; the node calls it alone, with the
+    /// descriptor inference computed, to hand a new scene's weights to inference before the
+    /// frame's admission.
+    pub fn recognise_scene(&mut self, descriptor: &SceneDescriptor) -> Result<()> {
         if self.config.scene_memory == 0 {
             return Ok(());
         }
-        let descriptor = SceneDescriptor::of(left)?;
-        let recognition = self.memory.recognise(&descriptor);
+        let recognition = self.memory.recognise(descriptor);
         if recognition == Recognition::Same {
-            self.memory.stay(&descriptor);
+            self.memory.stay(descriptor);
             return Ok(());
         }
         if self.memory.is_empty() {
             // The first scene seen: what was adapted so far (scene memory switched on while
             // running) is its own.
-            self.memory.enter(recognition, &descriptor, None);
+            self.memory.enter(recognition, descriptor, None);
         } else {
             let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             let leaving = std::mem::replace(&mut self.scene, fresh);
-            if let Entered::Recalled(mut state) = self.memory.enter(recognition, &descriptor, Some(leaving)) {
+            if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
                 Self::configure_trainer(&mut state.trainer, &self.config);
                 self.scene = state;
             }
@@ -370,7 +370,9 @@ impl OnlineLearner {
     /// Offers a frame ([1, 3, H, W] in [0, 1]) to the replay buffer, gated by the current loss on
     /// it; an admitted frame is labelled by the matcher when the loss has a proxy term.
     pub fn observe(&mut self, left: &Tensor, right: &Tensor, stamp_ns: i64) -> Result<Admission> {
-        self.recognise_scene(left)?;
+        if self.config.scene_memory > 0 {
+            self.recognise_scene(&SceneDescriptor::of(left)?)?;
+        }
         self.admit(left, right, stamp_ns)
     }
 

@@ -2,6 +2,7 @@
 //! Shared by the live node and the offline replay, so both treat every frame the same way.
 
 use sssmnet::image_io::{DisparityMap, RgbImage};
+use sssmnet::scene_memory::SceneDescriptor;
 use sssmnet::Model;
 use sssmnet_msgs::geometry::{GeometryError, StereoGeometry};
 use sssmnet_msgs::image::ImageError;
@@ -53,6 +54,9 @@ pub struct PreparedFrame {
     /// Left-view pixels whose input was not finite (empty when none): their disparity is NaN
     /// (invalid), they have no measurement.
     pub invalid_left: Vec<bool>,
+    /// The left view's appearance for the scene memory, computed once by the live pipeline's
+    /// inference where the memory needs it (None otherwise, and from `prepare`).
+    pub scene: Option<SceneDescriptor>,
 }
 
 /// Replaces the non-finite samples of `img` by 0; returns per pixel whether it had any, and the
@@ -152,6 +156,7 @@ pub fn prepare(pair: &SyncedPair<Image, CameraInfo>) -> Result<PreparedFrame, Fr
         geometry,
         non_finite_pixels: n_left + n_right,
         invalid_left,
+        scene: None,
     })
 }
 

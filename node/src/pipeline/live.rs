@@ -349,7 +349,7 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model) {
             }
         }
         let t = Instant::now();
-        let frame = match prepare(&pair) {
+        let mut frame = match prepare(&pair) {
             Ok(f) => f,
             Err(e) => {
                 log::warn!("frame at {} ns dropped: {e}", pair.stamp_ns);
@@ -360,11 +360,16 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model) {
         if frame.non_finite_pixels > 0 {
             lock(&shared.stats).input_pixels_non_finite += frame.non_finite_pixels as u64;
         }
+        // The left view's appearance, once per frame, where the scene memory needs it: to choose
+        // the weights here, and for the trainer.
+        if scene_memory > 0 && (shared.enabled.load(Ordering::SeqCst) || scenes.in_use()) {
+            frame.scene = Some(SceneDescriptor::of_rgb(&frame.left));
+        }
         // Weights adapted to one scene are not used on another (super::scene_weights).
-        let switched = match scenes.choose(|| SceneDescriptor::of_rgb(&frame.left), scene_threshold) {
-            Choice::Keep => Ok(false),
-            Choice::Scene(w) => model.copy_weights_from(w).map(|()| true),
-            Choice::Initial => model.copy_weights_from(&initial).map(|()| true),
+        let switched = match frame.scene.as_ref().map(|d| scenes.choose(d, scene_threshold)) {
+            None | Some(Choice::Keep) => Ok(false),
+            Some(Choice::Scene(w)) => model.copy_weights_from(w).map(|()| true),
+            Some(Choice::Initial) => model.copy_weights_from(&initial).map(|()| true),
         };
         match switched {
             Ok(true) => lock(&shared.stats).scene_switches_ahead += 1,

@@ -48,6 +48,11 @@ impl SceneWeights {
         }
     }
 
+    /// Whether the weights in use are one scene's (else any frame keeps them).
+    pub(super) fn in_use(&self) -> bool {
+        self.in_use.is_some()
+    }
+
     /// Weights for any scene are in use (scene memory off): nothing to choose.
     pub(super) fn forget_all(&mut self) {
         self.entries.clear();
@@ -57,11 +62,11 @@ impl SceneWeights {
     /// The weights for a frame of appearance `frame`, by the learner's rule
     /// ([`recognise_among`]): those in use while the frame is their scene's, else a remembered
     /// scene's, else the initial weights. Only the trainer's handovers decide which scene initial
-    /// weights are for. `frame` is computed only when weights for one scene are in use.
-    pub(super) fn choose(&mut self, frame: impl FnOnce() -> SceneDescriptor, threshold: f64) -> Choice<'_> {
+    /// weights are for.
+    pub(super) fn choose(&mut self, frame: &SceneDescriptor, threshold: f64) -> Choice<'_> {
         let Some(in_use) = self.in_use else { return Choice::Keep };
         let active = self.entries.iter().position(|e| e.id == in_use);
-        match recognise_among(self.entries.iter().map(|e| &e.key), active, &frame(), threshold) {
+        match recognise_among(self.entries.iter().map(|e| &e.key), active, frame, threshold) {
             Recognition::Same => Choice::Keep,
             Recognition::Seen(i) => {
                 self.clock += 1;
@@ -104,21 +109,21 @@ mod tests {
         let (ta, tb) = (tag(&wa), tag(&wb));
         assert_ne!(ta, tb);
         let mut w = SceneWeights::default();
-        assert!(matches!(w.choose(|| a.clone(), 0.2), Choice::Keep), "before any handover, any scene");
+        assert!(matches!(w.choose(&a, 0.2), Choice::Keep), "before any handover, any scene");
         w.store(1, a.clone(), wa, 4);
         w.store(2, b.clone(), wb, 4);
-        assert!(matches!(w.choose(|| b.clone(), 0.2), Choice::Keep));
-        match w.choose(|| a.clone(), 0.2) {
+        assert!(matches!(w.choose(&b, 0.2), Choice::Keep));
+        match w.choose(&a, 0.2) {
             Choice::Scene(m) => assert_eq!(tag(m), ta),
             _ => panic!("scene 1's weights were not chosen"),
         }
-        assert!(matches!(w.choose(|| c.clone(), 0.2), Choice::Initial), "an unknown scene");
+        assert!(matches!(w.choose(&c, 0.2), Choice::Initial), "an unknown scene");
         // The initial weights are for any scene, until the next handover.
-        assert!(matches!(w.choose(|| b.clone(), 0.2), Choice::Keep));
+        assert!(matches!(w.choose(&b, 0.2), Choice::Keep));
         // A memory of one keeps the scene handed over last.
         w.store(3, c.clone(), model(3), 1);
-        assert!(matches!(w.choose(|| a.clone(), 0.2), Choice::Initial));
+        assert!(matches!(w.choose(&a, 0.2), Choice::Initial));
         w.forget_all();
-        assert!(matches!(w.choose(|| c.clone(), 0.2), Choice::Keep));
+        assert!(matches!(w.choose(&c, 0.2), Choice::Keep));
     }
 }

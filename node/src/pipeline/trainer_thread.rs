@@ -10,7 +10,6 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::{OnlineLearner, StepOutcome};
-use sssmnet::scene_memory::SceneDescriptor;
 
 use super::budget::{rest_after, use_intra_op_threads};
 use super::checkpoints;
@@ -84,14 +83,17 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             }
             doing(shared, "admitting a frame");
             let (left, right) = (f.left.to_tensor(), f.right.to_tensor());
-            // The scene first, so that another scene's weights reach inference before the
-            // admission; both as guarded as a step (admission runs the loss and the matcher).
-            match catch_unwind(AssertUnwindSafe(|| learner.recognise_scene(&left))) {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => log::warn!("scene of the frame at {} ns not recognised: {e}", f.stamp_ns),
-                Err(_) => {
-                    lock(&shared.stats).trainer_panics += 1;
-                    log::error!("recognising the scene of the frame at {} ns panicked", f.stamp_ns);
+            // The scene first (inference computed the frame's appearance), so that another scene's
+            // weights reach inference before the admission; both as guarded as a step (admission
+            // runs the loss and the matcher).
+            if let Some(scene) = &f.scene {
+                match catch_unwind(AssertUnwindSafe(|| learner.recognise_scene(scene))) {
+                    Ok(Ok(())) => {}
+                    Ok(Err(e)) => log::warn!("scene of the frame at {} ns not recognised: {e}", f.stamp_ns),
+                    Err(_) => {
+                        lock(&shared.stats).trainer_panics += 1;
+                        log::error!("recognising the scene of the frame at {} ns panicked", f.stamp_ns);
+                    }
                 }
             }
             if learner.take_scene_change() {
@@ -212,14 +214,8 @@ fn publish(shared: &Shared, weights: &sssmnet::Model, learner: &OnlineLearner) {
 /// Whether the newest frame waiting for the trainer shows another scene than the one it adapts
 /// to: taken at once, so that inference gets that scene's weights within a step.
 fn newest_is_new_scene(shared: &Shared, learner: &OnlineLearner) -> bool {
-    if learner.config().scene_memory == 0 {
-        return false;
-    }
-    // Under the hand-off's lock: a subsampled histogram is cheaper than a copy of the frame.
-    let Some(frame) = lock(&shared.train_frames).back().map(|f| SceneDescriptor::of_rgb(&f.left)) else {
-        return false;
-    };
-    learner.is_new_scene(&frame)
+    let frames = lock(&shared.train_frames);
+    frames.back().and_then(|f| f.scene.as_ref()).is_some_and(|d| learner.is_new_scene(d))
 }
 
 /// An exponential running mean (rate 0.1) that starts at the first value (NaN before it).
