@@ -3,24 +3,22 @@
 //! discarded at the swap and the published weights come back, while weights that did not change
 //! are published. Art and Books at a ninth of full size, the shipped weights.
 
+mod common;
+
 use std::path::Path;
 
 use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
 use sssmnet::replay_buffer::Admission;
-use sssmnet::{checkpoint, dataset, Model};
+use sssmnet::{checkpoint, dataset};
 use tch::{Device, Tensor};
+
+use common::weights;
 
 fn pair(scene: &str) -> (Tensor, Tensor) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let specs = dataset::discover(&root.join("../shared/data/middlebury").join(scene)).unwrap();
     let p = specs[0].load(0.3333).unwrap();
     (p.left.to_tensor(), p.right.to_tensor())
-}
-
-fn weights(m: &Model) -> Vec<Tensor> {
-    let mut v: Vec<_> = m.vs.variables().into_iter().collect();
-    v.sort_by(|a, b| a.0.cmp(&b.0));
-    v.into_iter().map(|(_, t)| t.copy()).collect()
 }
 
 #[test]

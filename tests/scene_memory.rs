@@ -3,13 +3,17 @@
 //! set of weights per scene: a new scene starts from the initial weights, a revisited one gets
 //! back what it learnt, and the replay buffer holds the scene in view only.
 
+mod common;
+
 use std::path::Path;
 
+use sssmnet::checkpoint;
 use sssmnet::image_io::{load_rgb, RgbImage};
 use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
 use sssmnet::scene_memory::{SceneDescriptor, DEFAULT_THRESHOLD};
-use sssmnet::{checkpoint, Model};
 use tch::{Device, Tensor};
+
+use common::weights;
 
 const SCENES: [&str; 13] = [
     "Art",
@@ -72,12 +76,6 @@ fn the_views_of_a_scene_are_one_scene_and_other_scenes_are_not() {
     assert!(same_room < DEFAULT_THRESHOLD, "{SAME_ROOM:?} are {same_room:.3} apart: no longer one scene");
     assert!(within.0 < DEFAULT_THRESHOLD, "two views of {} are {:.3} apart", within.1, within.0);
     assert!(between.0 > DEFAULT_THRESHOLD, "{} and {} are {:.3} apart", between.1, between.2, between.0);
-}
-
-fn weights(m: &Model) -> Vec<Tensor> {
-    let mut v: Vec<_> = m.vs.variables().into_iter().collect();
-    v.sort_by(|a, b| a.0.cmp(&b.0));
-    v.into_iter().map(|(_, t)| t.copy()).collect()
 }
 
 fn same(a: &[Tensor], b: &[Tensor]) -> bool {
