@@ -129,6 +129,12 @@ pub struct LossConfig {
     /// matcher's confident disparities. 0 gives the photometric loss alone.
     #[serde(default)]
     pub w_proxy: f64,
+    /// Weight of the anchor term (not in the paper): L1 to the initial weights' own disparities at
+    /// the pixels the matcher leaves unlabelled (occlusions, no texture). There neither the
+    /// labels nor, reliably, the photometric terms say anything, and fitting the labelled pixels
+    /// drags them away from what the initial weights got right; 0 leaves them free.
+    #[serde(default)]
+    pub w_anchor: f64,
 }
 
 fn default_scales() -> Vec<i64> {
@@ -154,6 +160,7 @@ impl Default for LossConfig {
             w_volume: 0.0,
             photometric_hold: 0,
             w_proxy: 0.0,
+            w_anchor: 0.0,
         }
     }
 }

@@ -2,6 +2,7 @@
 //! Stereo Matching with Self-Improving Ability" (section 3), its self-supervised loss, training and
 //! evaluation. Knows nothing of ROS.
 
+pub mod anchor;
 pub mod checkpoint;
 pub mod config;
 pub mod cost_volume;

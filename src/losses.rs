@@ -99,6 +99,8 @@ pub struct LossTerms {
     pub hypothesis: f64,
     /// The proxy term (0 without labels or when its weight is 0).
     pub proxy: f64,
+    /// The anchor term (0 without anchor labels or when its weight is 0).
+    pub anchor: f64,
 }
 
 /// Area downscale by `s` of an image, or of a disparity map (whose values shrink with it).
@@ -146,6 +148,7 @@ pub fn total_loss(
         max_depth: max_depth.double_value(&[]),
         hypothesis: 0.0,
         proxy: 0.0,
+        anchor: 0.0,
     };
     (total, terms)
 }

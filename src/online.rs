@@ -6,6 +6,7 @@
 
 use tch::Tensor;
 
+use crate::anchor::anchor_labels;
 use crate::config::{LossConfig, OptimConfig, Optimizer};
 use crate::error::Result;
 use crate::matcher::SgmConfig;
@@ -179,7 +180,8 @@ pub struct OnlineCounters {
     pub swaps: u64,
     pub last_loss: f64,
     pub loss_mean: f64,
-    /// Frames the matcher failed to label (trained photometrically only).
+    /// Frames the matcher, or the initial weights for the anchor term, failed to label (trained
+    /// without those labels).
     pub label_errors: u64,
     /// Label density of the last labelled frame (fraction of left-view pixels).
     pub last_label_density: f64,
@@ -201,6 +203,9 @@ pub struct OnlineCounters {
 struct SceneState {
     trainer: Trainer,
     last_good: Model,
+    /// The scene's frames held back to validate weights: a revisit is guarded from its first
+    /// step, against what the scene's published weights scored on them.
+    held_out: HeldOut,
     /// The collapse guard's running loss, per block in modular mode (their losses differ in
     /// scale), one for the whole network otherwise.
     guards: Vec<RunningStats>,
@@ -215,6 +220,7 @@ impl SceneState {
         Ok(Self {
             trainer: OnlineLearner::make_trainer(initial.duplicate()?, config)?,
             last_good: initial.duplicate()?,
+            held_out: HeldOut::new(config.validation_frames, config.validation_crop(), config.stages),
             guards: vec![RunningStats::new(GUARD_RATE); blocks + 1],
             sampler: BlockSampler::new(blocks),
             optimiser_steps: 0,
@@ -232,8 +238,6 @@ pub struct OnlineLearner {
     /// The weights the learner started from: validation never accepts worse, and a new scene
     /// starts from them.
     initial: Model,
-    /// Frames of the scene in view held back to validate weights.
-    held_out: HeldOut,
     /// Frames of the scene in view.
     pub buffer: ReplayBuffer,
     config: OnlineConfig,
@@ -251,7 +255,6 @@ impl OnlineLearner {
             memory: SceneMemory::new(config.scene_memory, config.scene_threshold),
             scene_changed: false,
             initial: initial.duplicate()?,
-            held_out: HeldOut::new(config.validation_frames, config.validation_crop(), config.stages),
             buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
             rng: Rng::new(config.seed),
             config,
@@ -277,19 +280,20 @@ impl OnlineLearner {
 
     /// Applies changed knobs at once (the next step uses them).
     pub fn reconfigure(&mut self, config: OnlineConfig) {
-        Self::configure_trainer(&mut self.scene.trainer, &config);
+        Self::configure_scene(&mut self.scene, &config);
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
-        if config.stages != self.config.stages {
-            // The held-back frames' reference errors were another network's output.
-            self.held_out = HeldOut::new(config.validation_frames, config.validation_crop(), config.stages);
-        }
-        self.held_out.set_capacity(config.validation_frames, config.validation_crop());
         self.memory.set_limits(config.scene_memory, config.scene_threshold);
         self.config = config;
     }
 
-    /// The trainer's knobs from `config` (a parked scene gets them when it comes back).
+    /// A scene's knobs from `config` (a parked scene gets them when it comes back).
+    fn configure_scene(scene: &mut SceneState, config: &OnlineConfig) {
+        Self::configure_trainer(&mut scene.trainer, config);
+        scene.held_out.reconfigure(config.validation_frames, config.validation_crop(), config.stages);
+    }
+
+    /// The trainer's knobs from `config`.
     fn configure_trainer(trainer: &mut Trainer, config: &OnlineConfig) {
         trainer.learning_rate_override = Some(config.learning_rate);
         trainer.smoothness_override = Some(config.smoothness_weight);
@@ -299,7 +303,7 @@ impl OnlineLearner {
 
     /// Frames held back for validation now.
     pub fn validation_frames(&self) -> usize {
-        self.held_out.len()
+        self.scene.held_out.len()
     }
 
     /// The weights being trained.
@@ -354,11 +358,10 @@ impl OnlineLearner {
             let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
-                Self::configure_trainer(&mut state.trainer, &self.config);
+                Self::configure_scene(&mut state, &self.config);
                 self.scene = state;
             }
             self.buffer.clear();
-            self.held_out.clear();
             self.scene_changed = true;
         }
         self.counters.scenes = self.memory.counters;
@@ -389,6 +392,7 @@ impl OnlineLearner {
             right: right.to_device(cpu).detach(),
             stamp_ns,
             proxy: None,
+            anchor: None,
         };
         // The gate's loss on the centre crop of the training crop's size: a full frame's forward
         // pass would cost more than a step, for every frame offered.
@@ -399,26 +403,31 @@ impl OnlineLearner {
             None
         };
         let want_labels = self.config.loss.w_proxy > 0.0;
+        let want_anchor = self.config.loss.w_anchor > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.scene.trainer.model.config());
-        let counters = &mut self.counters;
+        let (counters, initial, stages) = (&mut self.counters, &self.initial, self.config.stages);
         let admission = self.buffer.offer(frame, loss, |f| {
-            if !want_labels {
-                return None;
-            }
-            match ProxyLabels::compute(&f.left, &f.right, &matcher) {
-                Ok(p) => {
-                    counters.last_label_density = p.density();
-                    Some(p)
+            if want_labels {
+                match ProxyLabels::compute(&f.left, &f.right, &matcher) {
+                    Ok(p) => {
+                        counters.last_label_density = p.density();
+                        f.proxy = Some(p);
+                    }
+                    Err(_) => counters.label_errors += 1,
                 }
-                Err(_) => {
-                    counters.label_errors += 1;
-                    None
+            }
+            // Once per admitted frame, on the whole of it: per step it would cost a third of one.
+            if want_anchor {
+                match anchor_labels(initial, &f.left, &f.right, f.proxy.as_ref(), stages) {
+                    Ok(a) => f.anchor = Some(a),
+                    Err(_) => counters.label_errors += 1,
                 }
             }
         });
-        if admission == Admission::Admitted && self.held_out.claims_next() {
+        if admission == Admission::Admitted && self.scene.held_out.claims_next() {
             if let Some(frame) = self.buffer.take_newest() {
-                self.held_out.hold(&frame, &self.initial, &self.scene.last_good)?;
+                let scene = &mut self.scene;
+                scene.held_out.hold(&frame, &self.initial, &scene.last_good)?;
                 return Ok(Admission::HeldOut);
             }
         }
@@ -428,7 +437,7 @@ impl OnlineLearner {
     /// One training step on a mini-batch from the buffer: the whole network, or in modular mode
     /// one block drawn by the sampler.
     pub fn step(&mut self) -> Result<StepOutcome> {
-        let Some((left, right, proxy)) = self.batch() else {
+        let Some((left, right, proxy, anchor)) = self.batch() else {
             return Ok(StepOutcome::Idle);
         };
         let block = (self.config.mode == AdaptMode::Modular && !self.blocks.is_empty())
@@ -438,8 +447,8 @@ impl OnlineLearner {
         scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
         scene.optimiser_steps += 1;
         let result = match block {
-            Some(b) => scene.trainer.train_block_step(&left, &right, proxy.as_ref(), &self.blocks[b]),
-            None => scene.trainer.train_step(&left, &right, proxy.as_ref()),
+            Some(b) => scene.trainer.train_block_step(&left, &right, proxy.as_ref(), anchor.as_ref(), &self.blocks[b]),
+            None => scene.trainer.train_step(&left, &right, proxy.as_ref(), anchor.as_ref()),
         };
         let loss = match &result {
             Ok(StepReport { terms, .. }) => terms.total,
@@ -463,7 +472,8 @@ impl OnlineLearner {
         self.counters.loss_mean = guard.mean;
         let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
-            match self.held_out.judge(&self.scene.trainer.model, self.config.validation_tolerance)? {
+            let scene = &mut self.scene;
+            match scene.held_out.judge(&scene.trainer.model, self.config.validation_tolerance)? {
                 Verdict::Rejected { ratio, ratio_to_initial } => {
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_rejections += 1;
@@ -491,9 +501,10 @@ impl OnlineLearner {
         Ok(())
     }
 
-    /// Crops of one common size from `batch_size` drawn frames, with their labels when any of them
-    /// has some (frames admitted while the proxy term was off contribute none).
-    fn batch(&mut self) -> Option<(Tensor, Tensor, Option<ProxyLabels>)> {
+    /// Crops of one common size from `batch_size` drawn frames, with their proxy and anchor labels
+    /// when any of them has some (frames admitted while a term was off contribute none to it).
+    #[allow(clippy::type_complexity)]
+    fn batch(&mut self) -> Option<(Tensor, Tensor, Option<ProxyLabels>, Option<ProxyLabels>)> {
         let n = self.config.batch_size.max(1);
         let mut picks = Vec::with_capacity(n);
         for _ in 0..n {
@@ -503,21 +514,29 @@ impl OnlineLearner {
         let h = picks.iter().map(|f| f.size().0).min()?.min(self.config.max_crop.0 as i64);
         let w = picks.iter().map(|f| f.size().1).min()?.min(self.config.max_crop.1 as i64);
         let labelled = picks.iter().any(|f| f.proxy.is_some());
+        let anchored = picks.iter().any(|f| f.anchor.is_some());
         let mut ls = Vec::with_capacity(n);
         let mut rs = Vec::with_capacity(n);
         let mut ps = Vec::with_capacity(n);
+        let mut anchors = Vec::with_capacity(n);
         for f in picks {
             let (fh, fw) = f.size();
             let y = self.rng.below((fh - h + 1) as usize) as i64;
             let x = self.rng.below((fw - w + 1) as usize) as i64;
             ls.push(f.left.narrow(2, y, h).narrow(3, x, w));
             rs.push(f.right.narrow(2, y, h).narrow(3, x, w));
+            let crop =
+                |l: &Option<ProxyLabels>| l.as_ref().map_or_else(|| ProxyLabels::none(1, h, w), |p| p.crop(y, x, h, w));
             if labelled {
-                ps.push(f.proxy.as_ref().map_or_else(|| ProxyLabels::none(1, h, w), |p| p.crop(y, x, h, w)));
+                ps.push(crop(&f.proxy));
+            }
+            if anchored {
+                anchors.push(crop(&f.anchor));
             }
         }
         let proxy = labelled.then(|| ProxyLabels::cat(&ps));
-        Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0), proxy))
+        let anchor = anchored.then(|| ProxyLabels::cat(&anchors));
+        Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0), proxy, anchor))
     }
 }
 

@@ -18,11 +18,15 @@ pub struct ReplayFrame {
     pub right: Tensor,
     pub stamp_ns: i64,
     pub proxy: Option<ProxyLabels>,
+    /// The anchor term's labels (`crate::anchor`), when it has a weight.
+    pub anchor: Option<ProxyLabels>,
 }
 
 impl ReplayFrame {
     pub fn bytes(&self) -> usize {
-        (self.left.numel() + self.right.numel()) * 4 + self.proxy.as_ref().map_or(0, ProxyLabels::bytes)
+        let labels =
+            [&self.proxy, &self.anchor].iter().map(|l| l.as_ref().map_or(0, ProxyLabels::bytes)).sum::<usize>();
+        (self.left.numel() + self.right.numel()) * 4 + labels
     }
 
     pub fn size(&self) -> (i64, i64) {
@@ -144,7 +148,7 @@ impl ReplayBuffer {
         &mut self,
         mut frame: ReplayFrame,
         loss: Option<f64>,
-        label: impl FnOnce(&ReplayFrame) -> Option<ProxyLabels>,
+        label: impl FnOnce(&mut ReplayFrame),
     ) -> Admission {
         let finite = |t: &Tensor| t.isfinite().all().int64_value(&[]) == 1;
         if !finite(&frame.left) || !finite(&frame.right) {
@@ -169,7 +173,7 @@ impl ReplayBuffer {
             self.counters.rejected += 1;
             return Admission::Rejected;
         }
-        frame.proxy = label(&frame);
+        label(&mut frame);
         if frame.bytes() > self.capacity_bytes {
             self.counters.too_large += 1;
             return Admission::TooLarge;
@@ -229,7 +233,7 @@ mod tests {
 
     fn frame(h: i64, w: i64, stamp: i64) -> ReplayFrame {
         let t = Tensor::zeros([1, 3, h, w], (Kind::Float, Device::Cpu));
-        ReplayFrame { left: t.shallow_clone(), right: t, stamp_ns: stamp, proxy: None }
+        ReplayFrame { left: t.shallow_clone(), right: t, stamp_ns: stamp, proxy: None, anchor: None }
     }
 
     #[test]
@@ -237,14 +241,14 @@ mod tests {
         let one = frame(10, 10, 0).bytes();
         let mut b = ReplayBuffer::new(3, 10 * one, false);
         for i in 0..10 {
-            assert_eq!(b.offer(frame(10, 10, i), None, |_| None), Admission::Admitted);
+            assert_eq!(b.offer(frame(10, 10, i), None, |_| {}), Admission::Admitted);
         }
         assert_eq!(b.len(), 3);
         assert_eq!(b.newest().unwrap().stamp_ns, 9);
         b.set_capacity(10, 2 * one);
         assert_eq!(b.len(), 2);
         assert!(b.bytes() <= 2 * one);
-        assert_eq!(b.offer(frame(100, 100, 11), None, |_| None), Admission::TooLarge);
+        assert_eq!(b.offer(frame(100, 100, 11), None, |_| {}), Admission::TooLarge);
     }
 
     #[test]
@@ -252,7 +256,7 @@ mod tests {
         let mut b = ReplayBuffer::new(10, usize::MAX, false);
         let f = frame(4, 4, 0);
         let _ = f.left.get(0).get(0).get(0).get(0).fill_(f64::NAN);
-        assert_eq!(b.offer(f, None, |_| None), Admission::NonFinite);
+        assert_eq!(b.offer(f, None, |_| {}), Admission::NonFinite);
         assert!(b.is_empty());
         assert_eq!(b.counters.non_finite, 1);
     }
@@ -264,7 +268,7 @@ mod tests {
         for i in 0..200 {
             // A static scene: the loss only jitters (uniform noise, std ~0.0058).
             let jitter = (rng.below(1000) as f64 / 1000.0 - 0.5) * 0.02;
-            b.offer(frame(4, 4, i), Some(0.2 + jitter), |_| None);
+            b.offer(frame(4, 4, i), Some(0.2 + jitter), |_| {});
         }
         // (loss - mean)^2 > var admits about 40 % of uniform noise after warm-up.
         assert!(
@@ -272,6 +276,6 @@ mod tests {
             "repeats of one scene must mostly be rejected: {:?}",
             b.counters
         );
-        assert_eq!(b.offer(frame(4, 4, 99), Some(0.6), |_| None), Admission::Admitted);
+        assert_eq!(b.offer(frame(4, 4, 99), Some(0.6), |_| {}), Admission::Admitted);
     }
 }

@@ -79,15 +79,22 @@ impl Trainer {
     /// One optimisation step on left/right batches [B, 3, H, W] in [0, 1], with the matcher's
     /// labels of the same crops when the loss has a proxy term. A non-finite loss is reported as an
     /// error and no update is applied.
-    pub fn train_step(&mut self, left: &Tensor, right: &Tensor, proxy: Option<&ProxyLabels>) -> Result<StepReport> {
-        self.step_on(left, right, proxy, Views::Both, &mut Laps::off())
+    /// `anchor`: the initial weights' disparities where the labels have none (the anchor term).
+    pub fn train_step(
+        &mut self,
+        left: &Tensor,
+        right: &Tensor,
+        proxy: Option<&ProxyLabels>,
+        anchor: Option<&ProxyLabels>,
+    ) -> Result<StepReport> {
+        self.step_on(left, right, proxy, anchor, Views::Both, &mut Laps::off())
     }
 
     /// `train_step`, timed part by part (forward modules, loss terms, backward, update): `sssmnet
     /// bench --profile`.
     pub fn profile_step(&mut self, left: &Tensor, right: &Tensor, proxy: Option<&ProxyLabels>) -> Result<Laps> {
         let mut laps = Laps::on(self.model.device());
-        self.step_on(left, right, proxy, Views::Both, &mut laps)?;
+        self.step_on(left, right, proxy, None, Views::Both, &mut laps)?;
         Ok(laps)
     }
 
@@ -99,10 +106,11 @@ impl Trainer {
         left: &Tensor,
         right: &Tensor,
         proxy: Option<&ProxyLabels>,
+        anchor: Option<&ProxyLabels>,
         block: &Block,
     ) -> Result<StepReport> {
         let _frozen = block.freeze_others(&self.model);
-        self.step_on(left, right, proxy, block.output, &mut Laps::off())
+        self.step_on(left, right, proxy, anchor, block.output, &mut Laps::off())
     }
 
     /// The step on the stereo pass refined as `views` says.
@@ -111,6 +119,7 @@ impl Trainer {
         left: &Tensor,
         right: &Tensor,
         proxy: Option<&ProxyLabels>,
+        anchor: Option<&ProxyLabels>,
         views: Views,
         laps: &mut Laps,
     ) -> Result<StepReport> {
@@ -154,6 +163,14 @@ impl Trainer {
             terms.total += self.loss.w_proxy * terms.proxy;
             loss += t * self.loss.w_proxy;
             laps.mark(|| "loss: proxy".into());
+        }
+        if let Some(a) = anchor.filter(|_| self.loss.w_anchor > 0.0) {
+            let a = a.to_device(device);
+            // The same distance as the proxy term's, to other labels (the outputs inference runs).
+            let t = proxy_term(&pl.disparity, &a.left) + proxy_term(&pr.disparity, &a.right);
+            terms.anchor = t.double_value(&[]);
+            terms.total += self.loss.w_anchor * terms.anchor;
+            loss += t * self.loss.w_anchor;
         }
         if !terms.total.is_finite() {
             return Err(Error::Input(format!("non-finite loss at step {}", self.step)));
@@ -263,7 +280,7 @@ impl Trainer {
         let mut reports = Vec::with_capacity(steps);
         for _ in 0..steps {
             let (l, r, p) = random_crop(left, right, proxy, max_crop.0, max_crop.1, rng);
-            reports.push(self.train_step(&l, &r, p.as_ref())?);
+            reports.push(self.train_step(&l, &r, p.as_ref(), None)?);
         }
         Ok(reports)
     }

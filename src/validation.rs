@@ -2,9 +2,10 @@
 //! [`crate::online`] watches the training loss for spikes; a slow drift (weights that fit the replay
 //! buffer a little better and the world a little worse, step after step) never spikes. So one
 //! admitted frame in [`HOLD_OUT_EVERY`] is held back from training, and before weights are
-//! published their error on the held-back frames is compared with that of the weights inference
-//! runs now and with that of the initial weights: worse than either by more than the tolerance and
-//! they are discarded. Ground truth plays no part: the error is the distance to the matcher's
+//! published their error on the held-back frames is compared with the lowest that published
+//! weights had on them and with that of the initial weights: worse than either by more than the
+//! tolerance and they are discarded. The held-back frames are the scene's (`crate::scene_memory`):
+//! a revisit is judged against what its adaptation had reached. Ground truth plays no part: the error is the distance to the matcher's
 //! confident labels where the frame has them (the proxy term, whose labels are far more accurate
 //! than the network), else the self-supervised loss.
 
@@ -13,6 +14,7 @@ use std::collections::VecDeque;
 use tch::Tensor;
 
 use crate::error::Result;
+use crate::image_io::DisparityMap;
 use crate::losses::{proxy_term, total_loss};
 use crate::model::{Model, Views};
 use crate::online::centre_window;
@@ -32,7 +34,9 @@ struct Probe {
     labels: Option<ProxyLabels>,
     /// Error of the initial weights.
     initial: f64,
-    /// Error of the weights last accepted.
+    /// The lowest error of the weights accepted since the frame was held back (the published
+    /// weights' at the time, then any lower): the reference does not creep up by the tolerance at
+    /// every acceptance, so published weights stay within it of the best published on the frame.
     accepted: f64,
 }
 
@@ -41,7 +45,7 @@ struct Probe {
 pub enum Verdict {
     /// No frame held back yet: nothing to judge on.
     Unjudged,
-    /// `ratio`: mean error relative to the accepted weights' (below 1 = better).
+    /// `ratio`: mean error relative to the best accepted weights' (below 1 = better).
     Accepted {
         ratio: f64,
     },
@@ -80,6 +84,28 @@ pub fn probe_error(
     })
 }
 
+/// The bad-1 of `disparity` against the matcher's labels (NaN where it is not confident): the share
+/// of labelled pixels more than 1 px away, in percent; NaN without any label. Unlike the distance of
+/// [`probe_error`], it scores the output as inference delivers it (after local matching) with the
+/// metric the user reads.
+pub fn proxy_bad1(disparity: &DisparityMap, labels: &DisparityMap) -> f64 {
+    let (mut bad, mut n) = (0usize, 0usize);
+    for (d, l) in disparity.data.iter().zip(&labels.data) {
+        if l.is_finite() {
+            n += 1;
+            // As `metrics::evaluate` counts: more than 1 px off, or no finite output.
+            if !d.is_finite() || (d - l).abs() > 1.0 {
+                bad += 1;
+            }
+        }
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        100.0 * bad as f64 / n as f64
+    }
+}
+
 /// The held-back frames, newest last.
 #[derive(Debug)]
 pub struct HeldOut {
@@ -113,10 +139,13 @@ impl HeldOut {
         }
     }
 
-    /// Forgets the held-back frames; the next admissions count from the first again.
-    pub fn clear(&mut self) {
-        self.probes.clear();
-        self.admitted = 0;
+    /// `set_capacity`, and a fresh start when the stages judged change (the reference errors
+    /// were another network's output).
+    pub fn reconfigure(&mut self, capacity: usize, crop: (usize, usize), stages: Option<usize>) {
+        if stages != self.stages {
+            *self = Self::new(capacity, crop, stages);
+        }
+        self.set_capacity(capacity, crop);
     }
 
     /// Counts an admission; true when this admitted frame is to be held back.
@@ -143,8 +172,9 @@ impl HeldOut {
         Ok(())
     }
 
-    /// Judges `candidate`: rejected when its mean error relative to the accepted weights', or to
-    /// the initial weights', exceeds 1 + `tolerance`. Accepted weights become the reference.
+    /// Judges `candidate`: rejected when its mean error relative to the best accepted weights', or
+    /// to the initial weights', exceeds 1 + `tolerance`. Accepted weights lower the reference
+    /// where they did better.
     pub fn judge(&mut self, candidate: &Model, tolerance: f64) -> Result<Verdict> {
         if self.probes.is_empty() {
             return Ok(Verdict::Unjudged);
@@ -153,21 +183,26 @@ impl HeldOut {
         for p in &self.probes {
             errors.push(probe_error(candidate, &p.left, &p.right, p.labels.as_ref(), self.stages)?);
         }
+        Ok(self.decide(&errors, tolerance))
+    }
+
+    /// The verdict on a candidate of `errors` on the held-back frames (in their order).
+    fn decide(&mut self, errors: &[f64], tolerance: f64) -> Verdict {
         // Relative errors, so that frames of different difficulty weigh alike; a reference error
         // of 0 (a perfect fit) admits only another perfect fit.
         let relative = |reference: &dyn Fn(&Probe) -> f64| -> f64 {
             let n = errors.len() as f64;
-            self.probes.iter().zip(&errors).map(|(p, e)| ratio(*e, reference(p))).sum::<f64>() / n
+            self.probes.iter().zip(errors).map(|(p, e)| ratio(*e, reference(p))).sum::<f64>() / n
         };
         let to_accepted = relative(&|p| p.accepted);
         let to_initial = relative(&|p| p.initial);
         if !(to_accepted <= 1.0 + tolerance && to_initial <= 1.0 + tolerance) {
-            return Ok(Verdict::Rejected { ratio: to_accepted, ratio_to_initial: to_initial });
+            return Verdict::Rejected { ratio: to_accepted, ratio_to_initial: to_initial };
         }
         for (p, e) in self.probes.iter_mut().zip(errors) {
-            p.accepted = e;
+            p.accepted = p.accepted.min(*e);
         }
-        Ok(Verdict::Accepted { ratio: to_accepted })
+        Verdict::Accepted { ratio: to_accepted }
     }
 }
 
@@ -194,6 +229,30 @@ mod tests {
         assert_eq!(ratio(f64::NAN, 2.0), f64::INFINITY);
         assert_eq!(ratio(0.0, 0.0), 1.0);
         assert_eq!(ratio(0.1, 0.0), f64::INFINITY);
+    }
+
+    #[test]
+    fn the_reference_is_the_best_accepted_error_so_it_does_not_creep_up() {
+        let mut h = HeldOut::new(1, (8, 8), None);
+        let t = Tensor::zeros([1, 3, 8, 8], (tch::Kind::Float, tch::Device::Cpu));
+        h.probes.push_back(Probe { left: t.copy(), right: t, labels: None, initial: 2.0, accepted: 1.0 });
+        // 1.5 % worse than the published weights: within the 2 % tolerance.
+        assert_eq!(h.decide(&[1.015], 0.02), Verdict::Accepted { ratio: 1.015 });
+        // Another 1.5 %: within 2 % of the last accepted, but not of the best one.
+        assert!(matches!(h.decide(&[1.030], 0.02), Verdict::Rejected { .. }));
+        // Better weights lower the reference.
+        assert!(matches!(h.decide(&[0.9], 0.02), Verdict::Accepted { .. }));
+        assert!(matches!(h.decide(&[0.93], 0.02), Verdict::Rejected { .. }));
+    }
+
+    #[test]
+    fn proxy_bad1_scores_the_labelled_pixels_only_and_a_non_finite_output_as_bad() {
+        let map = |data: Vec<f32>| DisparityMap { width: data.len(), height: 1, data };
+        let labels = map(vec![10.0, 10.0, f32::NAN, 10.0]);
+        // 0.5 px off (good), 1.5 px off (bad), unlabelled (ignored), NaN (bad).
+        let d = map(vec![10.5, 11.5, 99.0, f32::NAN]);
+        assert!((proxy_bad1(&d, &labels) - 200.0 / 3.0).abs() < 1e-9);
+        assert!(proxy_bad1(&d, &map(vec![f32::NAN; 4])).is_nan());
     }
 
     #[test]

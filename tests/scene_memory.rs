@@ -10,6 +10,7 @@ use std::path::Path;
 use sssmnet::checkpoint;
 use sssmnet::image_io::{load_rgb, RgbImage};
 use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
+use sssmnet::replay_buffer::Admission;
 use sssmnet::scene_memory::{SceneDescriptor, DEFAULT_THRESHOLD};
 use tch::{Device, Tensor};
 
@@ -82,8 +83,9 @@ fn same(a: &[Tensor], b: &[Tensor]) -> bool {
     a.iter().zip(b).all(|(x, y)| x.equal(y))
 }
 
-#[test]
-fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
+/// The shipped `fast` weights, and a learner's settings for scenes at a quarter of their half
+/// size: a memory of 4 scenes, a swap after every step, `validation_frames` held back.
+fn shipped_and_config(validation_frames: usize) -> (sssmnet::Model, OnlineConfig) {
     tch::set_num_threads(1);
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let shipped = checkpoint::load(&root.join("weights/fast.safetensors"), Device::Cpu).unwrap();
@@ -91,18 +93,25 @@ fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
         learning_rate: 1e-3,
         novelty_gate: false,
         steps_per_swap: 1,
-        validation_frames: 0,
+        validation_frames,
         max_crop: (64, 96),
         scene_memory: 4,
         ..OnlineConfig::default()
     };
+    (shipped, config)
+}
+
+/// The views `i` and `j` of a scene at a quarter of its half size.
+fn pair(scene: &str, i: usize, j: usize) -> (Tensor, Tensor) {
+    (view(scene, i, 0.25).to_tensor(), view(scene, j, 0.25).to_tensor())
+}
+
+#[test]
+fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
+    let (shipped, config) = shipped_and_config(0);
     let initial = weights(&shipped);
     let mut learner = OnlineLearner::new(&shipped, config.clone()).unwrap();
-    let pair = |scene: &str| {
-        let (l, r) = (view(scene, 1, 0.25), view(scene, 5, 0.25));
-        (l.to_tensor(), r.to_tensor())
-    };
-    let (art, books) = (pair("Art"), pair("Books"));
+    let (art, books) = (pair("Art", 1, 5), pair("Books", 1, 5));
     let train = |learner: &mut OnlineLearner| {
         for _ in 0..3 {
             assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
@@ -135,4 +144,29 @@ fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
     assert!(learner.take_scene_change());
     assert!(same(&weights(learner.model()), &initial), "a forgotten scene does not start afresh");
     assert_eq!((learner.counters.scene, learner.counters.scenes_remembered), (3, 1));
+}
+
+#[test]
+fn a_revisited_scene_is_validated_on_its_own_held_back_frames_from_its_first_step() {
+    let (shipped, config) = shipped_and_config(2);
+    let mut learner = OnlineLearner::new(&shipped, config).unwrap();
+    let (art, art_other, books) = (pair("Art", 1, 5), pair("Art", 2, 6), pair("Books", 1, 5));
+
+    learner.observe(&art.0, &art.1, 0).unwrap();
+    learner.step().unwrap();
+    assert!(learner.counters.last_validation_ratio.is_nan(), "judged before any frame was held back");
+    // The second admission of a scene is held back.
+    assert_eq!(learner.observe(&art_other.0, &art_other.1, 1).unwrap(), Admission::HeldOut);
+    assert_eq!(learner.validation_frames(), 1);
+
+    learner.observe(&books.0, &books.1, 2).unwrap();
+    assert!(learner.take_scene_change());
+    assert_eq!(learner.validation_frames(), 0, "a new scene is validated on Art's frame");
+
+    learner.observe(&art.0, &art.1, 3).unwrap();
+    assert!(learner.take_scene_change());
+    assert_eq!(learner.validation_frames(), 1, "Art's held-back frame did not come back with it");
+    learner.counters.last_validation_ratio = f64::NAN;
+    learner.step().unwrap();
+    assert!(learner.counters.last_validation_ratio.is_finite(), "the revisit's first swap was not judged");
 }

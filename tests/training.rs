@@ -41,7 +41,7 @@ fn training_on_a_real_pair_lowers_the_loss() {
             at_hold_end = measure(&trainer);
         }
         let (l, r, _) = random_crop(&pair.left, &pair.right, None, 96, 160, &mut rng);
-        let report = trainer.train_step(&l, &r, None).unwrap();
+        let report = trainer.train_step(&l, &r, None, None).unwrap();
         assert!(report.terms.total.is_finite(), "step {step}: loss {}", report.terms.total);
         curve.push(report.terms.total);
     }
@@ -78,7 +78,7 @@ fn a_short_run_with_the_proxy_term_lowers_the_error_of_an_unseen_scene() {
     let mut rng = Rng::new(1);
     for _ in 0..200 {
         let (l, r, p) = random_crop(&train.left, &train.right, Some(&labels), 160, 288, &mut rng);
-        trainer.train_step(&l, &r, p.as_ref()).unwrap();
+        trainer.train_step(&l, &r, p.as_ref(), None).unwrap();
     }
     let after = score(&trainer.model);
     // Measured: EPE 15.81 -> 12.62 px (bad-3 81.6 -> 89.4 %: 200 steps on one scene teach the

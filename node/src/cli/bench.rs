@@ -235,8 +235,8 @@ pub fn run(args: Args) -> Result<()> {
             for i in 0..args.train_runs + 1 {
                 let t = Instant::now();
                 match block {
-                    Some(b) => trainer.train_block_step(&crop_left, &crop_right, Some(&labels), b)?,
-                    None => trainer.train_step(&crop_left, &crop_right, Some(&labels))?,
+                    Some(b) => trainer.train_block_step(&crop_left, &crop_right, Some(&labels), None, b)?,
+                    None => trainer.train_step(&crop_left, &crop_right, Some(&labels), None)?,
                 };
                 sync();
                 if i >= 1 {

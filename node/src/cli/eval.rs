@@ -7,8 +7,12 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde_json::json;
 use sssmnet::dataset;
+use sssmnet::image_io::DisparityMap;
 use sssmnet::metrics::{self, Evaluation};
+use sssmnet::model::Model;
 use sssmnet::online::{OnlineConfig, OnlineLearner};
+use sssmnet::proxy::{labeller_for, ProxyLabels};
+use sssmnet::validation;
 use sssmnet::LossConfig;
 
 use sssmnet_node::pipeline::settings::PipelineSettings;
@@ -68,6 +72,10 @@ pub struct Args {
     /// the proxy term and smoothness alone).
     #[arg(long, default_value_t = OnlineConfig::default().loss.w_p)]
     adapt_w_photometric: f64,
+    /// Weight of the anchor term during adaptation: L1 to the initial weights' disparities where
+    /// the matcher gives no label (default: the node's `online_learning.anchor_weight`).
+    #[arg(long, default_value_t = OnlineConfig::default().loss.w_anchor)]
+    adapt_w_anchor: f64,
     /// Score inference without the refinement (`model.refinement: false`); adaptation still trains it.
     #[arg(long)]
     no_refinement: bool,
@@ -127,7 +135,8 @@ pub fn run(args: Args) -> Result<()> {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
-        let (disparity, adapt_s) = if args.adapt_steps > 0 {
+        let before = base.predict_images(&sample.left, &sample.right)?.0;
+        let (disparity, adapt_s, guard) = if args.adapt_steps > 0 {
             // The same online learner the node and `replay --adapt-steps` run, on this pair alone.
             let config = OnlineConfig {
                 learning_rate: args.adapt_lr,
@@ -141,6 +150,7 @@ pub fn run(args: Args) -> Result<()> {
                     w_volume: args.adapt_w_volume,
                     w_m: args.adapt_w_max_depth,
                     w_proxy: args.adapt_w_proxy,
+                    w_anchor: args.adapt_w_anchor,
                     w_p: args.adapt_w_photometric,
                     w_c: args.adapt_w_photometric,
                     ..OnlineConfig::default().loss
@@ -150,17 +160,41 @@ pub fn run(args: Args) -> Result<()> {
                 stages: inference.online_config().stages,
                 ..Default::default()
             };
+            let (l, r) = (sample.left.to_tensor(), sample.right.to_tensor());
             let mut learner = OnlineLearner::new(&base, config)?;
-            learner.observe(&sample.left.to_tensor(), &sample.right.to_tensor(), 0)?;
+            learner.observe(&l, &r, 0)?;
             for _ in 0..args.adapt_steps {
                 learner.step()?;
             }
             let adapt_s = t.elapsed().as_secs_f64();
             let mut tuned = learner.model().duplicate()?;
             inference.configure_inference(&mut tuned);
-            (tuned.predict_images(&sample.left, &sample.right)?.0, adapt_s)
+            let after = tuned.predict_images(&sample.left, &sample.right)?.0;
+            // What the drift guard would see of the adaptation, without ground truth, next to what
+            // the ground truth says of it: the guard's signal is only as good as their agreement.
+            let matcher = labeller_for(&inference.online.matcher, base.config());
+            let labels = ProxyLabels::from_images(&sample.left, &sample.right, &matcher)?;
+            let label_map = DisparityMap::from_tensor(&labels.left)?;
+            let stages = inference.online_config().stages;
+            let signals = |m: &Model, d: &DisparityMap| -> Result<serde_json::Value> {
+                Ok(json!({
+                    "proxy_distance": validation::probe_error(m, &l, &r, Some(&labels), stages)?,
+                    "proxy_bad_1": validation::proxy_bad1(d, &label_map),
+                }))
+            };
+            // The ground truth where the guard can see (labelled pixels) and where it cannot.
+            let labelled: Vec<bool> = label_map.data.iter().map(|v| v.is_finite()).collect();
+            let unlabelled: Vec<bool> = labelled.iter().map(|l| !l).collect();
+            let split = |d: &DisparityMap| {
+                json!({"labelled": metrics::evaluate(d, gt, Some(&labelled)).bad_1,
+                       "unlabelled": metrics::evaluate(d, gt, Some(&unlabelled)).bad_1})
+            };
+            let guard = json!({"before": signals(&base, &before)?, "after": signals(&tuned, &after)?,
+                "ground_truth_before": metrics::evaluate_pair(&before, gt, sample.gt_right.as_ref()),
+                "ground_truth_split": {"before": split(&before), "after": split(&after)}});
+            (after, adapt_s, guard)
         } else {
-            (base.predict_images(&sample.left, &sample.right)?.0, 0.0)
+            (before, 0.0, serde_json::Value::Null)
         };
         let e = metrics::evaluate_pair(&disparity, gt, sample.gt_right.as_ref());
         if let Some(dir) = &args.png {
@@ -172,7 +206,7 @@ pub fn run(args: Args) -> Result<()> {
             report::error_png(&disparity, gt, &dir.join(format!("{stem}_error.png")))?;
         }
         println!("{}", row(&spec.name, &e));
-        results.push((spec.name.clone(), e, adapt_s, sample.left.width, sample.left.height));
+        results.push((spec.name.clone(), e, adapt_s, sample.left.width, sample.left.height, guard));
     }
     let noc: Vec<_> = results.iter().map(|r| r.1.noc).collect();
     let all: Vec<_> = results.iter().map(|r| r.1.all).collect();
@@ -183,7 +217,7 @@ pub fn run(args: Args) -> Result<()> {
             "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
             "adapt_crop": args.adapt_crop,
             "guided": args.guided, "local_match": inference.local_match, "inference_stages": args.inference_stages,
-            "pairs": results.iter().map(|(n, e, s, w, h)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e})).collect::<Vec<_>>(),
+            "pairs": results.iter().map(|(n, e, s, w, h, g)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e, "guard": g})).collect::<Vec<_>>(),
             "mean": mean,
         });
         std::fs::write(path, serde_json::to_string_pretty(&out)?)

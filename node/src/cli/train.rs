@@ -295,7 +295,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut window = Vec::new();
     while trainer.step < args.steps {
         let (l, r, p) = batch(&samples, &args, &mut rng);
-        let report = match trainer.train_step(&l, &r, p.as_ref()) {
+        let report = match trainer.train_step(&l, &r, p.as_ref(), None) {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("step {}: {e}; skipped", trainer.step);
