@@ -65,6 +65,8 @@
       validation_frames: 3  # [0, 64]
       # The drift guard discards weights whose mean error on the held-back frames exceeds (1 + this) x that of the published weights or of the initial ones.
       validation_tolerance: 0.02  # [0.0, 10.0]
+      # The drift guard publishes weights only when their mean error on the held-back frames is below (1 - this) x the best published weights'; between that and the tolerance they go on training unpublished (trainer_validation_withheld); 0 = publish whatever the tolerance admits.
+      validation_margin: 0.0  # [0.0, 0.5]
       # Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.
       recent_share: 0.0  # [0.0, 1.0]
       # Scenes whose adapted weights are kept: a frame whose colour histograms are farther than online_learning.scene_threshold from the scene in view switches to the nearest remembered scene's weights, or starts a new scene from the initial weights (the least recently seen one forgotten when full); 0 = one set of weights adapted across all scenes.

@@ -75,6 +75,10 @@ pub struct OnlineConfig {
     /// Weights whose mean error on the held-back frames exceeds 1 + this times that of the
     /// published weights, or of the initial ones, are discarded.
     pub validation_tolerance: f64,
+    /// Weights are published only when their mean error on the held-back frames is below 1 - this
+    /// times the best published weights' had; between that and the tolerance they go on training
+    /// unpublished (neither published nor rolled back). 0 = publish whatever the tolerance admits.
+    pub validation_margin: f64,
     /// Share of the training crops drawn from the newest frame in the replay buffer, the rest
     /// uniformly from all of it: more follows the current scene faster, less remembers more.
     pub recent_share: f64,
@@ -121,6 +125,7 @@ impl Default for OnlineConfig {
             matcher: SgmConfig::default(),
             validation_frames: 3,
             validation_tolerance: 0.02,
+            validation_margin: 0.0,
             recent_share: 0.0,
             scene_memory: 0,
             scene_threshold: crate::scene_memory::DEFAULT_THRESHOLD,
@@ -189,6 +194,8 @@ pub struct OnlineCounters {
     pub last_block: &'static str,
     /// Weights discarded by the drift guard (held-back frames).
     pub validation_rejections: u64,
+    /// Weights the drift guard kept training but did not publish (`validation_margin`).
+    pub validation_withheld: u64,
     /// The last validation's mean error relative to the published weights' (NaN before one).
     pub last_validation_ratio: f64,
     /// Scene changes, recalls of remembered scenes and scenes forgotten (scene memory).
@@ -395,8 +402,9 @@ impl OnlineLearner {
             anchor: None,
         };
         // The gate's loss on the centre crop of the training crop's size: a full frame's forward
-        // pass would cost more than a step, for every frame offered.
-        let loss = if self.config.novelty_gate {
+        // pass would cost more than a step, for every frame offered. None while the buffer is too
+        // empty for the gate (after every scene change): the frame is admitted whatever it is.
+        let loss = if self.buffer.gate_applies() {
             let (l, r) = centre_crop(left, right, self.config.max_crop);
             Some(self.scene.trainer.evaluate_loss(&l, &r)?.total)
         } else {
@@ -473,12 +481,18 @@ impl OnlineLearner {
         let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
             let scene = &mut self.scene;
-            match scene.held_out.judge(&scene.trainer.model, self.config.validation_tolerance)? {
+            let (tolerance, margin) = (self.config.validation_tolerance, self.config.validation_margin);
+            match scene.held_out.judge(&scene.trainer.model, tolerance, margin)? {
                 Verdict::Rejected { ratio, ratio_to_initial } => {
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_rejections += 1;
                     self.rollback_to_last_good()?;
                     return Ok(StepOutcome::Discarded { ratio, ratio_to_initial });
+                }
+                Verdict::Withheld { ratio } => {
+                    self.counters.last_validation_ratio = ratio;
+                    self.counters.validation_withheld += 1;
+                    return Ok(StepOutcome::Trained { loss, swap_due: false });
                 }
                 Verdict::Accepted { ratio } => self.counters.last_validation_ratio = ratio,
                 Verdict::Unjudged => {}

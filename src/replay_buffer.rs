@@ -160,7 +160,7 @@ impl ReplayBuffer {
             return Admission::TooLarge;
         }
         let novel = match loss {
-            Some(l) if self.novelty_gate && self.frames.len() >= self.min_fill && self.stats.count > 0 => {
+            Some(l) if self.gate_applies() && self.stats.count > 0 => {
                 let d = l - self.stats.mean;
                 d * d > self.stats.var
             }
@@ -198,6 +198,12 @@ impl ReplayBuffer {
     }
 
     /// Forgets every frame and the loss statistics of the gate (they were another model's).
+    /// Whether the novelty gate judges the next frame offered (a loss given with it is used); below
+    /// its minimum fill every frame is admitted, so the caller need not compute the loss.
+    pub fn gate_applies(&self) -> bool {
+        self.novelty_gate && self.frames.len() >= self.min_fill
+    }
+
     pub fn clear(&mut self) {
         self.frames.clear();
         self.bytes = 0;
@@ -259,6 +265,20 @@ mod tests {
         assert_eq!(b.offer(f, None, |_| {}), Admission::NonFinite);
         assert!(b.is_empty());
         assert_eq!(b.counters.non_finite, 1);
+    }
+
+    #[test]
+    fn the_gate_applies_from_its_minimum_fill_and_not_when_off() {
+        let mut b = ReplayBuffer::new(8, 1 << 20, true);
+        let mut off = ReplayBuffer::new(8, 1 << 20, false);
+        for i in 0..3 {
+            assert_eq!(b.gate_applies(), i >= 2, "after {i} frames");
+            b.offer(frame(4, 4, i), None, |_| {});
+            off.offer(frame(4, 4, i), None, |_| {});
+        }
+        assert!(!off.gate_applies());
+        b.clear();
+        assert!(!b.gate_applies(), "an emptied buffer admits its first frames ungated");
     }
 
     #[test]

@@ -67,10 +67,12 @@ impl Trainer {
         self.smoothness_override.unwrap_or_else(|| self.loss.smoothness_weight(self.step))
     }
 
-    /// The loss of the current weights on a batch, without a step.
+    /// The loss of the current weights on a batch, without a step, through the stages the steps
+    /// train (`stages`).
     pub fn evaluate_loss(&self, left: &Tensor, right: &Tensor) -> Result<LossTerms> {
         tch::no_grad(|| {
-            let (pl, pr) = self.model.net.forward_stereo(left, right)?;
+            let stages = self.stages.unwrap_or(usize::MAX);
+            let (pl, pr) = self.model.net.forward_stereo_stages(left, right, Views::Both, stages, &mut Laps::off())?;
             let w_m = self.loss.max_depth_weight(self.step);
             Ok(total_loss(left, right, &pl.disparity, &pr.disparity, &self.loss, self.smoothness_weight(), w_m).1)
         })

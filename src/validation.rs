@@ -49,6 +49,11 @@ pub enum Verdict {
     Accepted {
         ratio: f64,
     },
+    /// Within the tolerance but not better than the best accepted by the margin: neither
+    /// published nor discarded.
+    Withheld {
+        ratio: f64,
+    },
     Rejected {
         ratio: f64,
         ratio_to_initial: f64,
@@ -175,7 +180,8 @@ impl HeldOut {
     /// Judges `candidate`: rejected when its mean error relative to the best accepted weights', or
     /// to the initial weights', exceeds 1 + `tolerance`. Accepted weights lower the reference
     /// where they did better.
-    pub fn judge(&mut self, candidate: &Model, tolerance: f64) -> Result<Verdict> {
+    /// With a `margin` > 0, accepted only below 1 - `margin` of the best accepted (else withheld).
+    pub fn judge(&mut self, candidate: &Model, tolerance: f64, margin: f64) -> Result<Verdict> {
         if self.probes.is_empty() {
             return Ok(Verdict::Unjudged);
         }
@@ -183,11 +189,11 @@ impl HeldOut {
         for p in &self.probes {
             errors.push(probe_error(candidate, &p.left, &p.right, p.labels.as_ref(), self.stages)?);
         }
-        Ok(self.decide(&errors, tolerance))
+        Ok(self.decide(&errors, tolerance, margin))
     }
 
     /// The verdict on a candidate of `errors` on the held-back frames (in their order).
-    fn decide(&mut self, errors: &[f64], tolerance: f64) -> Verdict {
+    fn decide(&mut self, errors: &[f64], tolerance: f64, margin: f64) -> Verdict {
         // Relative errors, so that frames of different difficulty weigh alike; a reference error
         // of 0 (a perfect fit) admits only another perfect fit.
         let relative = |reference: &dyn Fn(&Probe) -> f64| -> f64 {
@@ -198,6 +204,10 @@ impl HeldOut {
         let to_initial = relative(&|p| p.initial);
         if !(to_accepted <= 1.0 + tolerance && to_initial <= 1.0 + tolerance) {
             return Verdict::Rejected { ratio: to_accepted, ratio_to_initial: to_initial };
+        }
+        // A margin of 0 is none: the tolerance alone decides.
+        if margin > 0.0 && to_accepted > 1.0 - margin {
+            return Verdict::Withheld { ratio: to_accepted };
         }
         for (p, e) in self.probes.iter_mut().zip(errors) {
             p.accepted = p.accepted.min(*e);
@@ -231,18 +241,34 @@ mod tests {
         assert_eq!(ratio(0.1, 0.0), f64::INFINITY);
     }
 
-    #[test]
-    fn the_reference_is_the_best_accepted_error_so_it_does_not_creep_up() {
+    /// One held-back frame whose initial and accepted errors are given (its image unused).
+    fn one_probe(initial: f64, accepted: f64) -> HeldOut {
         let mut h = HeldOut::new(1, (8, 8), None);
         let t = Tensor::zeros([1, 3, 8, 8], (tch::Kind::Float, tch::Device::Cpu));
-        h.probes.push_back(Probe { left: t.copy(), right: t, labels: None, initial: 2.0, accepted: 1.0 });
+        h.probes.push_back(Probe { left: t.copy(), right: t, labels: None, initial, accepted });
+        h
+    }
+
+    #[test]
+    fn the_reference_is_the_best_accepted_error_so_it_does_not_creep_up() {
+        let mut h = one_probe(2.0, 1.0);
         // 1.5 % worse than the published weights: within the 2 % tolerance.
-        assert_eq!(h.decide(&[1.015], 0.02), Verdict::Accepted { ratio: 1.015 });
+        assert_eq!(h.decide(&[1.015], 0.02, 0.0), Verdict::Accepted { ratio: 1.015 });
         // Another 1.5 %: within 2 % of the last accepted, but not of the best one.
-        assert!(matches!(h.decide(&[1.030], 0.02), Verdict::Rejected { .. }));
+        assert!(matches!(h.decide(&[1.030], 0.02, 0.0), Verdict::Rejected { .. }));
         // Better weights lower the reference.
-        assert!(matches!(h.decide(&[0.9], 0.02), Verdict::Accepted { .. }));
-        assert!(matches!(h.decide(&[0.93], 0.02), Verdict::Rejected { .. }));
+        assert!(matches!(h.decide(&[0.9], 0.02, 0.0), Verdict::Accepted { .. }));
+        assert!(matches!(h.decide(&[0.93], 0.02, 0.0), Verdict::Rejected { .. }));
+    }
+
+    #[test]
+    fn a_margin_withholds_weights_not_better_by_it_without_discarding_them() {
+        let mut h = one_probe(1.0, 1.0);
+        assert_eq!(h.decide(&[0.99], 0.02, 0.02), Verdict::Withheld { ratio: 0.99 });
+        assert!(matches!(h.decide(&[1.03], 0.02, 0.02), Verdict::Rejected { .. }));
+        assert!(matches!(h.decide(&[0.97], 0.02, 0.02), Verdict::Accepted { .. }));
+        // The reference is now 0.97: 0.96 is not 2 % better.
+        assert!(matches!(h.decide(&[0.96], 0.02, 0.02), Verdict::Withheld { .. }));
     }
 
     #[test]

@@ -217,6 +217,8 @@ fn table() -> Vec<Decl> {
             "Admitted frames held back from training (one in four) to validate the weights before they are published: weights that do worse on them than the published or the initial weights are discarded (the drift guard); 0 = publish without validation.").int_range(0, 64),
         d("online_learning.validation_tolerance", Real(|s| &mut s.online.validation_tolerance),
             "The drift guard discards weights whose mean error on the held-back frames exceeds (1 + this) x that of the published weights or of the initial ones.").float_range(0.0, 10.0),
+        d("online_learning.validation_margin", Real(|s| &mut s.online.validation_margin),
+            "The drift guard publishes weights only when their mean error on the held-back frames is below (1 - this) x the best published weights'; between that and the tolerance they go on training unpublished (trainer_validation_withheld); 0 = publish whatever the tolerance admits.").float_range(0.0, 0.5),
         d("online_learning.recent_share", Real(|s| &mut s.online.recent_share),
             "Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.").float_range(0.0, 1.0),
         d("online_learning.scene_memory", Count(|s| &mut s.online.scene_memory),

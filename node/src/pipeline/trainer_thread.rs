@@ -167,6 +167,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.loss_mean = c.loss_mean;
         st.rollbacks = c.rollbacks;
         st.validation_rejections = c.validation_rejections;
+        st.validation_withheld = c.validation_withheld;
         st.validation_ratio = c.last_validation_ratio;
         st.validation_frames = learner.validation_frames();
         st.swaps = c.swaps;
