@@ -573,6 +573,25 @@ mod tests {
     }
 
     #[test]
+    fn the_smallest_frames_admitted_are_labelled_anchored_and_trained_on() {
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let config = OnlineConfig {
+            loss: LossConfig { w_anchor: 0.03, ..OnlineConfig::default().loss },
+            stages: Some(1),
+            ..OnlineConfig::default()
+        };
+        for (h, w) in [(16, 16), (16, 700)] {
+            let mut learner = OnlineLearner::new(&model, config.clone()).unwrap();
+            let t = Tensor::rand([1, 3, h, w], (Kind::Float, Device::Cpu));
+            assert_eq!(learner.observe(&t, &t.roll([1], [3]), 0).unwrap(), Admission::Admitted, "{h}x{w}");
+            let f = learner.buffer.newest().unwrap();
+            assert!(f.proxy.is_some() && f.anchor.is_some(), "{h}x{w}: labels missing");
+            let outcome = learner.step().unwrap();
+            assert!(matches!(outcome, StepOutcome::Trained { .. }), "{h}x{w}: {outcome:?}");
+        }
+    }
+
+    #[test]
     fn the_learning_rate_ramps_up_after_every_optimiser_start() {
         let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
         let lr = 1e-3;

@@ -201,7 +201,13 @@ impl ReplayBuffer {
     /// Whether the novelty gate judges the next frame offered (a loss given with it is used); below
     /// its minimum fill every frame is admitted, so the caller need not compute the loss.
     pub fn gate_applies(&self) -> bool {
-        self.novelty_gate && self.frames.len() >= self.min_fill
+        self.novelty_gate && !self.filling()
+    }
+
+    /// Fewer frames than the gate's minimum fill (after every scene change): each frame offered is
+    /// admitted, and cheaply (no gate loss to compute).
+    pub fn filling(&self) -> bool {
+        self.frames.len() < self.min_fill
     }
 
     pub fn clear(&mut self) {
@@ -268,17 +274,19 @@ mod tests {
     }
 
     #[test]
-    fn the_gate_applies_from_its_minimum_fill_and_not_when_off() {
+    fn the_buffer_fills_to_the_gates_minimum_and_the_gate_applies_from_there_when_on() {
         let mut b = ReplayBuffer::new(8, 1 << 20, true);
         let mut off = ReplayBuffer::new(8, 1 << 20, false);
         for i in 0..3 {
             assert_eq!(b.gate_applies(), i >= 2, "after {i} frames");
+            assert_eq!(off.filling(), i < 2, "after {i} frames, gate off");
             b.offer(frame(4, 4, i), None, |_| {});
             off.offer(frame(4, 4, i), None, |_| {});
         }
         assert!(!off.gate_applies());
         b.clear();
         assert!(!b.gate_applies(), "an emptied buffer admits its first frames ungated");
+        assert!(b.filling());
     }
 
     #[test]

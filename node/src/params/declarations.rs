@@ -206,7 +206,7 @@ fn table() -> Vec<Decl> {
         d("online_learning.train_share", Real(|s| &mut s.train_share),
             "Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.").float_range(0.01, 1.0),
         d("online_learning.steps_per_frame", Count64(|s| &mut s.steps_per_frame),
-            "Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels).").int_range(1, 1000),
+            "Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels); at every step while the replay buffer holds fewer than 2 frames (a new scene), whose frames skip the gate.").int_range(1, 1000),
         d("online_learning.train_threads", Count(|s| &mut s.train_threads),
             "Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.").int_range(1, 256),
         d("online_learning.novelty_gate", Flag(|s| &mut s.online.novelty_gate),

@@ -56,9 +56,10 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let started = Instant::now();
         // The newest waiting frame only, every `steps_per_frame` steps: each admission costs a
         // forward pass (and the matcher when admitted), which frames arriving faster than steps
-        // would otherwise spend the budget on.
+        // would otherwise spend the budget on. While the buffer fills (a new scene), at every
+        // step: those admissions skip the gate, and a scene trained on one frame overfits it.
         let steps = learner.counters.steps;
-        let take = learner.buffer.is_empty()
+        let take = learner.buffer.filling()
             || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame)
             || newest_is_new_scene(shared, &learner);
         let frames: Vec<PreparedFrame> = if !take {
