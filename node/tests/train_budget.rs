@@ -26,7 +26,7 @@ use sssmnet_node::params::ParamValue;
 use sssmnet_node::pipeline::live::LiveBackend;
 use sssmnet_node::ros::StereoBackend;
 
-use live_common::{diag, good_pair, model, settings, TIMEOUT};
+use live_common::{diag, model, settings, TIMEOUT};
 
 /// Thread names as the kernel keeps them (15 bytes).
 const TRAINER: &str = "sssmnet-trainer";
@@ -67,12 +67,7 @@ struct Phase {
 fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) -> Phase {
     let cpu = || (threads_named(TRAINER).1, threads_named(INFERENCE).1);
     let (steps0, cpu0, t0) = (b.trainer_steps(), cpu(), Instant::now());
-    while t0.elapsed().as_secs_f64() < for_s {
-        b.submit(good_pair(*k));
-        *k += 1;
-        while b.try_next_output().is_some() {}
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    live_common::flood(b, k, for_s);
     let cpu1 = cpu();
     Phase {
         steps: b.trainer_steps() - steps0,
@@ -86,6 +81,7 @@ fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) -> Phase {
 fn the_budget_holds_under_a_flood() {
     let mut s = settings(true);
     s.train_share = 0.15;
+    s.inference_priority = false; // a flood keeps inference behind: the share set is tested here
     s.train_threads = 1;
     s.inference_threads = 1;
     s.steps_per_frame = 1;

@@ -205,6 +205,8 @@ fn table() -> Vec<Decl> {
             "full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.").choices(&["full", "modular"]),
         d("online_learning.train_share", Real(|s| &mut s.train_share),
             "Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.").float_range(0.01, 1.0),
+        d("online_learning.inference_priority", Flag(|s| &mut s.inference_priority),
+            "Inference first: while it falls behind its input (pairs superseded), the trainer cuts its share of wall time at each step, down to a part of train_share that keeps it learning, and takes it back as inference keeps up (train_share_effective, trainer_yields)."),
         d("online_learning.steps_per_frame", Count64(|s| &mut s.steps_per_frame),
             "Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels); at every step while the replay buffer holds fewer than 2 frames (a new scene), whose frames skip the gate.").int_range(1, 1000),
         d("online_learning.train_threads", Count(|s| &mut s.train_threads),

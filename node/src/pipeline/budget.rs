@@ -34,6 +34,56 @@ pub fn rest_after(busy: Duration, share: f64) -> Duration {
     busy.mul_f64((1.0 - share) / share)
 }
 
+/// The least of its share a trainer yielding to inference keeps: under a flood inference is
+/// always behind, and the trainer must still learn.
+pub const YIELD_FLOOR: f64 = 0.25;
+/// The part of its share a yielding trainer takes back at each step inference keeps up.
+pub const YIELD_RECOVERY: f64 = 0.05;
+
+/// Inference first (`online_learning.inference_priority`): while inference falls behind its input
+/// (pairs superseded in the hand-off since the trainer's last step), the trainer's share halves at
+/// each step, down to [`YIELD_FLOOR`] of the share set, and grows back by [`YIELD_RECOVERY`] of it
+/// at each step without one. On two cores the trainer slows inference even from the other core
+/// (BENCHMARKS.md, "Live adaptation", 15 Hz).
+#[derive(Debug, Clone)]
+pub struct InferencePriority {
+    /// The share in force as a part of the share set, in [YIELD_FLOOR, 1].
+    factor: f64,
+    superseded_seen: Option<u64>,
+    /// Steps after which the trainer cut its share.
+    pub yields: u64,
+}
+
+impl Default for InferencePriority {
+    fn default() -> Self {
+        Self { factor: 1.0, superseded_seen: None, yields: 0 }
+    }
+}
+
+impl InferencePriority {
+    /// The share to rest by after a step, given the share `set`, the pairs superseded so far and
+    /// whether inference has priority.
+    pub fn share(&mut self, set: f64, superseded: u64, priority: bool) -> f64 {
+        let behind = self.superseded_seen.is_some_and(|seen| superseded > seen);
+        self.superseded_seen = Some(superseded);
+        self.factor = if !priority {
+            1.0
+        } else if behind {
+            self.yields += 1;
+            (self.factor * 0.5).max(YIELD_FLOOR)
+        } else {
+            (self.factor + YIELD_RECOVERY).min(1.0)
+        };
+        set * self.factor
+    }
+
+    /// Forgets the pairs superseded so far (learning paused: pairs lost meanwhile are not the
+    /// trainer's doing).
+    pub fn reset(&mut self) {
+        self.superseded_seen = None;
+    }
+}
+
 /// Compute time and steps over a sliding window, for `/diagnostics`.
 #[derive(Debug, Clone, Default)]
 pub struct BudgetMeter {
@@ -87,6 +137,24 @@ mod tests {
             assert!((got - share).abs() < 1e-6, "{share}: {got}");
         }
         assert_eq!(rest_after(busy, 0.0), rest_after(busy, 0.01), "clamped, never a division by 0");
+    }
+
+    #[test]
+    fn the_trainer_yields_while_inference_falls_behind_and_takes_its_share_back_after() {
+        let mut p = InferencePriority::default();
+        assert_eq!(p.share(0.8, 5, true), 0.8, "the first step has nothing to compare with");
+        let behind: Vec<f64> = (1..=4).map(|i| p.share(0.8, 5 + i, true)).collect();
+        assert_eq!(behind, [0.4, 0.2, 0.2, 0.2], "halved down to the floor");
+        assert_eq!(p.yields, 4);
+        let mut share = 0.2;
+        for _ in 0..15 {
+            share = p.share(0.8, 9, true);
+        }
+        assert!((share - 0.8).abs() < 1e-9, "recovered to the share set: {share}");
+        p.share(0.8, 10, true);
+        assert_eq!(p.share(0.5, 11, false), 0.5, "without priority the share set holds");
+        p.reset();
+        assert_eq!(p.share(0.5, 40, true), 0.5, "pairs lost while paused are not counted");
     }
 
     #[test]

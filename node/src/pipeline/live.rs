@@ -89,6 +89,10 @@ pub(super) struct Stats {
     pub(super) frames_since_step: u64,
     /// The trainer's compute and steps over the last [`super::budget::RATE_WINDOW`].
     pub(super) budget: BudgetMeter,
+    /// The share the trainer rests by (below `train_share` while it yields to inference), and
+    /// the steps after which it cut it.
+    pub(super) train_share_effective: f64,
+    pub(super) trainer_yields: u64,
     /// The block the last step trained (`full` outside modular mode).
     pub(super) last_block: &'static str,
     /// The scene memory: the scene in view, its changes, and the scenes remembered.
@@ -176,6 +180,7 @@ impl LiveBackend {
                 last_block: settings.online.mode.as_str(),
                 admission_ms: f64::NAN,
                 step_ms: f64::NAN,
+                train_share_effective: settings.train_share,
                 ..Default::default()
             }),
             trainer_alive: AtomicBool::new(true),
@@ -517,6 +522,9 @@ impl StereoBackend for LiveBackend {
             kv("scenes_forgotten", st.scenes.forgotten.to_string()),
             kv("inference_scene_switches_ahead", st.scene_switches_ahead.to_string()),
             kv("train_share", settings.train_share.to_string()),
+            kv("inference_priority", settings.inference_priority.to_string()),
+            kv("train_share_effective", format!("{:.3}", st.train_share_effective)),
+            kv("trainer_yields", st.trainer_yields.to_string()),
             kv("train_share_measured", format!("{share_measured:.3}")),
             kv("trainer_steps_per_s", format!("{steps_per_s:.3}")),
             kv("trainer_admission_ms", format!("{:.1}", st.admission_ms)),

@@ -28,6 +28,12 @@ pub const STREAM_SMOOTHNESS_WEIGHT: f64 = 0.001;
 /// with inference keeping over 80 % of its rate. Lower it where other work shares the cores.
 pub const DEFAULT_TRAIN_SHARE: f64 = 1.0;
 pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
+
+/// Inference first ([`super::budget::InferencePriority`]): the trainer yields its share while
+/// inference falls behind. On by default: the node is bought for its depth, and at 15 Hz the
+/// trainer at its whole share took inference below the 80 % of its rate (BENCHMARKS.md,
+/// "Live adaptation"); at a rate inference keeps up with (5 Hz here) it changes nothing.
+pub const DEFAULT_INFERENCE_PRIORITY: bool = true;
 pub const DEFAULT_TRAIN_THREADS: usize = 1;
 
 /// Steps between two frames taken by the trainer: taking one costs a forward pass on its centre
@@ -105,6 +111,8 @@ pub struct PipelineSettings {
     /// The compute budget ([`super::budget`]): the share of wall time the trainer may compute,
     /// and the intra-op threads of the trainer and of inference (0: one per core).
     pub train_share: f64,
+    /// Whether the trainer yields its share while inference falls behind.
+    pub inference_priority: bool,
     pub train_threads: usize,
     pub inference_threads: i64,
     /// Steps between two frames the trainer takes (admission costs about a step).
@@ -159,6 +167,7 @@ impl Default for PipelineSettings {
             checkpoint_dir: String::new(),
             checkpoint_interval_s: 300.0,
             train_share: DEFAULT_TRAIN_SHARE,
+            inference_priority: DEFAULT_INFERENCE_PRIORITY,
             train_threads: DEFAULT_TRAIN_THREADS,
             inference_threads: DEFAULT_INFERENCE_THREADS,
             steps_per_frame: DEFAULT_STEPS_PER_FRAME,

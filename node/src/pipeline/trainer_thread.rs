@@ -2,7 +2,8 @@
 //! steps while `online_learning.enabled` is true (each admission and step guarded: a panic or a
 //! non-finite loss is caught, counted and rolled back), hands finite weights to inference every
 //! `online_learning.steps_per_swap` steps, and checkpoints. It keeps to its compute budget
-//! ([`super::budget`]): its own intra-op threads, and a rest after each stretch of compute.
+//! ([`super::budget`]): its own intra-op threads, and a rest after each stretch of compute, longer
+//! while inference falls behind.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -11,11 +12,12 @@ use std::time::{Duration, Instant};
 
 use sssmnet::online::{OnlineLearner, StepOutcome};
 
-use super::budget::{rest_after, use_intra_op_threads};
+use super::budget::{rest_after, use_intra_op_threads, InferencePriority};
 use super::checkpoints;
 use super::frame::PreparedFrame;
 use super::health::weights_finite;
 use super::live::{lock, take_fault, Fault, Handover, Shared};
+use crate::drops::DropReason;
 
 /// What the trainer does now, for the shutdown's log.
 fn doing(shared: &Shared, what: &'static str) {
@@ -27,11 +29,13 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
     let mut last_checkpoint = Instant::now();
     let mut checkpointer = checkpoints::Checkpointer::default();
     let mut budget_share = f64::NAN;
+    let mut priority = InferencePriority::default();
     // Steps at the last frame taken: a frame is taken every `steps_per_frame` steps.
     let mut steps_at_take: Option<u64> = None;
     while !shared.shutdown.load(Ordering::SeqCst) {
         if !shared.enabled.load(Ordering::SeqCst) {
             lock(&shared.stats).budget.reset();
+            priority.reset();
             let q = lock(&shared.train_frames);
             let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(100));
             maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
@@ -42,9 +46,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             version = v;
             learner.reconfigure(lock(&shared.settings).online_config());
         }
-        let (share, threads, steps_per_frame) = {
+        let (share, inference_first, threads, steps_per_frame) = {
             let s = lock(&shared.settings);
-            (s.train_share, s.train_threads as i64, s.steps_per_frame)
+            (s.train_share, s.inference_priority, s.train_threads as i64, s.steps_per_frame)
         };
         use_intra_op_threads(threads);
         if share != budget_share {
@@ -182,6 +186,9 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.scenes = c.scenes;
         st.scenes_remembered = c.scenes_remembered;
         st.budget.record(busy, c.steps);
+        let effective_share = priority.share(share, st.drops.get(DropReason::Superseded), inference_first);
+        st.train_share_effective = effective_share;
+        st.trainer_yields = priority.yields;
         if offered {
             running_mean(&mut st.admission_ms, admitting.as_secs_f64() * 1e3);
         }
@@ -190,7 +197,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         drop(st);
         maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, false);
-        rest(shared, rest_after(busy, share));
+        rest(shared, rest_after(busy, effective_share));
     }
     maybe_checkpoint(shared, &learner, &mut checkpointer, &mut last_checkpoint, true);
 }

@@ -28,8 +28,10 @@ pub fn settings(online: bool) -> PipelineSettings {
     s.online_enabled = online;
     s.device = "cpu".into();
     s.online.steps_per_swap = 2;
-    // No rests between steps: these tests count steps (`train_budget` tests the budget).
+    // No rests between steps: these tests count steps (`train_budget` and
+    // `inference_priority` test the budget).
     s.train_share = 1.0;
+    s.inference_priority = false;
     s
 }
 
@@ -40,6 +42,18 @@ pub fn model(seed: i64) -> Model {
 
 pub fn diag(b: &LiveBackend, key: &str) -> String {
     b.diagnostics().into_iter().find(|kv| kv.key == key).unwrap_or_else(|| panic!("diagnostics have no `{key}`")).value
+}
+
+/// Submits pairs far faster than inference (one every 10 ms, numbered from `k`) for `for_s`
+/// seconds, draining the outputs.
+pub fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) {
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < for_s {
+        b.submit(good_pair(*k));
+        *k += 1;
+        while b.try_next_output().is_some() {}
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// The frame number k of an output stamped 1000 + k s.
