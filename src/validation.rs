@@ -11,7 +11,7 @@
 
 use std::collections::VecDeque;
 
-use tch::Tensor;
+use tch::{Kind, Tensor};
 
 use crate::error::Result;
 use crate::image_io::DisparityMap;
@@ -21,6 +21,7 @@ use crate::online::centre_window;
 use crate::profile::Laps;
 use crate::proxy::ProxyLabels;
 use crate::replay_buffer::ReplayFrame;
+use crate::warp::{warp, Lookup};
 
 /// One admitted frame in this many is held back (the second admitted frame is the first).
 pub const HOLD_OUT_EVERY: u64 = 4;
@@ -108,6 +109,46 @@ pub fn proxy_bad1(disparity: &DisparityMap, labels: &DisparityMap) -> f64 {
         f64::NAN
     } else {
         100.0 * bad as f64 / n as f64
+    }
+}
+
+/// The share (percent) of the pixels in `mask` (None: all) where the network's left and right
+/// disparities disagree by more than 1 px, through its first `stages` stages
+/// ([`disparity_inconsistency`]). A signal without ground truth or labels for the pixels the
+/// matcher leaves unlabelled, recorded by `sssmnet eval --json` (`guard`); it does not tell a
+/// drift there (BENCHMARKS.md, "Live adaptation", 2026-12-17, evening): the loss's loop
+/// consistency term trains it down.
+pub fn lr_inconsistency(
+    model: &Model,
+    left: &Tensor,
+    right: &Tensor,
+    stages: Option<usize>,
+    mask: Option<&Tensor>,
+) -> Result<f64> {
+    tch::no_grad(|| {
+        let device = model.device();
+        let (l, r) = (left.to_device(device), right.to_device(device));
+        let off = &mut Laps::off();
+        let (pl, pr) = model.net.forward_stereo_stages(&l, &r, Views::Both, stages.unwrap_or(usize::MAX), off)?;
+        Ok(disparity_inconsistency(&pl.disparity, &pr.disparity, mask.map(|m| m.to_device(device)).as_ref()))
+    })
+}
+
+/// The share (percent) of the pixels in `mask` (None: all) where d_L(u) and d_R(u - d_L(u)) [B, 1,
+/// H, W] differ by more than 1 px, pixels whose lookup leaves the image excluded; NaN where no
+/// pixel counts.
+pub fn disparity_inconsistency(left: &Tensor, right: &Tensor, mask: Option<&Tensor>) -> f64 {
+    let (right_at_left, inside) = warp(right, left, Lookup::Left);
+    let mut counted = inside.gt(0.5);
+    if let Some(m) = mask {
+        counted = counted.logical_and(m);
+    }
+    let bad = (left - right_at_left).abs().gt(1.0).logical_and(&counted);
+    let n = counted.sum(Kind::Float).double_value(&[]);
+    if n > 0.0 {
+        100.0 * bad.sum(Kind::Float).double_value(&[]) / n
+    } else {
+        f64::NAN
     }
 }
 
@@ -232,6 +273,23 @@ fn ratio(error: f64, reference: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inconsistency_counts_the_left_pixels_whose_right_match_disagrees_inside_the_image() {
+        // d_L = 3 everywhere; d_R = 3 left of column 8 and 6 from there: left pixels 3..=10 look
+        // up consistent right pixels, 11..=15 inconsistent ones, 0..=2 fall outside.
+        let left = Tensor::full([1, 1, 4, 16], 3.0, (Kind::Float, tch::Device::Cpu));
+        let columns = Tensor::arange(16, (Kind::Float, tch::Device::Cpu)).view([1, 1, 1, 16]);
+        let right = columns.ge(8.0).to_kind(Kind::Float) * 3.0 + 3.0;
+        let right = right.expand([1, 1, 4, 16], false).contiguous();
+        assert_eq!(disparity_inconsistency(&left, &left, None), 0.0);
+        let share = disparity_inconsistency(&left, &right, None);
+        assert!((share - 100.0 * 5.0 / 13.0).abs() < 1e-4, "{share}");
+        let from_11 = columns.ge(11.0).expand([1, 1, 4, 16], false);
+        assert_eq!(disparity_inconsistency(&left, &right, Some(&from_11)), 100.0);
+        let none = columns.lt(0.0).expand([1, 1, 4, 16], false);
+        assert!(disparity_inconsistency(&left, &right, Some(&none)).is_nan());
+    }
 
     #[test]
     fn ratios_treat_non_finite_and_zero_errors_conservatively() {

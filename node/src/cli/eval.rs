@@ -176,10 +176,14 @@ pub fn run(args: Args) -> Result<()> {
             let labels = ProxyLabels::from_images(&sample.left, &sample.right, &matcher)?;
             let label_map = DisparityMap::from_tensor(&labels.left)?;
             let stages = inference.online_config().stages;
+            let unlabelled_mask = labels.left.isnan();
             let signals = |m: &Model, d: &DisparityMap| -> Result<serde_json::Value> {
                 Ok(json!({
                     "proxy_distance": validation::probe_error(m, &l, &r, Some(&labels), stages)?,
                     "proxy_bad_1": validation::proxy_bad1(d, &label_map),
+                    "lr_inconsistency": validation::lr_inconsistency(m, &l, &r, stages, None)?,
+                    "lr_inconsistency_unlabelled":
+                        validation::lr_inconsistency(m, &l, &r, stages, Some(&unlabelled_mask))?,
                 }))
             };
             // The ground truth where the guard can see (labelled pixels) and where it cannot.
