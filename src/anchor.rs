@@ -9,7 +9,6 @@ use tch::Tensor;
 
 use crate::error::Result;
 use crate::model::{Model, Views};
-use crate::profile::Laps;
 use crate::proxy::ProxyLabels;
 
 /// The disparities of `initial` through its first `stages` stages (None: all) for both views of a
@@ -22,9 +21,7 @@ pub fn anchor_labels(
     stages: Option<usize>,
 ) -> Result<ProxyLabels> {
     let device = initial.device();
-    let (l, r) = (left.to_device(device), right.to_device(device));
-    let stages = stages.unwrap_or(usize::MAX);
-    let (pl, pr) = tch::no_grad(|| initial.net.forward_stereo_stages(&l, &r, Views::Both, stages, &mut Laps::off()))?;
+    let (pl, pr) = initial.predict_stages(left, right, Views::Both, stages)?;
     let unlabelled = |d: &Tensor, labels: Option<&Tensor>| match labels {
         Some(p) => d.where_self(&p.to_device(device).isnan(), &d.full_like(f64::NAN)),
         None => d.shallow_clone(),

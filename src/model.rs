@@ -382,6 +382,22 @@ impl Model {
         copy.copy_weights_from(self)?;
         Ok(copy)
     }
+
+    /// Both views' predictions without gradient, through the first `stages` coarse-to-fine
+    /// stages (None: all) and refined as `refine` says, the views moved to the model's device:
+    /// the passes that score weights rather than train them (drift guard, anchor labels, the
+    /// novelty gate's loss).
+    pub fn predict_stages(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        refine: Views,
+        stages: Option<usize>,
+    ) -> Result<(Prediction, Prediction)> {
+        let device = self.device();
+        let (l, r) = (left.to_device(device), right.to_device(device));
+        tch::no_grad(|| self.net.forward_stereo_stages(&l, &r, refine, stages.unwrap_or(usize::MAX), &mut Laps::off()))
+    }
 }
 
 impl Model {

@@ -70,12 +70,12 @@ impl Trainer {
     /// The loss of the current weights on a batch, without a step, through the stages the steps
     /// train (`stages`).
     pub fn evaluate_loss(&self, left: &Tensor, right: &Tensor) -> Result<LossTerms> {
-        tch::no_grad(|| {
-            let stages = self.stages.unwrap_or(usize::MAX);
-            let (pl, pr) = self.model.net.forward_stereo_stages(left, right, Views::Both, stages, &mut Laps::off())?;
-            let w_m = self.loss.max_depth_weight(self.step);
-            Ok(total_loss(left, right, &pl.disparity, &pr.disparity, &self.loss, self.smoothness_weight(), w_m).1)
-        })
+        let device = self.model.device();
+        let (left, right) = (left.to_device(device), right.to_device(device));
+        let (pl, pr) = self.model.predict_stages(&left, &right, Views::Both, self.stages)?;
+        let w_m = self.loss.max_depth_weight(self.step);
+        // The predictions carry no gradient: the loss records no graph.
+        Ok(total_loss(&left, &right, &pl.disparity, &pr.disparity, &self.loss, self.smoothness_weight(), w_m).1)
     }
 
     /// One optimisation step on left/right batches [B, 3, H, W] in [0, 1], with the matcher's

@@ -18,7 +18,6 @@ use crate::image_io::DisparityMap;
 use crate::losses::{proxy_term, total_loss};
 use crate::model::{Model, Views};
 use crate::online::centre_window;
-use crate::profile::Laps;
 use crate::proxy::ProxyLabels;
 use crate::replay_buffer::ReplayFrame;
 use crate::warp::{warp, Lookup};
@@ -71,23 +70,19 @@ pub fn probe_error(
     labels: Option<&ProxyLabels>,
     stages: Option<usize>,
 ) -> Result<f64> {
-    tch::no_grad(|| {
-        let device = model.device();
-        let (l, r) = (left.to_device(device), right.to_device(device));
-        let stages = stages.unwrap_or(usize::MAX);
-        let off = &mut Laps::off();
-        match labels {
-            Some(p) => {
-                let (pl, _) = model.net.forward_stereo_stages(&l, &r, Views::Left, stages, off)?;
-                Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
-            }
-            None => {
-                let (pl, pr) = model.net.forward_stereo_stages(&l, &r, Views::Both, stages, off)?;
-                let cfg = crate::config::LossConfig::default();
-                Ok(total_loss(&l, &r, &pl.disparity, &pr.disparity, &cfg, 0.01, 0.0).1.total)
-            }
+    let device = model.device();
+    let (l, r) = (left.to_device(device), right.to_device(device));
+    match labels {
+        Some(p) => {
+            let (pl, _) = model.predict_stages(&l, &r, Views::Left, stages)?;
+            Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
         }
-    })
+        None => {
+            let (pl, pr) = model.predict_stages(&l, &r, Views::Both, stages)?;
+            let cfg = crate::config::LossConfig::default();
+            Ok(total_loss(&l, &r, &pl.disparity, &pr.disparity, &cfg, 0.01, 0.0).1.total)
+        }
+    }
 }
 
 /// The bad-1 of `disparity` against the matcher's labels (NaN where it is not confident): the share
@@ -112,31 +107,12 @@ pub fn proxy_bad1(disparity: &DisparityMap, labels: &DisparityMap) -> f64 {
     }
 }
 
-/// The share (percent) of the pixels in `mask` (None: all) where the network's left and right
-/// disparities disagree by more than 1 px, through its first `stages` stages
-/// ([`disparity_inconsistency`]). A signal without ground truth or labels for the pixels the
-/// matcher leaves unlabelled, recorded by `sssmnet eval --json` (`guard`); it does not tell a
-/// drift there (BENCHMARKS.md, "Live adaptation", 2026-12-17, evening): the loss's loop
-/// consistency term trains it down.
-pub fn lr_inconsistency(
-    model: &Model,
-    left: &Tensor,
-    right: &Tensor,
-    stages: Option<usize>,
-    mask: Option<&Tensor>,
-) -> Result<f64> {
-    tch::no_grad(|| {
-        let device = model.device();
-        let (l, r) = (left.to_device(device), right.to_device(device));
-        let off = &mut Laps::off();
-        let (pl, pr) = model.net.forward_stereo_stages(&l, &r, Views::Both, stages.unwrap_or(usize::MAX), off)?;
-        Ok(disparity_inconsistency(&pl.disparity, &pr.disparity, mask.map(|m| m.to_device(device)).as_ref()))
-    })
-}
-
 /// The share (percent) of the pixels in `mask` (None: all) where d_L(u) and d_R(u - d_L(u)) [B, 1,
 /// H, W] differ by more than 1 px, pixels whose lookup leaves the image excluded; NaN where no
-/// pixel counts.
+/// pixel counts. Of the network's own two views, a signal without ground truth or labels for the
+/// pixels the matcher leaves unlabelled, recorded by `sssmnet eval --json` (`guard`); it does not
+/// tell a drift there (BENCHMARKS.md, "Live adaptation", 2026-12-17, evening): the loss's loop
+/// consistency term trains it down.
 pub fn disparity_inconsistency(left: &Tensor, right: &Tensor, mask: Option<&Tensor>) -> f64 {
     let (right_at_left, inside) = warp(right, left, Lookup::Left);
     let mut counted = inside.gt(0.5);

@@ -9,7 +9,7 @@ use serde_json::json;
 use sssmnet::dataset;
 use sssmnet::image_io::DisparityMap;
 use sssmnet::metrics::{self, Evaluation};
-use sssmnet::model::Model;
+use sssmnet::model::{Model, Views};
 use sssmnet::online::{OnlineConfig, OnlineLearner};
 use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::validation;
@@ -178,12 +178,14 @@ pub fn run(args: Args) -> Result<()> {
             let stages = inference.online_config().stages;
             let unlabelled_mask = labels.left.isnan();
             let signals = |m: &Model, d: &DisparityMap| -> Result<serde_json::Value> {
+                // The network's two views, once for both masks.
+                let (pl, pr) = m.predict_stages(&l, &r, Views::Both, stages)?;
+                let inconsistency = |mask| validation::disparity_inconsistency(&pl.disparity, &pr.disparity, mask);
                 Ok(json!({
                     "proxy_distance": validation::probe_error(m, &l, &r, Some(&labels), stages)?,
                     "proxy_bad_1": validation::proxy_bad1(d, &label_map),
-                    "lr_inconsistency": validation::lr_inconsistency(m, &l, &r, stages, None)?,
-                    "lr_inconsistency_unlabelled":
-                        validation::lr_inconsistency(m, &l, &r, stages, Some(&unlabelled_mask))?,
+                    "lr_inconsistency": inconsistency(None),
+                    "lr_inconsistency_unlabelled": inconsistency(Some(&unlabelled_mask.to_device(m.device()))),
                 }))
             };
             // The ground truth where the guard can see (labelled pixels) and where it cannot.
