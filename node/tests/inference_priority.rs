@@ -6,14 +6,12 @@
 
 mod live_common;
 
-use std::time::Instant;
-
 use sssmnet_node::params::ParamValue;
 use sssmnet_node::pipeline::budget::YIELD_FLOOR;
 use sssmnet_node::pipeline::live::LiveBackend;
 use sssmnet_node::ros::StereoBackend;
 
-use live_common::{diag, flood, model, settings, TIMEOUT};
+use live_common::{diag, flood, flooded_trainer};
 
 fn measured(b: &LiveBackend) -> f64 {
     diag(b, "train_share_measured").parse().unwrap()
@@ -21,21 +19,7 @@ fn measured(b: &LiveBackend) -> f64 {
 
 #[test]
 fn under_a_flood_the_trainer_yields_to_inference_and_takes_its_share_back_when_told() {
-    let mut s = settings(true);
-    s.train_share = 0.6;
-    s.inference_priority = true;
-    s.train_threads = 1;
-    s.inference_threads = 1;
-    s.steps_per_frame = 1;
-    s.online.novelty_gate = false;
-    s.online.max_crop = (64, 128); // cheap steps: enough of them in a short run
-    let b = LiveBackend::start(model(0), &s).unwrap();
-    let mut k = 0;
-    let end = Instant::now() + TIMEOUT;
-    while b.trainer_steps() < 2 {
-        assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
-        flood(&b, &mut k, 0.5);
-    }
+    let (b, mut k) = flooded_trainer(0.6, true);
     // A new share starts the meter afresh: the yielding phase is measured from here.
     b.on_parameter_changed("online_learning.train_share", &ParamValue::Double(0.61));
     let steps0 = b.trainer_steps();

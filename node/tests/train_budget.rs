@@ -26,7 +26,7 @@ use sssmnet_node::params::ParamValue;
 use sssmnet_node::pipeline::live::LiveBackend;
 use sssmnet_node::ros::StereoBackend;
 
-use live_common::{diag, model, settings, TIMEOUT};
+use live_common::{diag, flooded_trainer};
 
 /// Thread names as the kernel keeps them (15 bytes).
 const TRAINER: &str = "sssmnet-trainer";
@@ -79,21 +79,8 @@ fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) -> Phase {
 
 #[test]
 fn the_budget_holds_under_a_flood() {
-    let mut s = settings(true);
-    s.train_share = 0.15;
-    s.inference_priority = false; // a flood keeps inference behind: the share set is tested here
-    s.train_threads = 1;
-    s.inference_threads = 1;
-    s.steps_per_frame = 1;
-    s.online.novelty_gate = false; // every frame is admitted: admissions are part of the budget
-    s.online.max_crop = (64, 128); // cheap steps: enough of them in a short run
-    let b = LiveBackend::start(model(0), &s).unwrap();
-    let mut k = 0;
-    let end = Instant::now() + TIMEOUT;
-    while b.trainer_steps() < 2 {
-        assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
-        flood(&b, &mut k, 0.5);
-    }
+    // Priority off: a flood keeps inference behind, and the share set is what is tested here.
+    let (b, mut k) = flooded_trainer(0.15, false);
     let low = flood(&b, &mut k, 12.0);
     let low_share = diag(&b, "train_share_measured").parse::<f64>().unwrap();
     b.on_parameter_changed("online_learning.train_share", &ParamValue::Double(0.45));

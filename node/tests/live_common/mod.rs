@@ -56,6 +56,28 @@ pub fn flood(b: &LiveBackend, k: &mut i32, for_s: f64) {
     }
 }
 
+/// A backend under a flood whose trainer has stepped twice: cheap steps (a 64x128 crop, one
+/// intra-op thread each), every frame taken and admitted (admissions are part of the budget),
+/// `train_share` and `inference_priority` as given. Returns the next pair number to submit.
+pub fn flooded_trainer(train_share: f64, inference_priority: bool) -> (LiveBackend, i32) {
+    let mut s = settings(true);
+    s.train_share = train_share;
+    s.inference_priority = inference_priority;
+    s.train_threads = 1;
+    s.inference_threads = 1;
+    s.steps_per_frame = 1;
+    s.online.novelty_gate = false;
+    s.online.max_crop = (64, 128);
+    let b = LiveBackend::start(model(0), &s).unwrap();
+    let mut k = 0;
+    let end = Instant::now() + TIMEOUT;
+    while b.trainer_steps() < 2 {
+        assert!(Instant::now() < end, "trainer never stepped: {:?}", b.diagnostics());
+        flood(&b, &mut k, 0.5);
+    }
+    (b, k)
+}
+
 /// The frame number k of an output stamped 1000 + k s.
 pub fn stamp_of(o: &FrameOutput) -> i32 {
     o.disparity.header.stamp.sec - 1000
