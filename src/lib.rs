@@ -28,6 +28,7 @@ pub mod scene_memory;
 pub mod soft_argmin;
 pub mod stage;
 pub mod trainer;
+pub mod unary_kernel;
 pub mod validation;
 pub mod warp;
 

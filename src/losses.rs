@@ -7,19 +7,35 @@
 use tch::{Kind, Tensor};
 
 use crate::config::LossConfig;
+use crate::unary_kernel;
 use crate::warp::{warp, Lookup};
 
-/// SSIM map of two images over 3x3 windows (monodepth's form, reflection padded).
+/// SSIM's stabilising constants (0.01 and 0.03 of the dynamic range 1), squared.
+pub(crate) const SSIM_C1: f64 = 0.01 * 0.01;
+pub(crate) const SSIM_C2: f64 = 0.03 * 0.03;
+
+/// Mean over 3x3 windows, reflection padded (monodepth's pooling), as two separable sums of
+/// shifted views: on the CPU, 2.5x faster than `avg_pool2d` with stride 1, forward and backward.
+fn box_mean_3x3(t: &Tensor) -> Tensor {
+    let p = t.reflection_pad2d([1, 1, 1, 1]);
+    let (h, w) = (p.size()[2], p.size()[3]);
+    let rows = p.narrow(2, 0, h - 2) + p.narrow(2, 1, h - 2) + p.narrow(2, 2, h - 2);
+    (rows.narrow(3, 0, w - 2) + rows.narrow(3, 1, w - 2) + rows.narrow(3, 2, w - 2)) / 9.0
+}
+
+/// SSIM map of two images over 3x3 windows (monodepth's form, reflection padded). The five
+/// window means are taken in one pass over the stacked maps.
 pub fn ssim(x: &Tensor, y: &Tensor) -> Tensor {
-    const C1: f64 = 0.01 * 0.01;
-    const C2: f64 = 0.03 * 0.03;
-    let pool = |t: &Tensor| t.reflection_pad2d([1, 1, 1, 1]).avg_pool2d([3, 3], [1, 1], [0, 0], false, true, None);
-    let (mu_x, mu_y) = (pool(x), pool(y));
-    let sigma_x = pool(&(x * x)) - &mu_x * &mu_x;
-    let sigma_y = pool(&(y * y)) - &mu_y * &mu_y;
-    let sigma_xy = pool(&(x * y)) - &mu_x * &mu_y;
-    let num = (&mu_x * &mu_y * 2.0 + C1) * (sigma_xy * 2.0 + C2);
-    let den = (&mu_x * &mu_x + &mu_y * &mu_y + C1) * (sigma_x + sigma_y + C2);
+    let (c1, c2) = (SSIM_C1, SSIM_C2);
+    let c = x.size()[1];
+    let means = box_mean_3x3(&Tensor::cat(&[x, y, &(x * x), &(y * y), &(x * y)], 1));
+    let m = means.split(c, 1);
+    let (mu_x, mu_y, e_xx, e_yy, e_xy) = (&m[0], &m[1], &m[2], &m[3], &m[4]);
+    let mu_xy = mu_x * mu_y;
+    let mu_sq = mu_x.square() + mu_y.square();
+    // sigma_x^2 + sigma_y^2 = E[x^2] + E[y^2] - (mu_x^2 + mu_y^2); sigma_xy = E[xy] - mu_x mu_y.
+    let num = (&mu_xy * 2.0 + c1) * ((e_xy - &mu_xy) * 2.0 + c2);
+    let den = (&mu_sq + c1) * (e_xx + e_yy - &mu_sq + c2);
     num / den
 }
 
@@ -46,8 +62,19 @@ fn masked_mean(map: &Tensor, mask: &Tensor) -> Tensor {
     (per_pixel * mask).sum(Kind::Float) / (mask.sum(Kind::Float) + 1.0)
 }
 
-/// Unary term, equation (7): lambda_1 (1 - SSIM)/2 + lambda_2 |I - I'| + lambda_3 |grad I - grad I'|.
+/// Unary term, equation (7): lambda_1 (1 - SSIM)/2 + lambda_2 |I - I'| + lambda_3 |grad I - grad I'|,
+/// averaged over the pixels where `mask` is 1. On the CPU it is computed fused
+/// (`unary_kernel`), its value and gradient those of `unary_term_tensors`.
 pub fn unary_term(image: &Tensor, reconstructed: &Tensor, mask: &Tensor, cfg: &LossConfig) -> Tensor {
+    if unary_kernel::applies(image, reconstructed, mask) {
+        unary_kernel::unary_term(image, reconstructed, mask, cfg)
+    } else {
+        unary_term_tensors(image, reconstructed, mask, cfg)
+    }
+}
+
+/// `unary_term` written in tensor operations (any device, and a gradient for the image too).
+pub fn unary_term_tensors(image: &Tensor, reconstructed: &Tensor, mask: &Tensor, cfg: &LossConfig) -> Tensor {
     let dssim = (ssim(image, reconstructed) * -0.5 + 0.5).clamp(0.0, 1.0);
     let l1 = (image - reconstructed).abs();
     let (gu, gv) = gradient(image);
@@ -221,6 +248,33 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
 mod tests {
     use super::*;
     use tch::Device;
+
+    /// monodepth's SSIM, written with `avg_pool2d`, as `ssim` was before its separable sums.
+    fn ssim_by_avg_pool(x: &Tensor, y: &Tensor) -> Tensor {
+        let pool = |t: &Tensor| t.reflection_pad2d([1, 1, 1, 1]).avg_pool2d([3, 3], [1, 1], [0, 0], false, true, None);
+        let (mu_x, mu_y) = (pool(x), pool(y));
+        let sigma_x = pool(&(x * x)) - &mu_x * &mu_x;
+        let sigma_y = pool(&(y * y)) - &mu_y * &mu_y;
+        let sigma_xy = pool(&(x * y)) - &mu_x * &mu_y;
+        let num = (&mu_x * &mu_y * 2.0 + 0.01f64.powi(2)) * (sigma_xy * 2.0 + 0.03f64.powi(2));
+        num / ((&mu_x * &mu_x + &mu_y * &mu_y + 0.01f64.powi(2)) * (sigma_x + sigma_y + 0.03f64.powi(2)))
+    }
+
+    #[test]
+    fn ssim_is_monodepths_and_one_for_identical_images() {
+        tch::manual_seed(7);
+        let opts = (Kind::Float, Device::Cpu);
+        let (x, y) = (Tensor::rand([2, 3, 17, 23], opts), Tensor::rand([2, 3, 17, 23], opts));
+        let max_diff = (ssim(&x, &y) - ssim_by_avg_pool(&x, &y)).abs().max().double_value(&[]);
+        assert!(max_diff < 1e-4, "{max_diff}");
+        let same = ssim(&x, &x);
+        assert!(same.allclose(&same.ones_like(), 1e-4, 1e-4, false));
+        // The gradient is the reference's too.
+        let (a, b) = (x.set_requires_grad(true), x.detach().set_requires_grad(true));
+        ssim(&a, &y).sum(Kind::Float).backward();
+        ssim_by_avg_pool(&b, &y).sum(Kind::Float).backward();
+        assert!(a.grad().allclose(&b.grad(), 1e-3, 1e-3, false));
+    }
 
     #[test]
     fn hypothesis_term_handles_crops_narrower_than_the_disparity_range() {

@@ -53,7 +53,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3)]
     matcher_runs: usize,
     /// Coarse-to-fine stages run at inference (`model.inference_stages`; 0 = all; default the
-    /// node's). The training step always runs all.
+    /// node's). The training step runs and trains the same stages, as the node's trainer does.
     #[arg(long, default_value_t = PipelineSettings::default().inference_stages)]
     inference_stages: i64,
     /// Runs of the local matching around the network's estimate (`model.local_match`; 0 skips them)
@@ -228,6 +228,7 @@ pub fn run(args: Args) -> Result<()> {
         let optim =
             OptimConfig { optimizer: Optimizer::Adam, learning_rate: online.learning_rate, ..Default::default() };
         let mut trainer = Trainer::new(model, online.loss.clone(), optim)?;
+        trainer.stages = (args.inference_stages > 0).then_some(args.inference_stages as usize);
         let blocks = blocks_of(&trainer.model);
         // The full step, then each block's modular step (`online_learning.mode: modular`).
         for block in std::iter::once(None).chain(blocks.iter().map(Some)) {
