@@ -54,11 +54,13 @@
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
       train_share: 1.0  # [0.01, 1.0]
       # Inference first: while it falls behind its input (pairs superseded), the trainer cuts its share of wall time at each step, down to a part of train_share that keeps it learning, and takes it back as inference keeps up (train_share_effective, trainer_yields).
-      inference_priority: true
+      inference_priority: false
       # Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels); at every step while the replay buffer holds fewer than 2 frames (a new scene), whose frames skip the gate.
       steps_per_frame: 4  # [1, 1000]
       # Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.
       train_threads: 1  # [1, 256]
+      # Scheduling niceness of the trainer thread (Linux, per thread): 19 = it computes only on the time inference and the node's other threads leave; 0 = as they do (fair shares of the cores).
+      train_niceness: 19  # RO; [0, 19]
       # Store a frame in the replay buffer only if its loss is unusual versus the running statistics.
       novelty_gate: true
       # Restore the last good weights when the loss exceeds this multiple of its running mean.

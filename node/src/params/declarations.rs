@@ -211,6 +211,8 @@ fn table() -> Vec<Decl> {
             "Training steps between two frames the trainer takes from inference (the newest one; taking a frame costs about a step: the novelty gate's forward pass and the matcher's labels); at every step while the replay buffer holds fewer than 2 frames (a new scene), whose frames skip the gate.").int_range(1, 1000),
         d("online_learning.train_threads", Count(|s| &mut s.train_threads),
             "Intra-op threads of the trainer (LibTorch's OpenMP team is per calling thread) and of its matcher.").int_range(1, 256),
+        d("online_learning.train_niceness", Int(|s| &mut s.train_niceness),
+            "Scheduling niceness of the trainer thread (Linux, per thread): 19 = it computes only on the time inference and the node's other threads leave; 0 = as they do (fair shares of the cores).").read_only().int_range(0, 19),
         d("online_learning.novelty_gate", Flag(|s| &mut s.online.novelty_gate),
             "Store a frame in the replay buffer only if its loss is unusual versus the running statistics."),
         d("online_learning.rollback_factor", Real(|s| &mut s.online.rollback_factor),

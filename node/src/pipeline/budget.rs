@@ -28,6 +28,28 @@ pub fn use_intra_op_threads(n: i64) {
     }
 }
 
+/// Sets the calling thread's scheduling niceness (Linux keeps one per thread): at 19 the
+/// scheduler runs every other runnable thread of the node first and leaves this one the time they
+/// do not use. Raising it needs no privilege, lowering it again does (so the parameter is read at
+/// start-up). Returns the niceness in force.
+pub fn set_thread_niceness(niceness: i64) -> std::io::Result<i64> {
+    #[cfg(target_os = "linux")]
+    {
+        let niceness = niceness.clamp(-20, 19) as libc::c_int;
+        // SAFETY: gettid and setpriority take and return plain integers and touch no memory.
+        let tid = unsafe { libc::gettid() } as libc::id_t;
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, niceness) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(i64::from(niceness))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = niceness;
+        Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "per-thread niceness is Linux's"))
+    }
+}
+
 /// The rest after `busy` of compute that keeps the trainer at `share` of wall time.
 pub fn rest_after(busy: Duration, share: f64) -> Duration {
     let share = share.clamp(0.01, 1.0);
@@ -43,8 +65,9 @@ pub const YIELD_RECOVERY: f64 = 0.05;
 /// Inference first (`online_learning.inference_priority`): while inference falls behind its input
 /// (pairs superseded in the hand-off since the trainer's last step), the trainer's share halves at
 /// each step, down to [`YIELD_FLOOR`] of the share set, and grows back by [`YIELD_RECOVERY`] of it
-/// at each step without one. On two cores the trainer slows inference even from the other core
-/// (BENCHMARKS.md, "Live adaptation", 15 Hz).
+/// at each step without one. Off by default: the trainer's niceness
+/// (`online_learning.train_niceness`) protects inference without costing steps (BENCHMARKS.md,
+/// "Live adaptation", "The trainer at the lowest priority").
 #[derive(Debug, Clone)]
 pub struct InferencePriority {
     /// The share in force as a part of the share set, in [YIELD_FLOOR, 1].
@@ -167,6 +190,62 @@ mod tests {
         let (share, rate) = m.rates();
         assert!((0.15..0.26).contains(&share), "{share}");
         assert!((12.0..20.5).contains(&rate), "{rate}");
+    }
+
+    /// CPU time of the calling thread.
+    fn thread_cpu() -> Duration {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes the timespec it is given.
+        assert_eq!(unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) }, 0);
+        Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+    }
+
+    /// Pins the calling thread to `cpu`.
+    fn pin_to(cpu: usize) {
+        // SAFETY: a zeroed cpu_set_t is an empty set; the calls read and write only it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            assert_eq!(libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set), 0);
+        }
+    }
+
+    /// The first CPU this process may run on.
+    fn some_cpu() -> usize {
+        // SAFETY: as in `pin_to`.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            assert_eq!(libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set), 0);
+            (0..libc::CPU_SETSIZE as usize).find(|&c| libc::CPU_ISSET(c, &set)).unwrap()
+        }
+    }
+
+    #[test]
+    fn a_thread_at_niceness_19_gets_little_of_a_core_another_thread_wants() {
+        // Two threads spin on one core for the same wall time, one at the trainer's niceness.
+        let cpu = some_cpu();
+        let barrier = std::sync::Arc::new(std::sync::Barrier::new(2));
+        let spin = |niceness: i64| {
+            let b = barrier.clone();
+            std::thread::spawn(move || {
+                pin_to(cpu);
+                assert_eq!(set_thread_niceness(niceness).unwrap(), niceness);
+                b.wait();
+                let (t0, c0) = (Instant::now(), thread_cpu());
+                while t0.elapsed() < Duration::from_millis(1500) {
+                    std::hint::spin_loop();
+                }
+                thread_cpu() - c0
+            })
+        };
+        let (background, foreground) = (spin(19), spin(0));
+        let (background, foreground) = (background.join().unwrap(), foreground.join().unwrap());
+        // CFS weighs niceness 19 at 15 against 1024 for 0: about 1.5 % of the core.
+        assert!(
+            background.as_secs_f64() < 0.2 * foreground.as_secs_f64(),
+            "niceness 19 got {background:?} of CPU against {foreground:?} at 0"
+        );
+        assert!(foreground > Duration::from_millis(500), "the core was not shared as set up: {foreground:?}");
     }
 
     #[test]

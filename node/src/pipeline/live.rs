@@ -23,7 +23,7 @@ use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
-use super::budget::{use_intra_op_threads, BudgetMeter};
+use super::budget::{set_thread_niceness, use_intra_op_threads, BudgetMeter};
 pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::health::{health, HealthInputs, HealthPrev};
@@ -93,6 +93,8 @@ pub(super) struct Stats {
     /// the steps after which it cut it.
     pub(super) train_share_effective: f64,
     pub(super) trainer_yields: u64,
+    /// The trainer thread's niceness in force (0 where setting it failed).
+    pub(super) train_niceness: i64,
     /// The block the last step trained (`full` outside modular mode).
     pub(super) last_block: &'static str,
     /// The scene memory: the scene in view, its changes, and the scenes remembered.
@@ -204,6 +206,17 @@ impl LiveBackend {
                 }
             }
             let _alive = Alive(&s2.trainer_alive);
+            let niceness = lock(&s2.settings).train_niceness;
+            let in_force = match set_thread_niceness(niceness) {
+                Ok(n) => n,
+                Err(e) => {
+                    log::warn!(
+                        "online_learning.train_niceness {niceness}: not set ({e}); the trainer competes with inference"
+                    );
+                    0
+                }
+            };
+            lock(&s2.stats).train_niceness = in_force;
             trainer_loop(&s2, learner)
         })?;
         Ok(Self { shared, threads: Mutex::new(vec![inference, trainer]) })
@@ -530,6 +543,7 @@ impl StereoBackend for LiveBackend {
             kv("trainer_admission_ms", format!("{:.1}", st.admission_ms)),
             kv("trainer_step_ms", format!("{:.1}", st.step_ms)),
             kv("train_threads", settings.train_threads.to_string()),
+            kv("train_niceness", st.train_niceness.to_string()),
             kv("inference_threads", settings.inference_threads.to_string()),
             kv("proxy_weight", settings.online.loss.w_proxy.to_string()),
             kv("anchor_weight", settings.online.loss.w_anchor.to_string()),

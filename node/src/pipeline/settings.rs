@@ -30,11 +30,22 @@ pub const DEFAULT_TRAIN_SHARE: f64 = 1.0;
 pub const DEFAULT_INFERENCE_THREADS: i64 = 1;
 
 /// Inference first ([`super::budget::InferencePriority`]): the trainer yields its share while
-/// inference falls behind. On by default: the node is bought for its depth, and at 15 Hz the
-/// trainer at its whole share took inference below the issue's 80 % of its rate (BENCHMARKS.md,
-/// "Live adaptation"); at a rate inference keeps up with (5 Hz here) it changes nothing.
-pub const DEFAULT_INFERENCE_PRIORITY: bool = true;
+/// inference falls behind. Off by default since the trainer runs at [`DEFAULT_TRAIN_NICENESS`]:
+/// at 15 Hz on two cores the kernel's scheduler then kept inference at 89 to 91 % of its rate
+/// with the trainer at 0.9 to 1.1 steps a second, and the yield added nothing to inference while
+/// it cut the steps to a quarter (BENCHMARKS.md, "Live adaptation", "The trainer at the lowest
+/// priority"). It remains for cores the trainer's niceness does not protect (other processes
+/// at a higher niceness than inference's, or a kernel that refuses it).
+pub const DEFAULT_INFERENCE_PRIORITY: bool = false;
 pub const DEFAULT_TRAIN_THREADS: usize = 1;
+
+/// The trainer thread's niceness: the kernel's scheduler runs inference and the node's other
+/// threads (reading, converting, publishing) before it whenever they want a core, and gives it
+/// the time they leave. At 15 Hz on two cores with the trainer at niceness 0, every runnable
+/// thread got its fair part of the cores and inference kept 72 to 81 % of its rate; at 19, 89 to
+/// 91 %, the trainer still getting about a step a second (10 did no differently; BENCHMARKS.md,
+/// "Live adaptation", "The trainer at the lowest priority").
+pub const DEFAULT_TRAIN_NICENESS: i64 = 19;
 
 /// Steps between two frames taken by the trainer: taking one costs a forward pass on its centre
 /// crop (the novelty gate) and, when admitted, the matcher on the whole frame, about 300 ms at
@@ -114,6 +125,8 @@ pub struct PipelineSettings {
     /// Whether the trainer yields its share while inference falls behind.
     pub inference_priority: bool,
     pub train_threads: usize,
+    /// The trainer thread's scheduling niceness (Linux keeps one per thread).
+    pub train_niceness: i64,
     pub inference_threads: i64,
     /// Steps between two frames the trainer takes (admission costs about a step).
     pub steps_per_frame: u64,
@@ -169,6 +182,7 @@ impl Default for PipelineSettings {
             train_share: DEFAULT_TRAIN_SHARE,
             inference_priority: DEFAULT_INFERENCE_PRIORITY,
             train_threads: DEFAULT_TRAIN_THREADS,
+            train_niceness: DEFAULT_TRAIN_NICENESS,
             inference_threads: DEFAULT_INFERENCE_THREADS,
             steps_per_frame: DEFAULT_STEPS_PER_FRAME,
         }

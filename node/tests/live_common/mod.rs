@@ -32,6 +32,9 @@ pub fn settings(online: bool) -> PipelineSettings {
     // `inference_priority` test the budget).
     s.train_share = 1.0;
     s.inference_priority = false;
+    // They count steps on a machine their parallel tests share: at the lowest priority the
+    // trainer would get only what those leave (`train_budget` tests the default's).
+    s.train_niceness = 0;
     s
 }
 
