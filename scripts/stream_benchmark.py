@@ -46,6 +46,7 @@ import make_bags as mb  # noqa: E402  (the sample bags' camera model, messages a
 import sgbm as sg  # noqa: E402  (the SGBM baseline)
 
 VIEWS = 7
+KEEP_BAGS = False  # --keep-bags
 STEPS_BETWEEN_1_AND_5 = 4
 SCORED = [(1, 2), (1, 3), (1, 4), (1, 5), (5, 6)]
 
@@ -136,6 +137,9 @@ def replay(bag, out_dir, rate_factor, learning, extra):
     print('+', ' '.join(cmd), flush=True)
     subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
     report = json.loads((out_dir / 'frames.json').read_text())
+    if not KEEP_BAGS:
+        # The output bag (disparities of every frame, about 1 GB) is not what is scored.
+        (out_dir / 'out.mcap').unlink(missing_ok=True)
     errors = {f['stamp_ns']: f['metrics']['all']['bad_1'] for f in report['frames'] if f.get('metrics')}
     return errors, report['summary']['realtime']
 
@@ -240,7 +244,10 @@ def main():
     ap.add_argument('--rates', type=float, nargs='+', default=[5.0, 15.0], help='frames per second')
     ap.add_argument('--out', type=Path, default=ROOT / 'runs' / 'stream')
     ap.add_argument('--set', action='append', default=[], help='a node parameter for both runs, NAME=VALUE')
+    ap.add_argument('--keep-bags', action='store_true', help="keep each replay's output bag (about 1 GB)")
     a = ap.parse_args()
+    global KEEP_BAGS
+    KEEP_BAGS = a.keep_bags
     sg.cv2.setNumThreads(1)
     a.out.mkdir(parents=True, exist_ok=True)
     base = min(a.rates)
