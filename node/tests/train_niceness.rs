@@ -30,13 +30,14 @@ fn niceness_of(prefix: &str) -> Vec<i64> {
     out
 }
 
-/// Starts a backend with the trainer at `niceness` and waits until the trainer has set it.
+/// Starts a backend with the trainer at `niceness` and waits until the trainer has set it and the
+/// inference thread has named itself (a new thread has its creator's name until it runs).
 fn started(niceness: i64) -> LiveBackend {
     let mut s = settings(true);
     s.train_niceness = niceness;
     let b = LiveBackend::start(model(0), &s).unwrap();
     let (end, mut k) = (Instant::now() + TIMEOUT, 0);
-    while niceness_of("sssmnet-trainer") != [niceness] {
+    while niceness_of("sssmnet-trainer") != [niceness] || niceness_of("sssmnet-inferen").is_empty() {
         assert!(Instant::now() < end, "trainer at {:?}, not {niceness}", niceness_of("sssmnet-trainer"));
         flood(&b, &mut k, 0.1);
     }
