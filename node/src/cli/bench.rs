@@ -19,7 +19,7 @@ use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
 
 use super::common;
-use sssmnet_node::pipeline::settings::{PipelineSettings, DEFAULT_PRESET};
+use sssmnet_node::pipeline::settings::{stages_of, PipelineSettings, DEFAULT_PRESET};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -115,7 +115,7 @@ pub fn run(args: Args) -> Result<()> {
         None => Model::new(&common::net_config(&args.preset, args.config.as_deref())?, device, 0)?,
     };
     model.set_inference_refinement(!args.no_refinement);
-    model.set_inference_stages((args.inference_stages > 0).then_some(args.inference_stages as usize));
+    model.set_inference_stages(stages_of(args.inference_stages));
     let opts = (Kind::Float, device);
     let (left, right) = match &args.pair {
         Some(p) => {
@@ -228,7 +228,7 @@ pub fn run(args: Args) -> Result<()> {
         let optim =
             OptimConfig { optimizer: Optimizer::Adam, learning_rate: online.learning_rate, ..Default::default() };
         let mut trainer = Trainer::new(model, online.loss.clone(), optim)?;
-        trainer.stages = (args.inference_stages > 0).then_some(args.inference_stages as usize);
+        trainer.stages = stages_of(args.inference_stages);
         let blocks = blocks_of(&trainer.model);
         // The full step, then each block's modular step (`online_learning.mode: modular`).
         for block in std::iter::once(None).chain(blocks.iter().map(Some)) {

@@ -132,6 +132,11 @@ pub struct PipelineSettings {
     pub steps_per_frame: u64,
 }
 
+/// The stages `model.inference_stages` (or `--inference-stages`) asks for: 0 = all (None).
+pub fn stages_of(inference_stages: i64) -> Option<usize> {
+    (inference_stages > 0).then_some(inference_stages as usize)
+}
+
 impl PipelineSettings {
     /// Sets the inference options of `model` (`model.refinement`, `model.guided`,
     /// `model.local_match`, `model.inference_stages`) as the node and `replay` run them.
@@ -140,7 +145,7 @@ impl PipelineSettings {
         model
             .set_guidance(self.guided.then(|| Guidance { matcher: self.online.matcher.clone(), ..Default::default() }));
         model.set_local_match(self.local_match.then(LocalMatchConfig::default));
-        model.set_inference_stages((self.inference_stages > 0).then_some(self.inference_stages as usize));
+        model.set_inference_stages(stages_of(self.inference_stages));
     }
 }
 
@@ -212,7 +217,7 @@ impl PipelineSettings {
         let mut c = self.online.clone();
         c.matcher.threads = self.train_threads;
         // Steps train the stages inference runs, not the ones it skips.
-        c.stages = (self.inference_stages > 0).then_some(self.inference_stages as usize);
+        c.stages = stages_of(self.inference_stages);
         c
     }
 
