@@ -37,16 +37,9 @@ const TICKS_PER_S: f64 = 100.0;
 
 /// The threads of this process: name and CPU seconds.
 fn tasks() -> Vec<(String, f64)> {
-    let mut out = Vec::new();
-    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
-        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
-        let stat = std::fs::read_to_string(task.path().join("stat")).unwrap_or_default();
-        // Fields after the `(comm)`: state is the first; utime and stime are the 12th and 13th.
-        let rest: Vec<&str> = stat.rsplit_once(')').map_or("", |r| r.1).split_whitespace().collect();
-        let ticks = |i: usize| rest.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-        out.push((comm.trim_end().to_string(), (ticks(11) + ticks(12)) / TICKS_PER_S));
-    }
-    out
+    let ticks = |f: &[String], i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // utime and stime are the 12th and 13th fields after the `(comm)`.
+    live_common::tasks().into_iter().map(|(comm, f)| (comm, (ticks(&f, 11) + ticks(&f, 12)) / TICKS_PER_S)).collect()
 }
 
 /// How many threads have a name starting with `prefix`, and their CPU seconds (the kernel names

@@ -10,24 +10,16 @@ use std::time::Instant;
 use sssmnet_node::pipeline::live::LiveBackend;
 use sssmnet_node::pipeline::settings::DEFAULT_TRAIN_NICENESS;
 
-use live_common::{diag, flood, model, settings, TIMEOUT};
+use live_common::{diag, flood, model, settings, tasks, TIMEOUT};
 
-/// The niceness in a /proc stat line (field 19, the 17th after the `(comm)`).
-fn niceness_in(stat: &str) -> i64 {
-    let rest: Vec<&str> = stat.rsplit_once(')').map_or("", |r| r.1).split_whitespace().collect();
-    rest[16].parse().unwrap()
+/// The niceness among a thread's stat fields after the `(comm)` (the 17th; field 19 of proc(5)).
+fn niceness_in(fields: &[String]) -> i64 {
+    fields[16].parse().unwrap()
 }
 
 /// Niceness of the threads whose kernel name starts with `prefix`.
 fn niceness_of(prefix: &str) -> Vec<i64> {
-    let mut out = Vec::new();
-    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
-        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
-        if comm.starts_with(prefix) {
-            out.push(niceness_in(&std::fs::read_to_string(task.path().join("stat")).unwrap_or_default()));
-        }
-    }
-    out
+    tasks().iter().filter(|(comm, _)| comm.starts_with(prefix)).map(|(_, f)| niceness_in(f)).collect()
 }
 
 /// Starts a backend with the trainer at `niceness` and waits until the trainer has set it and the
@@ -47,7 +39,8 @@ fn started(niceness: i64) -> LiveBackend {
 #[test]
 fn the_trainer_runs_at_the_niceness_set_and_inference_at_the_processs() {
     assert_eq!(DEFAULT_TRAIN_NICENESS, 19);
-    let own = niceness_in(&std::fs::read_to_string("/proc/thread-self/stat").unwrap());
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+    let own = niceness_in(&stat.rsplit_once(')').unwrap().1.split_whitespace().map(String::from).collect::<Vec<_>>());
     for niceness in [DEFAULT_TRAIN_NICENESS, 7] {
         let b = started(niceness);
         assert_eq!(niceness_of("sssmnet-inferen"), [own], "inference's priority changed");

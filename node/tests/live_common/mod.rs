@@ -174,3 +174,16 @@ pub fn good_pair(k: i32) -> Pair {
     let img = |px: &[u8]| Image::from_rgb8(Header::default(), W as u32, H as u32, px).unwrap();
     make_pair(k, img(l), img(r))
 }
+
+/// The threads of this process as the kernel lists them: name, and the fields of their
+/// /proc/self/task/*/stat after the `(comm)` (state is the first; `proc(5)` numbers them from 3).
+pub fn tasks() -> Vec<(String, Vec<String>)> {
+    let mut out = Vec::new();
+    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        let stat = std::fs::read_to_string(task.path().join("stat")).unwrap_or_default();
+        let fields = stat.rsplit_once(')').map_or("", |r| r.1).split_whitespace().map(String::from).collect();
+        out.push((comm.trim_end().to_string(), fields));
+    }
+    out
+}
