@@ -24,8 +24,14 @@ pub struct Optim {
     m: Vec<Tensor>,
     /// Second moments (squared-gradient averages).
     v: Vec<Tensor>,
-    /// Updates applied so far (Adam's bias correction).
+    /// Updates applied so far.
     pub updates: u64,
+    /// Updates each variable took part in: Adam's bias correction is per variable (as PyTorch's
+    /// step count per parameter), so that one frozen for a while (modular steps, the feature
+    /// extractor frozen and thawed at run time) starts with a first update's size, not with
+    /// moments corrected as if they had averaged many gradients (after thousands of updates,
+    /// 3.2x the learning rate).
+    counts: Vec<u64>,
     pub learning_rate: f64,
 }
 
@@ -34,7 +40,8 @@ impl Optim {
         let mut params: Vec<(String, Tensor)> = vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
         params.sort_by(|a, b| a.0.cmp(&b.0));
         let zeros = |p: &[(String, Tensor)]| p.iter().map(|(_, t)| t.zeros_like().detach()).collect::<Vec<_>>();
-        Self { kind, m: zeros(&params), v: zeros(&params), params, updates: 0, learning_rate }
+        let counts = vec![0; params.len()];
+        Self { kind, m: zeros(&params), v: zeros(&params), params, updates: 0, counts, learning_rate }
     }
 
     pub fn zero_grad(&mut self) {
@@ -67,7 +74,6 @@ impl Optim {
     pub fn step(&mut self) {
         self.updates += 1;
         let lr = self.learning_rate;
-        let t = self.updates as i32;
         tch::no_grad(|| {
             for (i, (_, p)) in self.params.iter_mut().enumerate() {
                 // A frozen variable (modular adaptation trains one block) keeps its value: its
@@ -76,6 +82,8 @@ impl Optim {
                 if !g.defined() || !p.requires_grad() {
                     continue;
                 }
+                self.counts[i] += 1;
+                let t = self.counts[i].min(i32::MAX as u64) as i32;
                 match self.kind {
                     Optimizer::Rmsprop => {
                         self.v[i] = &self.v[i] * RMSPROP_ALPHA + g.square() * (1.0 - RMSPROP_ALPHA);
@@ -100,12 +108,15 @@ impl Optim {
         for (i, (name, _)) in self.params.iter().enumerate() {
             out.push((format!("m.{name}"), self.m[i].to_device(tch::Device::Cpu)));
             out.push((format!("v.{name}"), self.v[i].to_device(tch::Device::Cpu)));
+            out.push((format!("n.{name}"), Tensor::from_slice(&[self.counts[i] as i64])));
         }
         out.push(("updates".into(), Tensor::from_slice(&[self.updates as i64])));
         out
     }
 
     /// Restores a [`state`](Self::state); every variable's moments must be there, with its shape.
+    /// A state without per-variable counts (saved before them) counts every variable's updates
+    /// as the total's.
     pub fn load_state(&mut self, state: &HashMap<String, Tensor>) -> Result<()> {
         let missing = |k: &str| Error::Config(format!("optimiser state has no `{k}`"));
         for (i, (name, p)) in self.params.iter().enumerate() {
@@ -124,6 +135,10 @@ impl Optim {
         }
         let updates = state.get("updates").ok_or_else(|| missing("updates"))?;
         self.updates = updates.int64_value(&[0]).max(0) as u64;
+        for (i, (name, _)) in self.params.iter().enumerate() {
+            self.counts[i] =
+                state.get(&format!("n.{name}")).map_or(self.updates, |n| n.int64_value(&[0]).max(0) as u64);
+        }
         Ok(())
     }
 }
@@ -152,6 +167,33 @@ mod tests {
             let (x, _, _) = descend(kind, 200);
             assert!((x - 3.0).abs() < 0.2, "{kind:?}: x = {x}");
         }
+    }
+
+    #[test]
+    fn a_variable_frozen_for_a_while_starts_with_a_first_update_s_size() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let (x, y) = (vs.root().zeros("x", &[1]), vs.root().zeros("y", &[1]));
+        let lr = 0.1;
+        let mut opt = Optim::new(&vs, Optimizer::Adam, lr);
+        let _ = y.set_requires_grad(false);
+        for _ in 0..20 {
+            opt.zero_grad();
+            ((&x - 3.0).square() + (&y - 3.0).square()).sum(Kind::Float).backward();
+            opt.step();
+        }
+        assert_eq!(y.double_value(&[0]), 0.0, "a frozen variable moved");
+        let _ = y.set_requires_grad(true);
+        opt.zero_grad();
+        ((&x - 3.0).square() + (&y - 3.0).square()).sum(Kind::Float).backward();
+        opt.step();
+        // Adam's first update is the learning rate times the gradient's sign; corrected with the
+        // total's count (21) it would be 0.51 of it (3.2x after thousands of updates).
+        let moved = y.double_value(&[0]);
+        assert!((moved - lr).abs() < 1e-4, "the first update of a thawed variable moved it by {moved}");
+        // The counts are saved and restored.
+        let state: HashMap<String, Tensor> = opt.state().into_iter().collect();
+        assert_eq!(state["n.y"].int64_value(&[0]), 1);
+        assert_eq!(state["n.x"].int64_value(&[0]), 21);
     }
 
     #[test]
