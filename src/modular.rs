@@ -14,9 +14,12 @@ use tch::Tensor;
 use crate::model::{Model, Views};
 use crate::trainer::Rng;
 
+/// The feature extractor's block (`OnlineConfig::freeze_features`).
+pub const FEATURES: &str = "features";
+
 /// The variable-store prefixes of the blocks, in forward order, and the output each trains on.
 const BLOCKS: [(&str, Views); 4] =
-    [("features", Views::None), ("regularizer", Views::None), ("stages", Views::Both), ("refinement", Views::Both)];
+    [(FEATURES, Views::None), ("regularizer", Views::None), ("stages", Views::Both), ("refinement", Views::Both)];
 
 /// One trainable block.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -31,7 +34,7 @@ pub struct Block {
 impl Block {
     /// Whether variable `name` (e.g. `features.conv0.weight`) belongs to this block.
     pub fn owns(&self, name: &str) -> bool {
-        name.strip_prefix(self.name).is_some_and(|rest| rest.is_empty() || rest.starts_with('.'))
+        owns(self.name, name)
     }
 
     /// Trains this block only: its variables require gradients, all others do not, until the
@@ -46,6 +49,34 @@ impl Block {
         }
         Frozen(frozen)
     }
+}
+
+/// The blocks left as they are when the feature extractor is frozen (`freeze_features`), or none.
+pub fn frozen_blocks(freeze_features: bool) -> &'static [&'static str] {
+    if freeze_features {
+        &[FEATURES]
+    } else {
+        &[]
+    }
+}
+
+/// Freezes the variables of the blocks named in `names` (prefixes as [`Block::name`]) until the
+/// returned guard is dropped: they neither change nor, when they come first, cost a backward pass.
+pub fn freeze_blocks(model: &Model, names: &[&str]) -> Frozen {
+    let mut frozen = Vec::new();
+    if !names.is_empty() {
+        for (name, t) in model.vs.variables() {
+            if names.iter().any(|&b| owns(b, &name)) {
+                frozen.push(t.set_requires_grad(false));
+            }
+        }
+    }
+    Frozen(frozen)
+}
+
+/// Whether variable `name` belongs to the block of prefix `block`.
+fn owns(block: &str, name: &str) -> bool {
+    name.strip_prefix(block).is_some_and(|rest| rest.is_empty() || rest.starts_with('.'))
 }
 
 /// Variables frozen for a modular step (shallow copies: the store's own tensors); they require
@@ -103,19 +134,24 @@ impl BlockSampler {
         &self.scores
     }
 
-    /// Draws a block index from softmax(scores / TEMPERATURE).
-    pub fn sample(&self, rng: &mut Rng) -> usize {
+    /// Draws a block index from softmax(scores / TEMPERATURE) over the blocks `allowed` admits
+    /// (None: it admits none).
+    pub fn sample(&self, rng: &mut Rng, allowed: impl Fn(usize) -> bool) -> Option<usize> {
         let max = self.scores.iter().copied().fold(f64::MIN, f64::max);
-        let weights: Vec<f64> = self.scores.iter().map(|s| ((s - max) / TEMPERATURE).exp()).collect();
+        let weights: Vec<f64> = (self.scores.iter().enumerate())
+            .map(|(i, s)| if allowed(i) { ((s - max) / TEMPERATURE).exp() } else { 0.0 })
+            .collect();
         let total: f64 = weights.iter().sum();
         let mut u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * total;
-        for (i, w) in weights.iter().enumerate() {
+        let mut last = None;
+        for (i, w) in weights.iter().enumerate().filter(|(_, w)| **w > 0.0) {
             if u < *w {
-                return i;
+                return Some(i);
             }
             u -= w;
+            last = Some(i);
         }
-        weights.len().saturating_sub(1)
+        last
     }
 
     /// Records the loss of a step that trained `block`; a non-finite loss (rolled back) breaks the
@@ -172,7 +208,7 @@ mod tests {
         assert!(sc[1] > sc[0] && sc[1] > sc[2], "{sc:?}");
         let mut rng = Rng::new(1);
         let mut draws = [0usize; 3];
-        (0..3000).for_each(|_| draws[s.sample(&mut rng)] += 1);
+        (0..3000).for_each(|_| draws[s.sample(&mut rng, |_| true).unwrap()] += 1);
         assert!(draws[1] > draws[0] && draws[1] > draws[2], "{draws:?} from scores {sc:?}");
         // A rolled-back step (non-finite loss) breaks the trend instead of crediting anyone.
         s.update(0, f64::NAN);

@@ -11,7 +11,7 @@ use crate::config::{LossConfig, OptimConfig, Optimizer};
 use crate::error::Result;
 use crate::matcher::SgmConfig;
 use crate::model::Model;
-use crate::modular::{blocks_of, Block, BlockSampler};
+use crate::modular::{blocks_of, freeze_blocks, frozen_blocks, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
@@ -91,6 +91,8 @@ pub struct OnlineConfig {
     /// that runs fewer stages gains nothing from training the others, and steps through only its
     /// own are cheaper.
     pub stages: Option<usize>,
+    /// The steps leave the feature extractor as it is and train what comes after it.
+    pub freeze_features: bool,
 }
 
 /// Steps over which the learning rate ramps up after the optimiser (re)starts. Adam's first
@@ -130,11 +132,17 @@ impl Default for OnlineConfig {
             scene_memory: 0,
             scene_threshold: crate::scene_memory::DEFAULT_THRESHOLD,
             stages: None,
+            freeze_features: false,
         }
     }
 }
 
 impl OnlineConfig {
+    /// The blocks the steps leave as they are ([`crate::modular::freeze_blocks`]).
+    pub fn frozen_blocks(&self) -> &'static [&'static str] {
+        frozen_blocks(self.freeze_features)
+    }
+
     /// The held-back frames are judged on centre crops of half the training crop's height: a
     /// third of them cost about one training step.
     fn validation_crop(&self) -> (usize, usize) {
@@ -448,12 +456,15 @@ impl OnlineLearner {
         let Some((left, right, proxy, anchor)) = self.batch() else {
             return Ok(StepOutcome::Idle);
         };
-        let block = (self.config.mode == AdaptMode::Modular && !self.blocks.is_empty())
-            .then(|| self.scene.sampler.sample(&mut self.rng));
+        let (frozen, blocks) = (self.config.frozen_blocks(), &self.blocks);
+        let block = (self.config.mode == AdaptMode::Modular)
+            .then(|| self.scene.sampler.sample(&mut self.rng, |b| !frozen.contains(&blocks[b].name)))
+            .flatten();
         let scene = &mut self.scene;
         let warmup = ((scene.optimiser_steps + 1) as f64 / WARMUP_STEPS as f64).min(1.0);
         scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
         scene.optimiser_steps += 1;
+        let _frozen = freeze_blocks(&scene.trainer.model, self.config.frozen_blocks());
         let result = match block {
             Some(b) => scene.trainer.train_block_step(&left, &right, proxy.as_ref(), anchor.as_ref(), &self.blocks[b]),
             None => scene.trainer.train_step(&left, &right, proxy.as_ref(), anchor.as_ref()),
@@ -642,6 +653,43 @@ mod tests {
         };
         assert!(changed("stages.0.") && changed("features.") && changed("regularizer."));
         assert!(!changed("stages.1.") && !changed("stages.2."), "a stage inference does not run was trained");
+    }
+
+    #[test]
+    fn with_the_features_frozen_steps_train_what_comes_after_them_only() {
+        let model = Model::new(&NetConfig::realtime(), Device::Cpu, 0).unwrap();
+        let cfg = OnlineConfig {
+            novelty_gate: false,
+            max_crop: (64, 128),
+            validation_frames: 0,
+            stages: Some(1),
+            freeze_features: true,
+            seed: 5,
+            ..OnlineConfig::default()
+        };
+        tch::manual_seed(4);
+        let left = Tensor::rand([1, 3, 64, 128], (Kind::Float, Device::Cpu));
+        for mode in [AdaptMode::Full, AdaptMode::Modular] {
+            let mut learner = OnlineLearner::new(&model, OnlineConfig { mode, ..cfg.clone() }).unwrap();
+            learner.observe(&left, &left.roll([-3], [3]), 0).unwrap();
+            let before = snapshot(learner.model());
+            for _ in 0..6 {
+                assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }), "{mode:?}");
+                assert_ne!(learner.counters.last_block, crate::modular::FEATURES, "modular mode drew the frozen block");
+            }
+            let changed = |prefix: &str| {
+                before
+                    .iter()
+                    .zip(snapshot(learner.model()))
+                    .any(|((n, a), (_, b))| n.starts_with(prefix) && !a.equal(&b))
+            };
+            assert!(!changed("features."), "{mode:?}: a frozen feature extractor changed");
+            match mode {
+                AdaptMode::Full => assert!(changed("regularizer.") && changed("stages.0."), "a full step left a block"),
+                AdaptMode::Modular => assert!(changed("regularizer.") || changed("stages.0."), "no block trained"),
+            }
+            assert!(learner.model().vs.variables().values().all(|t| t.requires_grad()), "{mode:?}: left frozen");
+        }
     }
 
     fn snapshot(m: &Model) -> Vec<(String, Tensor)> {

@@ -12,7 +12,7 @@ use sssmnet::guidance::GuidanceConfig;
 use sssmnet::image_io::{load_rgb, DisparityMap, RgbImage};
 use sssmnet::matcher::{self, local, local::LocalMatchConfig};
 use sssmnet::model::Views;
-use sssmnet::modular::blocks_of;
+use sssmnet::modular::{blocks_of, freeze_blocks, frozen_blocks};
 use sssmnet::profile::Laps;
 use sssmnet::proxy::{labeller_for, ProxyLabels};
 use sssmnet::{Model, OptimConfig, Trainer};
@@ -85,6 +85,10 @@ pub struct Args {
     /// Training crop (`online_learning.crop_height` x `crop_width`); default the node's.
     #[arg(long, num_args = 2, value_names = ["HEIGHT", "WIDTH"])]
     crop: Option<Vec<usize>>,
+    /// Whether the full step leaves the feature extractor as it is (`online_learning.freeze_features`;
+    /// default the node's).
+    #[arg(long, default_value_t = PipelineSettings::default().online.freeze_features, action = clap::ArgAction::Set)]
+    freeze_features: bool,
 }
 
 /// Median wall and CPU milliseconds of each lap of `profiled` over `runs` calls, in pass order.
@@ -230,11 +234,14 @@ pub fn run(args: Args) -> Result<()> {
         let mut trainer = Trainer::new(model, online.loss.clone(), optim)?;
         trainer.stages = stages_of(args.inference_stages);
         let blocks = blocks_of(&trainer.model);
+        // The node's full step leaves the blocks it freezes (a modular step freezes all but its own).
+        let node_frozen = frozen_blocks(args.freeze_features);
         // The full step, then each block's modular step (`online_learning.mode: modular`).
         for block in std::iter::once(None).chain(blocks.iter().map(Some)) {
             let mut ms = Vec::new();
             for i in 0..args.train_runs + 1 {
                 let t = Instant::now();
+                let _frozen = freeze_blocks(&trainer.model, if block.is_none() { node_frozen } else { &[] });
                 match block {
                     Some(b) => trainer.train_block_step(&crop_left, &crop_right, Some(&labels), None, b)?,
                     None => trainer.train_step(&crop_left, &crop_right, Some(&labels), None)?,
@@ -250,6 +257,7 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
         if args.profile {
+            let _frozen = freeze_blocks(&trainer.model, node_frozen);
             train_profile =
                 median_laps(args.train_runs, || Ok(trainer.profile_step(&crop_left, &crop_right, Some(&labels))?))?;
         }
@@ -272,6 +280,7 @@ pub fn run(args: Args) -> Result<()> {
                     "paths": labeller.paths, "threads": labeller.threads},
         "train_step": {"median_ms": common::median(&mut train_ms), "runs": train_ms.len(), "crop": [cw, ch],
                        "note": "the online learner's step: both views, its loss with proxy labels, Adam",
+                       "freeze_features": args.freeze_features,
                        "modular_median_ms": modular, "profile": train_profile},
         "local_match": {"median_ms": common::median(&mut local_ms), "runs": local_ms.len(), "replaced": local_replaced,
                         "radius": local_cfg.radius, "window": local_cfg.window, "threads": local_cfg.threads,

@@ -98,6 +98,9 @@ pub struct Args {
     /// (`online_learning.crop_height` x `crop_width`); default the whole pair, the paper's protocol.
     #[arg(long, num_args = 2, value_names = ["HEIGHT", "WIDTH"])]
     adapt_crop: Option<Vec<usize>>,
+    /// The adaptation steps leave the feature extractor as it is (`online_learning.freeze_features`).
+    #[arg(long)]
+    adapt_freeze_features: bool,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -158,6 +161,7 @@ pub fn run(args: Args) -> Result<()> {
                 seed: args.seed,
                 // The stages inference runs, as the node trains them.
                 stages: inference.online_config().stages,
+                freeze_features: args.adapt_freeze_features,
                 ..Default::default()
             };
             let (l, r) = (sample.left.to_tensor(), sample.right.to_tensor());

@@ -527,6 +527,7 @@ impl StereoBackend for LiveBackend {
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
             kv("train_frames_too_small", st.train_frames_too_small.to_string()),
             kv("online_learning_mode", settings.online.mode.as_str().to_string()),
+            kv("online_learning_freeze_features", settings.online.freeze_features.to_string()),
             kv("trainer_block", st.last_block.to_string()),
             kv("scene", st.scene.to_string()),
             kv("scenes_remembered", st.scenes_remembered.to_string()),
