@@ -51,7 +51,7 @@
       crop_width: 512  # [16, 4096]
       # full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.
       mode: "full"  # full | modular
-      # The steps leave the feature extractor as it is and train the cost volume's regularizer and the stages after it (in modular mode the features' block is never drawn): cheaper steps, and fitting the matcher's labels moves the pixels it leaves unlabelled less.
+      # The steps leave the feature extractor as it is and train the cost volume's regularizer and the stages after it (in modular mode the features' block is never drawn): cheaper steps; adapted on one pair at a time, the pixels the matcher leaves unlabelled lost less, but on the stream benchmark it did a little worse than training the features.
       freeze_features: false
       # Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.
       train_share: 1.0  # [0.01, 1.0]

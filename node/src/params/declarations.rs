@@ -204,7 +204,7 @@ fn table() -> Vec<Decl> {
         d("online_learning.mode", Mode(|s| &mut s.online.mode),
             "full = each step trains the whole network; modular = each step trains one block (features, regularizer, stages or refinement) on the loss of its own output with the others frozen, the block drawn by a reward from the loss trend (MADNet's modular adaptation): cheaper steps.").choices(&["full", "modular"]),
         d("online_learning.freeze_features", Flag(|s| &mut s.online.freeze_features),
-            "The steps leave the feature extractor as it is and train the cost volume's regularizer and the stages after it (in modular mode the features' block is never drawn): cheaper steps, and fitting the matcher's labels moves the pixels it leaves unlabelled less."),
+            "The steps leave the feature extractor as it is and train the cost volume's regularizer and the stages after it (in modular mode the features' block is never drawn): cheaper steps; adapted on one pair at a time, the pixels the matcher leaves unlabelled lost less, but on the stream benchmark it did a little worse than training the features."),
         d("online_learning.train_share", Real(|s| &mut s.train_share),
             "Share of wall time the trainer may compute (frame admission and steps); it rests in between so that inference keeps the rest of the cores' time. 1 = no limit.").float_range(0.01, 1.0),
         d("online_learning.inference_priority", Flag(|s| &mut s.inference_priority),
