@@ -40,14 +40,7 @@ impl Block {
     /// Trains this block only: its variables require gradients, all others do not, until the
     /// returned guard is dropped (a panicking step included).
     pub fn freeze_others(&self, model: &Model) -> Frozen {
-        let mut frozen = Vec::new();
-        for (name, t) in model.vs.variables() {
-            if !self.owns(&name) {
-                let t = t.set_requires_grad(false);
-                frozen.push(t);
-            }
-        }
-        Frozen(frozen)
+        freeze_where(model, |name| !self.owns(name))
     }
 }
 
@@ -63,15 +56,16 @@ pub fn frozen_blocks(freeze_features: bool) -> &'static [&'static str] {
 /// Freezes the variables of the blocks named in `names` (prefixes as [`Block::name`]) until the
 /// returned guard is dropped: they neither change nor, when they come first, cost a backward pass.
 pub fn freeze_blocks(model: &Model, names: &[&str]) -> Frozen {
-    let mut frozen = Vec::new();
-    if !names.is_empty() {
-        for (name, t) in model.vs.variables() {
-            if names.iter().any(|&b| owns(b, &name)) {
-                frozen.push(t.set_requires_grad(false));
-            }
-        }
+    if names.is_empty() {
+        return Frozen(Vec::new());
     }
-    Frozen(frozen)
+    freeze_where(model, |name| names.iter().any(|&b| owns(b, name)))
+}
+
+/// Freezes the variables whose names `frozen` admits, until the returned guard is dropped.
+fn freeze_where(model: &Model, frozen: impl Fn(&str) -> bool) -> Frozen {
+    let vars = model.vs.variables().into_iter().filter(|(name, _)| frozen(name));
+    Frozen(vars.map(|(_, t)| t.set_requires_grad(false)).collect())
 }
 
 /// Whether variable `name` belongs to the block of prefix `block`.

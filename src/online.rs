@@ -138,11 +138,6 @@ impl Default for OnlineConfig {
 }
 
 impl OnlineConfig {
-    /// The blocks the steps leave as they are ([`crate::modular::freeze_blocks`]).
-    pub fn frozen_blocks(&self) -> &'static [&'static str] {
-        frozen_blocks(self.freeze_features)
-    }
-
     /// The held-back frames are judged on centre crops of half the training crop's height: a
     /// third of them cost about one training step.
     fn validation_crop(&self) -> (usize, usize) {
@@ -456,7 +451,7 @@ impl OnlineLearner {
         let Some((left, right, proxy, anchor)) = self.batch() else {
             return Ok(StepOutcome::Idle);
         };
-        let (frozen, blocks) = (self.config.frozen_blocks(), &self.blocks);
+        let (frozen, blocks) = (frozen_blocks(self.config.freeze_features), &self.blocks);
         let block = (self.config.mode == AdaptMode::Modular)
             .then(|| self.scene.sampler.sample(&mut self.rng, |b| !frozen.contains(&blocks[b].name)))
             .flatten();
@@ -464,7 +459,7 @@ impl OnlineLearner {
         let warmup = ((scene.optimiser_steps + 1) as f64 / WARMUP_STEPS as f64).min(1.0);
         scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
         scene.optimiser_steps += 1;
-        let _frozen = freeze_blocks(&scene.trainer.model, self.config.frozen_blocks());
+        let _frozen = freeze_blocks(&scene.trainer.model, frozen);
         let result = match block {
             Some(b) => scene.trainer.train_block_step(&left, &right, proxy.as_ref(), anchor.as_ref(), &self.blocks[b]),
             None => scene.trainer.train_step(&left, &right, proxy.as_ref(), anchor.as_ref()),
@@ -648,9 +643,7 @@ mod tests {
         for _ in 0..2 {
             assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
         }
-        let changed = |prefix: &str| {
-            before.iter().zip(snapshot(learner.model())).any(|((n, a), (_, b))| n.starts_with(prefix) && !a.equal(&b))
-        };
+        let changed = |prefix: &str| changed_since(&before, learner.model(), prefix);
         assert!(changed("stages.0.") && changed("features.") && changed("regularizer."));
         assert!(!changed("stages.1.") && !changed("stages.2."), "a stage inference does not run was trained");
     }
@@ -677,12 +670,7 @@ mod tests {
                 assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }), "{mode:?}");
                 assert_ne!(learner.counters.last_block, crate::modular::FEATURES, "modular mode drew the frozen block");
             }
-            let changed = |prefix: &str| {
-                before
-                    .iter()
-                    .zip(snapshot(learner.model()))
-                    .any(|((n, a), (_, b))| n.starts_with(prefix) && !a.equal(&b))
-            };
+            let changed = |prefix: &str| changed_since(&before, learner.model(), prefix);
             assert!(!changed("features."), "{mode:?}: a frozen feature extractor changed");
             match mode {
                 AdaptMode::Full => assert!(changed("regularizer.") && changed("stages.0."), "a full step left a block"),
@@ -690,6 +678,11 @@ mod tests {
             }
             assert!(learner.model().vs.variables().values().all(|t| t.requires_grad()), "{mode:?}: left frozen");
         }
+    }
+
+    /// Whether a variable of `m` whose name starts with `prefix` differs from its `before` copy.
+    fn changed_since(before: &[(String, Tensor)], m: &Model, prefix: &str) -> bool {
+        before.iter().zip(snapshot(m)).any(|((n, a), (_, b))| n.starts_with(prefix) && !a.equal(&b))
     }
 
     fn snapshot(m: &Model) -> Vec<(String, Tensor)> {
