@@ -88,17 +88,23 @@ def messages(frame, stamp):
     return mb.frame_messages(frame, stamp)
 
 
-def build_stream(data, scenes, scale, period_ns):
-    """[(stamp, pass, scene, (i, j), scored)] and the frames by (scene, i, j)."""
-    frames, seq = {}, []
-    stamp = mb.EPOCH_NS
+def stream_order(scenes, period_ns):
+    """[(stamp, pass, scene, (i, j), scored)]: the stream's frames in order, without images."""
+    seq = []
     for pass_ in (1, 2):
         for scene in scenes:
-            for (i, j), scored in scene_pairs():
-                if (scene, i, j) not in frames:
-                    frames[(scene, i, j)] = pair_frame(data, scene, i, j, scale)
-                seq.append((stamp, pass_, scene, (i, j), scored))
-                stamp += period_ns
+            for pair, scored in scene_pairs():
+                seq.append((mb.EPOCH_NS + len(seq) * period_ns, pass_, scene, pair, scored))
+    return seq
+
+
+def build_stream(data, scenes, scale, period_ns):
+    """The stream's order (`stream_order`) and the frames by (scene, i, j)."""
+    seq = stream_order(scenes, period_ns)
+    frames = {}
+    for _, _, scene, (i, j), _ in seq:
+        if (scene, i, j) not in frames:
+            frames[(scene, i, j)] = pair_frame(data, scene, i, j, scale)
     return seq, frames
 
 

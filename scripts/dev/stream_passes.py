@@ -21,17 +21,6 @@ import make_bags as mb  # noqa: E402
 import stream_benchmark as sb  # noqa: E402
 
 
-def sequence(rate):
-    """[(stamp, pass, scene, pair, scored)] as build_stream stamps it, without loading images."""
-    seq, stamp = [], mb.EPOCH_NS
-    for pass_ in (1, 2):
-        for scene in mb.MB_SCENES:
-            for pair, scored in sb.scene_pairs():
-                seq.append((stamp, pass_, scene, pair, scored))
-                stamp += int(1e9 / rate)
-    return seq
-
-
 def errors(folder, rate):
     tag = f'{rate:g}hz'
     for path in (folder / f'on_{tag}' / 'frames.csv', folder / f'on_{tag}_frames.csv'):
@@ -46,7 +35,7 @@ def main():
     ap.add_argument('runs', type=Path, nargs='+')
     ap.add_argument('--rate', type=float, default=5.0, help='the rate the stream was recorded at')
     a = ap.parse_args()
-    seq = sequence(a.rate)
+    seq = sb.stream_order(mb.MB_SCENES, int(1e9 / a.rate))
     k = len(sb.SCORED)
     for run in a.runs:
         e = errors(run, a.rate)
