@@ -31,6 +31,7 @@ pub mod trainer;
 pub mod unary_kernel;
 pub mod validation;
 pub mod warp;
+pub mod weight_average;
 
 pub use config::{LossConfig, NetConfig, OptimConfig};
 pub use error::{Error, Result};

@@ -17,6 +17,7 @@ use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
 use crate::trainer::{Rng, StepReport, Trainer};
 use crate::validation::{HeldOut, Verdict};
+use crate::weight_average::{check_decay, WeightAverage};
 
 /// What a step trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,6 +94,9 @@ pub struct OnlineConfig {
     pub stages: Option<usize>,
     /// The steps leave the feature extractor as it is and train what comes after it.
     pub freeze_features: bool,
+    /// Decay of the moving average of the trained weights that is judged and published
+    /// ([`crate::weight_average`]); 0 = the trained weights themselves.
+    pub weight_average: f64,
 }
 
 /// Steps over which the learning rate ramps up after the optimiser (re)starts. Adam's first
@@ -133,6 +137,7 @@ impl Default for OnlineConfig {
             scene_threshold: crate::scene_memory::DEFAULT_THRESHOLD,
             stages: None,
             freeze_features: false,
+            weight_average: 0.0,
         }
     }
 }
@@ -222,20 +227,50 @@ struct SceneState {
     sampler: BlockSampler,
     /// Steps since the optimiser (re)started: the warm-up's clock.
     optimiser_steps: u64,
+    /// The average of the trained weights (`weight_average` > 0), started at the published ones.
+    average: Option<WeightAverage>,
 }
 
 impl SceneState {
     /// Adaptation starting from `initial`'s weights.
     fn fresh(initial: &Model, config: &OnlineConfig, blocks: usize) -> Result<Self> {
-        Ok(Self {
+        let mut state = Self {
             trainer: OnlineLearner::make_trainer(initial.duplicate()?, config)?,
             last_good: initial.duplicate()?,
             held_out: HeldOut::new(config.validation_frames, config.validation_crop(), config.stages),
             guards: vec![RunningStats::new(GUARD_RATE); blocks + 1],
             sampler: BlockSampler::new(blocks),
             optimiser_steps: 0,
-        })
+            average: None,
+        };
+        state.configure_average(config.weight_average)?;
+        Ok(state)
     }
+
+    fn adapted(&self) -> &Model {
+        adapted(&self.trainer, &self.average)
+    }
+
+    /// Averaging as `decay` says: started at the published weights when switched on.
+    fn configure_average(&mut self, decay: f64) -> Result<()> {
+        match (&mut self.average, decay > 0.0) {
+            (Some(a), true) => a.set_decay(decay),
+            (None, true) => {
+                self.average = Some(WeightAverage::new(&self.last_good, decay)?);
+                Ok(())
+            }
+            (_, false) => {
+                self.average = None;
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The weights adaptation has reached: the average of the trained ones when averaging (a
+/// function of the two fields, so that the scene's other fields can be borrowed beside it).
+fn adapted<'a>(trainer: &'a Trainer, average: &'a Option<WeightAverage>) -> &'a Model {
+    average.as_ref().map_or(&trainer.model, WeightAverage::model)
 }
 
 pub struct OnlineLearner {
@@ -259,6 +294,7 @@ pub struct OnlineLearner {
 impl OnlineLearner {
     /// Starts from a copy of `initial`'s weights.
     pub fn new(initial: &Model, config: OnlineConfig) -> Result<Self> {
+        check_decay(config.weight_average)?;
         let blocks = blocks_of(initial);
         Ok(Self {
             scene: SceneState::fresh(initial, &config, blocks.len())?,
@@ -288,19 +324,23 @@ impl OnlineLearner {
         &self.config
     }
 
-    /// Applies changed knobs at once (the next step uses them).
-    pub fn reconfigure(&mut self, config: OnlineConfig) {
-        Self::configure_scene(&mut self.scene, &config);
+    /// Applies changed knobs at once (the next step uses them); a configuration with a weight
+    /// average's decay outside [0, 1) is refused whole.
+    pub fn reconfigure(&mut self, config: OnlineConfig) -> Result<()> {
+        check_decay(config.weight_average)?;
+        Self::configure_scene(&mut self.scene, &config)?;
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
         self.memory.set_limits(config.scene_memory, config.scene_threshold);
         self.config = config;
+        Ok(())
     }
 
     /// A scene's knobs from `config` (a parked scene gets them when it comes back).
-    fn configure_scene(scene: &mut SceneState, config: &OnlineConfig) {
+    fn configure_scene(scene: &mut SceneState, config: &OnlineConfig) -> Result<()> {
         Self::configure_trainer(&mut scene.trainer, config);
         scene.held_out.reconfigure(config.validation_frames, config.validation_crop(), config.stages);
+        scene.configure_average(config.weight_average)
     }
 
     /// The trainer's knobs from `config`.
@@ -324,6 +364,12 @@ impl OnlineLearner {
     /// The weights last published for the scene in view (validated, when the drift guard is on).
     pub fn published(&self) -> &Model {
         &self.scene.last_good
+    }
+
+    /// The weights adaptation has reached for the scene in view, published or not: the average
+    /// of the trained weights when `weight_average` > 0, the trained weights otherwise.
+    pub fn adapted(&self) -> &Model {
+        self.scene.adapted()
     }
 
     /// The number and appearance of the scene the learner adapts to (None without scene memory,
@@ -368,7 +414,7 @@ impl OnlineLearner {
             let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
-                Self::configure_scene(&mut state, &self.config);
+                Self::configure_scene(&mut state, &self.config)?;
                 self.scene = state;
             }
             self.buffer.clear();
@@ -482,13 +528,16 @@ impl OnlineLearner {
             return Ok(StepOutcome::RolledBack { loss });
         }
         guard.update(loss);
+        if let Some(average) = &mut scene.average {
+            average.follow(&scene.trainer.model)?;
+        }
         self.counters.steps += 1;
         self.counters.loss_mean = guard.mean;
         let swap_due = self.counters.steps.is_multiple_of(self.config.steps_per_swap.max(1));
         if swap_due {
             let scene = &mut self.scene;
             let (tolerance, margin) = (self.config.validation_tolerance, self.config.validation_margin);
-            match scene.held_out.judge(&scene.trainer.model, tolerance, margin)? {
+            match scene.held_out.judge(adapted(&scene.trainer, &scene.average), tolerance, margin)? {
                 Verdict::Rejected { ratio, ratio_to_initial } => {
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_rejections += 1;
@@ -505,7 +554,8 @@ impl OnlineLearner {
             }
             // Weights that trained without a spike for a whole swap period, and did no worse on
             // the held-back frames, are published and become the fallback.
-            self.scene.last_good.copy_weights_from(&self.scene.trainer.model)?;
+            let scene = &mut self.scene;
+            scene.last_good.copy_weights_from(adapted(&scene.trainer, &scene.average))?;
             self.counters.swaps += 1;
         }
         Ok(StepOutcome::Trained { loss, swap_due })
@@ -518,6 +568,9 @@ impl OnlineLearner {
         scene.trainer = Self::make_trainer(scene.last_good.duplicate()?, &self.config)?;
         scene.trainer.step = step;
         scene.optimiser_steps = 0;
+        if let Some(average) = &mut scene.average {
+            average.reset_to(&scene.last_good)?;
+        }
         Ok(())
     }
 
@@ -703,7 +756,7 @@ mod tests {
         // A full step first: every variable then has a gradient and Adam moments, which alone
         // would move a frozen variable on the next update.
         assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
-        learner.reconfigure(OnlineConfig { mode: AdaptMode::Modular, ..cfg });
+        learner.reconfigure(OnlineConfig { mode: AdaptMode::Modular, ..cfg }).unwrap();
         let mut seen = std::collections::BTreeSet::new();
         for _ in 0..8 {
             let before = snapshot(learner.model());
@@ -723,5 +776,48 @@ mod tests {
             assert!(learner.model().vs.variables().values().all(|t| t.requires_grad()));
         }
         assert!(seen.len() >= 2, "the sampler drew only {seen:?} in 8 steps");
+    }
+
+    #[test]
+    fn with_weight_averaging_the_average_is_published_and_a_rollback_restarts_it() {
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let cfg = OnlineConfig {
+            novelty_gate: false,
+            max_crop: (32, 64),
+            validation_frames: 0,
+            steps_per_swap: 1,
+            learning_rate: 1e-2,
+            weight_average: 0.5,
+            ..OnlineConfig::default()
+        };
+        let mut learner = OnlineLearner::new(&model, cfg.clone()).unwrap();
+        tch::manual_seed(3);
+        let left = Tensor::rand([1, 3, 32, 64], (Kind::Float, Device::Cpu));
+        learner.observe(&left, &left.roll([-2], [3]), 0).unwrap();
+        let start = snapshot(learner.published());
+        assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { swap_due: true, .. }));
+        // One step at decay 0.5: the average is halfway between the start and the trained weights,
+        // and that is what was published.
+        let (trained, published) = (snapshot(learner.model()), snapshot(learner.published()));
+        let mut moved = false;
+        for (((name, s), (_, t)), (_, p)) in start.iter().zip(&trained).zip(&published) {
+            let halfway = (s + t) / 2.0;
+            assert!(p.allclose(&halfway, 1e-6, 1e-7, false), "{name}: not the average");
+            moved |= !t.equal(s);
+        }
+        assert!(moved, "the step trained nothing");
+        assert!(!changed_since(&published, learner.adapted(), ""), "the adapted weights are not the published");
+        // A rollback restores the published weights to the trainer and the average alike.
+        learner.step().unwrap();
+        learner.rollback_to_last_good().unwrap();
+        assert!(!changed_since(&snapshot(learner.published()), learner.adapted(), ""));
+        assert!(!changed_since(&snapshot(learner.published()), learner.model(), ""));
+        // Averaging switched off at run time: the trained weights are the adapted ones again.
+        learner.reconfigure(OnlineConfig { weight_average: 0.0, ..cfg.clone() }).unwrap();
+        learner.step().unwrap();
+        assert!(!changed_since(&snapshot(learner.model()), learner.adapted(), ""));
+        // A decay that would not average is refused, the settings left as they were.
+        assert!(learner.reconfigure(OnlineConfig { weight_average: 1.0, ..cfg }).is_err());
+        assert_eq!(learner.config().weight_average, 0.0);
     }
 }

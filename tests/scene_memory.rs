@@ -139,7 +139,7 @@ fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
     assert_eq!((c.scene, c.scenes_remembered, c.scenes.switches, c.scenes.recalls), (1, 2, 2, 1));
 
     // A memory of one scene: Books is forgotten, and comes back as a new scene.
-    learner.reconfigure(OnlineConfig { scene_memory: 1, ..config });
+    learner.reconfigure(OnlineConfig { scene_memory: 1, ..config }).unwrap();
     learner.observe(&books.0, &books.1, 3).unwrap();
     assert!(learner.take_scene_change());
     assert!(same(&weights(learner.model()), &initial), "a forgotten scene does not start afresh");

@@ -101,6 +101,11 @@ pub struct Args {
     /// The adaptation steps leave the feature extractor as it is (`online_learning.freeze_features`).
     #[arg(long)]
     adapt_freeze_features: bool,
+    /// Decay of the moving average of the trained weights that is scored
+    /// (`online_learning.weight_average`; 0, the learning core's default, scores the trained
+    /// weights).
+    #[arg(long, default_value_t = OnlineConfig::default().weight_average)]
+    adapt_weight_average: f64,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -162,6 +167,7 @@ pub fn run(args: Args) -> Result<()> {
                 // The stages inference runs, as the node trains them.
                 stages: inference.online_config().stages,
                 freeze_features: args.adapt_freeze_features,
+                weight_average: args.adapt_weight_average,
                 ..Default::default()
             };
             let (l, r) = (sample.left.to_tensor(), sample.right.to_tensor());
@@ -171,7 +177,7 @@ pub fn run(args: Args) -> Result<()> {
                 learner.step()?;
             }
             let adapt_s = t.elapsed().as_secs_f64();
-            let mut tuned = learner.model().duplicate()?;
+            let mut tuned = learner.adapted().duplicate()?;
             inference.configure_inference(&mut tuned);
             let after = tuned.predict_images(&sample.left, &sample.right)?.0;
             // What the drift guard would see of the adaptation, without ground truth, next to what

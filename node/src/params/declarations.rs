@@ -225,6 +225,8 @@ fn table() -> Vec<Decl> {
             "The drift guard discards weights whose mean error on the held-back frames exceeds (1 + this) x that of the published weights or of the initial ones.").float_range(0.0, 10.0),
         d("online_learning.validation_margin", Real(|s| &mut s.online.validation_margin),
             "The drift guard publishes weights only when their mean error on the held-back frames is below (1 - this) x the best published weights'; between that and the tolerance they go on training unpublished (trainer_validation_withheld); 0 = publish whatever the tolerance admits.").float_range(0.0, 0.5),
+        d("online_learning.weight_average", Real(|s| &mut s.online.weight_average),
+            "Decay of the moving average of the trained weights that the drift guard judges and inference gets: each step moves the average by (1 - this) toward the weights just trained, so that what one crop pulled one way and the next another cancels out; 0 = the trained weights themselves.").float_range(0.0, 0.99),
         d("online_learning.recent_share", Real(|s| &mut s.online.recent_share),
             "Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.").float_range(0.0, 1.0),
         d("online_learning.scene_memory", Count(|s| &mut s.online.scene_memory),

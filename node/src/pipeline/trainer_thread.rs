@@ -44,7 +44,10 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         let v = shared.online_version.load(Ordering::SeqCst);
         if v != version {
             version = v;
-            learner.reconfigure(lock(&shared.settings).online_config());
+            // The parameters' ranges are checked where they are set: this is a defect if it fails.
+            if let Err(e) = learner.reconfigure(lock(&shared.settings).online_config()) {
+                log::error!("online learning settings not applied: {e}");
+            }
         }
         let (share, inference_first, threads, steps_per_frame) = {
             let s = lock(&shared.settings);
@@ -146,7 +149,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                 let q = lock(&shared.train_frames);
                 let _ = shared.train_cv.wait_timeout(q, Duration::from_millis(50));
             }
-            Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => publish(shared, learner.model(), &learner),
+            Ok(Ok(StepOutcome::Trained { swap_due: true, .. })) => publish(shared, learner.published(), &learner),
             Ok(Ok(StepOutcome::Trained { .. })) => {}
             Ok(Ok(StepOutcome::RolledBack { loss })) => {
                 log::warn!("loss {loss} spiked: rolled back to the last good weights")

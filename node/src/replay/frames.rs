@@ -139,7 +139,7 @@ fn learn(
         }
     }
     if adapt_steps > 0 || swap {
-        inference.copy_weights_from(learner.model())?;
+        inference.copy_weights_from(learner.adapted())?;
     }
     Ok((count, if count > 0 { sum / count as f64 } else { f64::NAN }))
 }

@@ -1,0 +1,117 @@
+//! An exponential moving average of the trained weights (Polyak averaging; the mean teacher of
+//! Tarvainen and Valpola, NeurIPS 2017, which CoTTA, CVPR 2022, publishes for continual test-time
+//! adaptation). Each step moves the average by `1 - decay` toward the weights just trained, so
+//! what the steps agree on accumulates and what one step's crop pulled one way and the next
+//! another cancels out. The average is what the online learner judges and publishes.
+
+use tch::Tensor;
+
+use crate::error::{Error, Result};
+use crate::model::Model;
+
+/// A decay of 1 would never move the average, and one outside [0, 1) would not average.
+pub fn check_decay(decay: f64) -> Result<()> {
+    if (0.0..1.0).contains(&decay) {
+        Ok(())
+    } else {
+        Err(Error::Config(format!("weight average decay {decay} is not in [0, 1)")))
+    }
+}
+
+pub struct WeightAverage {
+    model: Model,
+    decay: f64,
+}
+
+impl WeightAverage {
+    /// An average that starts at `start`'s weights; `decay` in [0, 1).
+    pub fn new(start: &Model, decay: f64) -> Result<Self> {
+        let mut average = Self { model: start.duplicate()?, decay: 0.0 };
+        average.set_decay(decay)?;
+        Ok(average)
+    }
+
+    pub fn set_decay(&mut self, decay: f64) -> Result<()> {
+        check_decay(decay)?;
+        self.decay = decay;
+        Ok(())
+    }
+
+    /// The averaged weights.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// One step of the average toward `trained`: average += (1 - decay) (trained - average), for
+    /// every variable, the frozen ones included (they equal the average's or are being thawed).
+    pub fn follow(&mut self, trained: &Model) -> Result<()> {
+        if self.model.config() != trained.config() {
+            return Err(Error::Config("cannot average weights of different configurations".into()));
+        }
+        let theirs = trained.vs.variables();
+        tch::no_grad(|| -> Result<()> {
+            for (name, mut mine) in self.model.vs.variables() {
+                let t: &Tensor = theirs.get(&name).ok_or_else(|| Error::Config(format!("no variable {name}")))?;
+                let _ = mine.f_lerp_(t, 1.0 - self.decay)?;
+            }
+            Ok(())
+        })
+    }
+
+    /// Starts the average over at `weights` (after a rollback, or a scene's published weights).
+    pub fn reset_to(&mut self, weights: &Model) -> Result<()> {
+        self.model.copy_weights_from(weights)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::NetConfig;
+    use tch::{Device, Kind};
+
+    fn filled(value: f64) -> Model {
+        let m = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        tch::no_grad(|| m.vs.variables().values().for_each(|t| drop(t.shallow_clone().fill_(value))));
+        m
+    }
+
+    fn value_of(m: &Model) -> Vec<f64> {
+        m.vs.variables().values().map(|t| t.mean(Kind::Double).double_value(&[])).collect()
+    }
+
+    #[test]
+    fn each_step_moves_the_average_by_one_minus_the_decay_toward_the_trained_weights() {
+        let mut average = WeightAverage::new(&filled(0.0), 0.75).unwrap();
+        let trained = filled(1.0);
+        average.follow(&trained).unwrap();
+        assert!(value_of(average.model()).iter().all(|v| (v - 0.25).abs() < 1e-6));
+        average.follow(&trained).unwrap();
+        // 0.25 + 0.25 * 0.75
+        assert!(value_of(average.model()).iter().all(|v| (v - 0.4375).abs() < 1e-6));
+        // Zero decay is no averaging: the trained weights themselves.
+        average.set_decay(0.0).unwrap();
+        average.follow(&filled(-2.0)).unwrap();
+        assert!(value_of(average.model()).iter().all(|v| (v + 2.0).abs() < 1e-6));
+        average.reset_to(&trained).unwrap();
+        assert!(value_of(average.model()).iter().all(|v| (v - 1.0).abs() < 1e-6));
+    }
+
+    #[test]
+    fn steps_that_pull_each_way_cancel_out_in_the_average() {
+        let mut average = WeightAverage::new(&filled(0.0), 0.9).unwrap();
+        for i in 0..40 {
+            average.follow(&filled(if i % 2 == 0 { 1.0 } else { -1.0 })).unwrap();
+        }
+        // The last iterate is -1; the average stays within a decay's swing of 0.
+        assert!(value_of(average.model()).iter().all(|v| v.abs() < 0.1), "{:?}", value_of(average.model()));
+    }
+
+    #[test]
+    fn a_decay_outside_zero_to_one_is_refused() {
+        let m = filled(0.0);
+        for bad in [1.0, -0.1, f64::NAN, f64::INFINITY] {
+            assert!(WeightAverage::new(&m, bad).is_err(), "{bad}");
+        }
+    }
+}
