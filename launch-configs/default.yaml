@@ -74,7 +74,7 @@
       # The drift guard publishes weights only when their mean error on the held-back frames is below (1 - this) x the best published weights'; between that and the tolerance they go on training unpublished (trainer_validation_withheld); 0 = publish whatever the tolerance admits.
       validation_margin: 0.0  # [0.0, 0.5]
       # Decay of the moving average of the trained weights that the drift guard judges and inference gets: each step moves the average by (1 - this) toward the weights just trained, so that what one crop pulled one way and the next another cancels out; 0 = the trained weights themselves.
-      weight_average: 0.0  # [0.0, 0.99]
+      weight_average: 0.8  # [0.0, 0.99]
       # Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.
       recent_share: 0.0  # [0.0, 1.0]
       # Scenes whose adapted weights are kept: a frame whose colour histograms are farther than online_learning.scene_threshold from the scene in view switches to the nearest remembered scene's weights, or starts a new scene from the initial weights (the least recently seen one forgotten when full); 0 = one set of weights adapted across all scenes.

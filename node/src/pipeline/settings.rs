@@ -80,6 +80,12 @@ pub const STREAM_LEARNING_RATE: f64 = 1e-3;
 /// before it comes back (8 on the benchmark's 13 scenes: no scene recalled, row U), hence 32.
 pub const STREAM_SCENE_MEMORY: usize = 32;
 
+/// The stream's moving average of the trained weights (`online_learning.weight_average`): the
+/// drift guard judges it and inference gets it. On the stream benchmark the guard discarded it
+/// less often than the trained weights, and it left more scenes no worse on their second pass
+/// at the same mean error (BENCHMARKS.md, "Live adaptation", "2026-12-22").
+pub const STREAM_WEIGHT_AVERAGE: f64 = 0.8;
+
 /// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
 /// with local matching is as accurate as `fast` on the Middlebury protocol at a quarter of its
 /// inference time (BENCHMARKS.md, "Local matching").
@@ -159,6 +165,7 @@ impl Default for PipelineSettings {
                 steps_per_swap: STREAM_STEPS_PER_SWAP,
                 scene_memory: STREAM_SCENE_MEMORY,
                 learning_rate: STREAM_LEARNING_RATE,
+                weight_average: STREAM_WEIGHT_AVERAGE,
                 // Full steps, the learning core's default: on the stream benchmark modular steps
                 // drifted (BENCHMARKS.md, live adaptation).
                 ..OnlineConfig::default()
@@ -249,7 +256,7 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_swaps_scenes_and_rate() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_swaps_scenes_rate_and_average() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
         let stream = OnlineConfig {
@@ -258,6 +265,7 @@ mod tests {
             steps_per_swap: STREAM_STEPS_PER_SWAP,
             scene_memory: STREAM_SCENE_MEMORY,
             learning_rate: STREAM_LEARNING_RATE,
+            weight_average: STREAM_WEIGHT_AVERAGE,
             ..core
         };
         assert_eq!(s.online, stream);
