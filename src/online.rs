@@ -17,7 +17,7 @@ use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
 use crate::trainer::{Rng, StepReport, Trainer};
 use crate::validation::{HeldOut, Verdict};
-use crate::weight_average::{check_decay, WeightAverage};
+use crate::weight_average::WeightAverage;
 
 /// What a step trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -251,16 +251,17 @@ impl SceneState {
         adapted(&self.trainer, &self.average)
     }
 
-    /// Averaging as `decay` says: started at the published weights when switched on.
+    /// Averaging as `decay` says (0 = off): started at the published weights when switched on.
+    /// Any other decay goes through [`WeightAverage`]'s check, so one it refuses changes nothing.
     fn configure_average(&mut self, decay: f64) -> Result<()> {
-        match (&mut self.average, decay > 0.0) {
-            (Some(a), true) => a.set_decay(decay),
-            (None, true) => {
-                self.average = Some(WeightAverage::new(&self.last_good, decay)?);
+        match (&mut self.average, decay == 0.0) {
+            (_, true) => {
+                self.average = None;
                 Ok(())
             }
-            (_, false) => {
-                self.average = None;
+            (Some(a), false) => a.set_decay(decay),
+            (None, false) => {
+                self.average = Some(WeightAverage::new(&self.last_good, decay)?);
                 Ok(())
             }
         }
@@ -294,7 +295,6 @@ pub struct OnlineLearner {
 impl OnlineLearner {
     /// Starts from a copy of `initial`'s weights.
     pub fn new(initial: &Model, config: OnlineConfig) -> Result<Self> {
-        check_decay(config.weight_average)?;
         let blocks = blocks_of(initial);
         Ok(Self {
             scene: SceneState::fresh(initial, &config, blocks.len())?,
@@ -327,7 +327,6 @@ impl OnlineLearner {
     /// Applies changed knobs at once (the next step uses them); a configuration with a weight
     /// average's decay outside [0, 1) is refused whole.
     pub fn reconfigure(&mut self, config: OnlineConfig) -> Result<()> {
-        check_decay(config.weight_average)?;
         Self::configure_scene(&mut self.scene, &config)?;
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
@@ -336,11 +335,13 @@ impl OnlineLearner {
         Ok(())
     }
 
-    /// A scene's knobs from `config` (a parked scene gets them when it comes back).
+    /// A scene's knobs from `config` (a parked scene gets them when it comes back); the average
+    /// first, the one knob that can be refused, so that a refused configuration changes nothing.
     fn configure_scene(scene: &mut SceneState, config: &OnlineConfig) -> Result<()> {
+        scene.configure_average(config.weight_average)?;
         Self::configure_trainer(&mut scene.trainer, config);
         scene.held_out.reconfigure(config.validation_frames, config.validation_crop(), config.stages);
-        scene.configure_average(config.weight_average)
+        Ok(())
     }
 
     /// The trainer's knobs from `config`.
@@ -817,7 +818,10 @@ mod tests {
         learner.step().unwrap();
         assert!(!changed_since(&snapshot(learner.model()), learner.adapted(), ""));
         // A decay that would not average is refused, the settings left as they were.
-        assert!(learner.reconfigure(OnlineConfig { weight_average: 1.0, ..cfg }).is_err());
+        assert!(learner.reconfigure(OnlineConfig { weight_average: 1.0, ..cfg.clone() }).is_err());
         assert_eq!(learner.config().weight_average, 0.0);
+        for bad in [-0.1, f64::NAN] {
+            assert!(OnlineLearner::new(&model, OnlineConfig { weight_average: bad, ..cfg.clone() }).is_err(), "{bad}");
+        }
     }
 }

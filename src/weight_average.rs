@@ -9,15 +9,6 @@ use tch::Tensor;
 use crate::error::{Error, Result};
 use crate::model::Model;
 
-/// A decay of 1 would never move the average, and one outside [0, 1) would not average.
-pub fn check_decay(decay: f64) -> Result<()> {
-    if (0.0..1.0).contains(&decay) {
-        Ok(())
-    } else {
-        Err(Error::Config(format!("weight average decay {decay} is not in [0, 1)")))
-    }
-}
-
 pub struct WeightAverage {
     model: Model,
     decay: f64,
@@ -31,8 +22,11 @@ impl WeightAverage {
         Ok(average)
     }
 
+    /// A decay of 1 would never move the average, and one outside [0, 1) would not average.
     pub fn set_decay(&mut self, decay: f64) -> Result<()> {
-        check_decay(decay)?;
+        if !(0.0..1.0).contains(&decay) {
+            return Err(Error::Config(format!("weight average decay {decay} is not in [0, 1)")));
+        }
         self.decay = decay;
         Ok(())
     }
