@@ -133,19 +133,20 @@ def sgbm_errors(frames):
 
 def replay(bag, out_dir, rate_factor, learning, extra):
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / 'out.mcap').unlink(missing_ok=True)  # the replay does not overwrite a bag
-    cmd = [BIN, 'replay', str(bag), '--out', str(out_dir / 'out.mcap'),
+    cmd = [BIN, 'replay', str(bag),
            '--realtime', '--rate', str(rate_factor), '--params', str(ROOT / 'launch-configs' / 'default.yaml'),
            '--report', str(out_dir), '--summary', str(out_dir / 'summary.json'), '--report-images', '0']
+    if KEEP_BAGS:
+        # Only on request: compressing the bag takes CPU the node on the robot would not spend
+        # (BENCHMARKS.md, "The output bag's cost").
+        (out_dir / 'out.mcap').unlink(missing_ok=True)  # the replay does not overwrite a bag
+        cmd += ['--out', str(out_dir / 'out.mcap')]
     cmd += ['--set', f'online_learning.enabled={"true" if learning else "false"}']
     for s in extra:
         cmd += ['--set', s]
     print('+', ' '.join(cmd), flush=True)
     subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
     report = json.loads((out_dir / 'frames.json').read_text())
-    if not KEEP_BAGS:
-        # The output bag (disparities of every frame, about 1 GB) is not what is scored.
-        (out_dir / 'out.mcap').unlink(missing_ok=True)
     errors = {f['stamp_ns']: f['metrics']['all']['bad_1'] for f in report['frames'] if f.get('metrics')}
     return errors, report['summary']['realtime']
 
@@ -250,7 +251,7 @@ def main():
     ap.add_argument('--rates', type=float, nargs='+', default=[5.0, 15.0], help='frames per second')
     ap.add_argument('--out', type=Path, default=ROOT / 'runs' / 'stream')
     ap.add_argument('--set', action='append', default=[], help='a node parameter for both runs, NAME=VALUE')
-    ap.add_argument('--keep-bags', action='store_true', help="keep each replay's output bag (about 1 GB)")
+    ap.add_argument('--keep-bags', action='store_true', help="write each replay's output bag and keep it (about 1 GB; compressing it takes CPU time from the replay's trainer)")
     a = ap.parse_args()
     global KEEP_BAGS
     KEEP_BAGS = a.keep_bags

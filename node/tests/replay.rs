@@ -194,16 +194,23 @@ impl Run {
 /// `sssmnet replay BAG --out OUT` with the test weights, one thread, a summary, and (unless the
 /// test is about learning) online learning off.
 fn replay(bag: &Path, out: &Path, learning: bool, extra: &[&str]) -> Run {
-    let summary_path = out.with_extension("summary.json");
-    let _ = std::fs::remove_file(&summary_path);
+    replay_to(bag, Some(out), &out.with_extension("summary.json"), learning, extra)
+}
+
+/// [`replay`], writing an output bag only where `out` is given.
+fn replay_to(bag: &Path, out: Option<&Path>, summary_path: &Path, learning: bool, extra: &[&str]) -> Run {
+    let _ = std::fs::remove_file(summary_path);
     let mut cmd = sssmnet();
-    cmd.arg("replay").arg(bag).arg("--out").arg(out).arg("--summary").arg(&summary_path);
+    cmd.arg("replay").arg(bag).arg("--summary").arg(summary_path);
+    if let Some(out) = out {
+        cmd.arg("--out").arg(out);
+    }
     cmd.arg("--set").arg(format!("model.weights={}", weights().display())).args(["--threads", "1"]);
     if !learning {
         cmd.args(["--set", "online_learning.enabled=false"]);
     }
     let out = cmd.args(extra).output().expect("running sssmnet replay");
-    let summary = std::fs::read_to_string(&summary_path).ok().map(|s| serde_json::from_str(&s).expect("summary JSON"));
+    let summary = std::fs::read_to_string(summary_path).ok().map(|s| serde_json::from_str(&s).expect("summary JSON"));
     Run {
         stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
         stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
@@ -303,6 +310,30 @@ fn every_pair_gives_one_output_with_its_stamp() {
         assert_eq!((img.width, img.height, img.encoding.as_str()), (SMALL[0], SMALL[1], "32FC1"));
     }
     assert_eq!(output.len(), input.len() + 2, "outputs: disparity and depth only: {:?}", output.keys());
+}
+
+#[test]
+fn without_out_no_bag_is_written_and_the_accuracy_is_the_same() {
+    let dir = scratch("no_out");
+    let (bag, _) = write_bag(&dir, "in.mcap", json!({"frames": frames(&[SMALL; 6])}));
+    let with = replay(&bag, &dir.join("out.mcap"), false, &[]);
+    with.assert_ok();
+    let without = replay_to(&bag, None, &dir.join("no_out.summary.json"), false, &[]);
+    without.assert_ok();
+    let (a, b) = (with.summary(), without.summary());
+    assert!(b["out"].is_null(), "summary: {b}");
+    for key in ["frames_in", "frames_out", "pairs_dropped", "mean"] {
+        assert_eq!(a[key], b[key], "`{key}` differs with and without --out");
+    }
+    assert_eq!(b["frames_out"], 6, "summary: {b}");
+    assert!(!b["mean"].is_null(), "the bag has ground truth: {b}");
+    let mut bags: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.ends_with(".mcap"))
+        .collect();
+    bags.sort();
+    assert_eq!(bags, ["in.mcap", "out.mcap"], "only --out writes a bag");
 }
 
 // ------------------------------------------------------------------------------------------------

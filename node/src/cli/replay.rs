@@ -1,4 +1,4 @@
-//! `sssmnet replay BAG --out OUT`: offline evaluation through the node's own pipeline.
+//! `sssmnet replay BAG [--out OUT]`: offline evaluation through the node's own pipeline.
 
 use std::path::PathBuf;
 
@@ -13,9 +13,11 @@ use super::common;
 pub struct Args {
     /// A `.mcap` file or a rosbag2 directory.
     bag: PathBuf,
-    /// Output: a `.mcap` file, or a rosbag2 directory when it has no extension.
+    /// Output bag: a `.mcap` file, or a rosbag2 directory when it has no extension. Without it no
+    /// bag is written (the accuracy, `--report` and `--summary` are the same): with `--realtime`
+    /// writing one takes CPU time the node on the robot would not spend.
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
     /// Set a node parameter, e.g. `--set online_learning.enabled=false` (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,

@@ -87,7 +87,8 @@ impl Topics {
 #[derive(Debug, Clone)]
 pub struct ReplayOptions {
     pub bag: PathBuf,
-    pub out: PathBuf,
+    /// The output bag (the input's messages and the outputs); None writes none.
+    pub out: Option<PathBuf>,
     pub topics: Topics,
     pub settings: PipelineSettings,
     pub sync: SyncPolicy,

@@ -8,8 +8,15 @@
 //! input's type for an input topic, else the first found; the other type's messages are passed
 //! over, as ros2 bag play itself can replay only one type per topic. What is passed over is
 //! printed at the end.
+//!
+//! Without `--out` nothing is written: an evaluation that keeps only the report spends no time on
+//! the bag. That matters most for `--realtime`, which is to measure what the node does on the
+//! robot: compressing the copied and output images runs on threads of their own, beside
+//! inference and the trainer, and takes the trainer's time (BENCHMARKS.md, "Live adaptation",
+//! "The output bag's cost").
 
 use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
 
 use anyhow::{Context, Result};
 use sssmnet_msgs::bag::{BagMessage, BagReader, BagWriter, QosProfile, TopicId, WriterOptions};
@@ -20,7 +27,10 @@ use sssmnet_msgs::RosMessage;
 use super::ReplayOptions;
 use crate::pipeline::convert::FrameMessages;
 
-pub(super) struct OutputBag {
+/// The output bag, or nothing when the replay writes none.
+pub(super) struct OutputBag(Option<Bag>);
+
+struct Bag {
     writer: BagWriter,
     /// Copied topics by (name, type).
     inputs: HashMap<(String, String), TopicId>,
@@ -33,10 +43,35 @@ pub(super) struct OutputBag {
 }
 
 impl OutputBag {
-    /// The input bag's topics with their QoS, and the output topics the settings enable.
+    /// The input bag's topics with their QoS, and the output topics the settings enable, in
+    /// `opts.out`; nothing without it.
     pub fn create(reader: &BagReader, opts: &ReplayOptions) -> Result<Self> {
-        let mut writer = BagWriter::create(&opts.out, WriterOptions::default())
-            .with_context(|| format!("creating {}", opts.out.display()))?;
+        opts.out.as_deref().map(|out| Bag::create(reader, opts, out)).transpose().map(Self)
+    }
+
+    pub fn copy_input(&mut self, msg: &BagMessage) -> Result<()> {
+        self.0.as_mut().map_or(Ok(()), |b| b.copy_input(msg))
+    }
+
+    /// The outputs of one frame, at the log time of its input pair and with its stamp.
+    pub fn write_frame(&mut self, log_time: u64, stamp: u64, m: &FrameMessages) -> Result<()> {
+        self.0.as_mut().map_or(Ok(()), |b| b.write_frame(log_time, stamp, m))
+    }
+
+    /// Topics of the input bag that are not in the output, with why.
+    pub fn passed_over(&self) -> impl Iterator<Item = (&String, &String)> {
+        self.0.iter().flat_map(|b| b.passed_over.iter())
+    }
+
+    pub fn finish(self) -> Result<()> {
+        self.0.map_or(Ok(()), |b| b.writer.finish().context("finishing the output bag"))
+    }
+}
+
+impl Bag {
+    fn create(reader: &BagReader, opts: &ReplayOptions, out: &Path) -> Result<Self> {
+        let mut writer =
+            BagWriter::create(out, WriterOptions::default()).with_context(|| format!("creating {}", out.display()))?;
         let mut inputs = HashMap::new();
         let mut passed_over = BTreeMap::new();
         let outputs = opts.topics.outputs();
@@ -85,15 +120,14 @@ impl OutputBag {
         Ok(Self { writer, inputs, passed_over, disparity, depth, confidence, points })
     }
 
-    pub fn copy_input(&mut self, msg: &BagMessage) -> Result<()> {
+    fn copy_input(&mut self, msg: &BagMessage) -> Result<()> {
         if let Some(id) = self.inputs.get(&(msg.topic.clone(), msg.schema_name.clone())) {
             self.writer.write(*id, msg.log_time, msg.publish_time, &msg.data)?;
         }
         Ok(())
     }
 
-    /// The outputs of one frame, at the log time of its input pair and with its stamp.
-    pub fn write_frame(&mut self, log_time: u64, stamp: u64, m: &FrameMessages) -> Result<()> {
+    fn write_frame(&mut self, log_time: u64, stamp: u64, m: &FrameMessages) -> Result<()> {
         self.writer.write(self.disparity, log_time, stamp, &m.disparity.encode())?;
         for (id, image) in [(self.depth, &m.depth), (self.confidence, &m.confidence)] {
             if let (Some(id), Some(image)) = (id, image) {
@@ -104,14 +138,5 @@ impl OutputBag {
             self.writer.write(id, log_time, stamp, &points.encode())?;
         }
         Ok(())
-    }
-
-    /// Topics of the input bag that are not in the output, with why.
-    pub fn passed_over(&self) -> impl Iterator<Item = (&String, &String)> {
-        self.passed_over.iter()
-    }
-
-    pub fn finish(self) -> Result<()> {
-        self.writer.finish().context("finishing the output bag")
     }
 }
