@@ -280,6 +280,8 @@ def main():
             'trainer_steps': on_rt['trainer_steps'], 'trainer_steps_per_s': on_rt['trainer_steps_per_s'],
             'trainer_rollbacks': on_rt['trainer_rollbacks'],
             'superseded': {'off': off_rt['pairs_superseded'], 'on': on_rt['pairs_superseded']},
+            # Cores each role of thread used: inference, trainer, the replay's own (other), ended.
+            'cpu_cores': {'off': off_rt.get('cpu_cores', {}), 'on': on_rt.get('cpu_cores', {})},
             'mean_bad1': {'off': mean(off), 'on': mean(on), 'sgbm': mean(sgbm)},
             'on_minus_off': pass_differences(seq, on, off),
             'mean_relative_gain': mean_relative_gain(scenes),
@@ -297,7 +299,8 @@ def main():
         print(f"{tag}: inferred/s off {r['inferred_per_s']['off']:.2f} on {r['inferred_per_s']['on']:.2f} "
               f"({100 * r['inference_rate_kept']:.0f} %), trainer {r['trainer_steps']} steps "
               f"({r['trainer_steps_per_s']:.2f}/s), mean bad-1 off {r['mean_bad1']['off']:.2f} "
-              f"on {r['mean_bad1']['on']:.2f} SGBM {r['mean_bad1']['sgbm']:.2f}; targets {r['targets']}", flush=True)
+              f"on {r['mean_bad1']['on']:.2f} SGBM {r['mean_bad1']['sgbm']:.2f}; cores used with learning on "
+              f"{ {k: round(v, 2) for k, v in r['cpu_cores']['on'].items()} }; targets {r['targets']}", flush=True)
     (a.out / 'results.json').write_text(json.dumps(results, indent=2))
     print(f'wrote {a.out / "results.json"}')
     return 0

@@ -937,6 +937,11 @@ fn realtime_supersedes_what_inference_cannot_keep_up_with_and_counts_it() {
     let rt = &slow.summary()["realtime"];
     assert_eq!(rt["frames_out"].as_u64().unwrap() + rt["pairs_superseded"].as_u64().unwrap(), N as u64);
     assert!(rt["trainer_steps"].as_u64().unwrap() > 0, "summary: {}", slow.summary());
+    // Where the cores went: inference and the trainer each used some, and it is printed.
+    let cores = |role: &str| rt["cpu_cores"][role].as_f64().unwrap_or_else(|| panic!("no `{role}`: {rt}"));
+    assert!(cores("inference") > 0.0 && cores("trainer") > 0.0, "summary: {rt}");
+    assert!(cores("other") >= 0.0 && cores("exited") >= 0.0, "summary: {rt}");
+    assert!(slow.stdout.contains("cores used: inference "), "stdout:\n{}", slow.stdout);
     // The offline protocol and the realtime mode do not mix.
     let both = replay(&bag, &dir.join("both.mcap"), true, &["--realtime", "--adapt-steps", "2"]);
     assert!(!both.out.status.success() && both.stderr.contains("--adapt-steps"), "{}", both.stderr);

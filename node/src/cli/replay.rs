@@ -105,6 +105,12 @@ pub fn run(args: Args) -> Result<()> {
             rt.trainer_steps_per_s,
             rt.trainer_rollbacks
         );
+        if !rt.cpu_cores.is_empty() {
+            let cores: Vec<String> = (replay::thread_cpu::ROLES.iter())
+                .filter_map(|role| rt.cpu_cores.get(*role).map(|c| format!("{role} {c:.2}")))
+                .collect();
+            println!("cores used: {}", cores.join(", "));
+        }
     }
     for (reason, n) in outcome.drops.iter().filter(|(_, n)| *n > 0) {
         println!("dropped {n} image(s): {}", reason.as_str());

@@ -42,7 +42,9 @@ type Pair = SyncedPair<Image, CameraInfo>;
 const OUTPUT_QUEUE: usize = 4;
 const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
-const TRAINER_THREAD: &str = "sssmnet-trainer";
+/// The backend's thread names (`replay --realtime` reports CPU time by them).
+pub const TRAINER_THREAD: &str = "sssmnet-trainer";
+pub const INFERENCE_THREAD: &str = "sssmnet-inference";
 
 pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking holder leaves the data usable (plain values): keep going rather than cascade.
@@ -194,7 +196,7 @@ impl LiveBackend {
         let initial = model.duplicate()?;
         let s1 = shared.clone();
         let inference = std::thread::Builder::new()
-            .name("sssmnet-inference".into())
+            .name(INFERENCE_THREAD.into())
             .spawn(move || inference_loop(&s1, model, initial))?;
         let s2 = shared.clone();
         let trainer = std::thread::Builder::new().name(TRAINER_THREAD.into()).spawn(move || {

@@ -4,7 +4,7 @@
 //! waiting one and is counted as superseded), and its training budget. What comes out is what the
 //! node would publish on the robot; the pairs it would not have inferred are counted, not lost.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -15,6 +15,7 @@ use sssmnet_msgs::bag::BagReader;
 use super::ground_truth::{raw_disparity, GroundTruth};
 use super::output::OutputBag;
 use super::report::{self, FrameRecord};
+use super::thread_cpu::ThreadCpu;
 use super::ReplayOptions;
 use crate::drops::DropCounters;
 use crate::pipeline::convert::FrameMessages;
@@ -47,6 +48,9 @@ pub struct RealtimeStats {
     pub trainer_steps: u64,
     pub trainer_steps_per_s: f64,
     pub trainer_rollbacks: u64,
+    /// Cores each role of thread used over the run (`thread_cpu`): inference, the trainer, the
+    /// replay's own threads (`other`), threads that ended (`exited`).
+    pub cpu_cores: BTreeMap<String, f64>,
     /// The backend's `/diagnostics` values at the end.
     pub diagnostics: HashMap<String, String>,
 }
@@ -57,6 +61,8 @@ pub(super) struct Realtime {
     ground_truth: GroundTruth,
     /// (wall time, log time) of the first message.
     origin: Option<(Instant, u64)>,
+    /// The threads' CPU time at the first message.
+    cpu_at_origin: ThreadCpu,
     /// By stamp; a bag may hold several pairs of one stamp, taken out in submission order.
     submitted: HashMap<i64, VecDeque<Submitted>>,
     pairs_submitted: u64,
@@ -72,6 +78,7 @@ impl Realtime {
             backend: LiveBackend::start(model, &opts.settings)?,
             ground_truth: GroundTruth::read(reader, &opts.topics),
             origin: None,
+            cpu_at_origin: ThreadCpu::default(),
             submitted: HashMap::new(),
             pairs_submitted: 0,
             steps_seen: 0,
@@ -81,6 +88,9 @@ impl Realtime {
 
     /// Waits until the message logged at `log_time_ns` is due, writing outputs as they come.
     pub fn pace(&mut self, log_time_ns: u64, out: &mut OutputBag) -> Result<()> {
+        if self.origin.is_none() {
+            self.cpu_at_origin = ThreadCpu::now();
+        }
         let (t0, first) = *self.origin.get_or_insert((Instant::now(), log_time_ns));
         let due = t0 + Duration::from_secs_f64(log_time_ns.saturating_sub(first) as f64 * 1e-9 / self.rate);
         loop {
@@ -160,6 +170,7 @@ impl Realtime {
         }
         self.collect(out)?;
         let wall_s = self.origin.map_or(0.0, |(t0, _)| t0.elapsed().as_secs_f64());
+        let cpu_cores = ThreadCpu::now().cores_since(&self.cpu_at_origin, wall_s);
         let diagnostics: HashMap<String, String> =
             self.backend.diagnostics().into_iter().map(|kv| (kv.key, kv.value)).collect();
         self.backend.shutdown();
@@ -175,6 +186,7 @@ impl Realtime {
             trainer_steps: steps,
             trainer_steps_per_s: per_s(steps),
             trainer_rollbacks: self.backend.rollbacks(),
+            cpu_cores,
             diagnostics,
         };
         Ok((self.backend.drops(), stats))
