@@ -8,7 +8,8 @@
 //!   published weights stay finite;
 //! * frames arriving faster than inference are superseded (newest wins), the output queue stays
 //!   bounded, and every submitted pair is accounted for;
-//! * periodic and final checkpoints, resume from the newest, corrupt files skipped.
+//! * periodic and final checkpoints, resume from the newest, corrupt files skipped; a restart
+//!   from the final checkpoint infers what inference had.
 //!
 //! The weights are a freshly initialised `fast` network: these tests are about the threads, the
 //! accounting and the guards, not accuracy (`node_e2e.rs` checks that).
@@ -258,6 +259,53 @@ fn checkpoints_in(dir: &Path) -> Vec<String> {
 fn weights_equal(a: &Model, b: &Model) -> bool {
     let (va, vb) = (a.vs.variables(), b.vs.variables());
     va.len() == vb.len() && va.iter().all(|(n, t)| vb.get(n).is_some_and(|u| t.equal(u)))
+}
+
+/// A node restarted from its final checkpoint infers what it inferred when it stopped: the
+/// checkpoint holds the weights inference had (published, judged by the drift guard), not the
+/// trainer's newer ones (which with the weight average on are never what inference runs).
+#[test]
+fn a_restart_from_the_final_checkpoint_infers_what_inference_had() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("live_backend_resume_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = settings(true);
+    s.checkpoint_dir = dir.display().to_string();
+    s.checkpoint_interval_s = 0.0; // the final checkpoint only
+    let b = LiveBackend::start(model(0), &s).unwrap();
+    assert_ne!(s.online.weight_average, 0.0, "the default averages: trained and published weights differ");
+    let mut k = 0;
+    let end = Instant::now() + TIMEOUT;
+    while diag(&b, "weight_swaps").parse::<u64>().unwrap() < 2 {
+        assert!(Instant::now() < end, "no weight swaps: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+    }
+    b.on_parameter_changed("online_learning.enabled", &ParamValue::Bool(false));
+    // The last output, once no step has ended since the one before it: the step the pause caught
+    // may still publish, and inference takes published weights at its next frame.
+    let last = loop {
+        assert!(Instant::now() < end, "the trainer did not pause: {:?}", b.diagnostics());
+        let (steps, swaps) = (b.trainer_steps(), diag(&b, "weight_swaps"));
+        round_trip(&b, k);
+        let o = round_trip(&b, k + 1);
+        k += 2;
+        if b.trainer_steps() == steps && diag(&b, "weight_swaps") == swaps {
+            break o;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    b.shutdown();
+    let mut resumed = model(7);
+    assert!(resume_from_checkpoints(&dir, &mut resumed).is_some(), "no final checkpoint in {}", dir.display());
+    let restarted = LiveBackend::start(resumed, &settings(false)).unwrap();
+    let again = round_trip(&restarted, k - 1);
+    restarted.shutdown();
+    assert!(
+        again.disparity.image.data == last.disparity.image.data,
+        "the restarted node infers other disparities than the node did before it stopped"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

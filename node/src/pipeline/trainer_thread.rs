@@ -265,12 +265,15 @@ fn maybe_checkpoint(
     }
     *last = Instant::now();
     doing(shared, "writing a checkpoint");
-    // Weights that are not finite are never saved: the next step rolls them back, and a resume
-    // must not load them.
-    let result = if weights_finite(learner.model()) {
-        checkpointer.save(learner.model(), Path::new(&dir)).map_err(|e| e.to_string())
+    // What inference runs for the scene in view is saved (the published weights, judged by the
+    // drift guard), so that a restart resumes it; the trainer's newer weights were not judged, and
+    // with the weight average on they are never what inference gets. Weights that are not finite
+    // are never saved: a resume must not load them.
+    let published = learner.published();
+    let result = if weights_finite(published) {
+        checkpointer.save(published, Path::new(&dir)).map_err(|e| e.to_string())
     } else {
-        Err("the weights are not finite (the trainer rolls them back); not saved".to_string())
+        Err("the published weights are not finite; not saved".to_string())
     };
     let mut st = lock(&shared.stats);
     match result {
