@@ -3,8 +3,7 @@
 //! pixels is the Hamming distance of their strings. It depends only on the order of intensities, so
 //! an exposure or gain difference between the cameras changes nothing.
 
-use std::thread;
-
+use super::row_chunks::map_chunks;
 use crate::image_io::RgbImage;
 
 /// Window of the transform: 9 wide, 7 high; 62 neighbours fit one `u64`.
@@ -76,15 +75,11 @@ impl Padded {
         }
         let pw = width + 2 * (WINDOW.0 / 2);
         let rows_per = height.div_ceil(threads.max(1)).max(1);
-        thread::scope(|s| {
-            for (chunk_index, chunk) in out.chunks_mut(rows_per * width).enumerate() {
-                let padded = &self.data;
-                s.spawn(move || {
-                    for (i, row_out) in chunk.chunks_mut(width).enumerate() {
-                        let y = chunk_index * rows_per + i;
-                        transform_row_best(&padded[y * pw..(y + WINDOW.1) * pw], pw, row_out);
-                    }
-                });
+        let padded = &self.data;
+        map_chunks(&mut out, rows_per * width, |chunk_index, chunk| {
+            for (i, row_out) in chunk.chunks_mut(width).enumerate() {
+                let y = chunk_index * rows_per + i;
+                transform_row_best(&padded[y * pw..(y + WINDOW.1) * pw], pw, row_out);
             }
         });
         out
@@ -136,14 +131,10 @@ fn transform_row_best(rows: &[f32], pw: usize, out: &mut [u64]) {
 pub fn cost_volume(left: &[u64], right: &[u64], width: usize, height: usize, levels: usize, threads: usize) -> Vec<u8> {
     let mut cost = vec![MAX_COST; width * height * levels];
     let rows_per = height.div_ceil(threads.max(1)).max(1);
-    thread::scope(|s| {
-        for (chunk_index, chunk) in cost.chunks_mut(rows_per * width * levels).enumerate() {
-            s.spawn(move || {
-                for (i, row_cost) in chunk.chunks_mut(width * levels).enumerate() {
-                    let row = (chunk_index * rows_per + i) * width;
-                    cost_row_best(&left[row..row + width], &right[row..row + width], row_cost, levels);
-                }
-            });
+    map_chunks(&mut cost, rows_per * width * levels, |chunk_index, chunk| {
+        for (i, row_cost) in chunk.chunks_mut(width * levels).enumerate() {
+            let row = (chunk_index * rows_per + i) * width;
+            cost_row_best(&left[row..row + width], &right[row..row + width], row_cost, levels);
         }
     });
     cost

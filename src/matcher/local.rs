@@ -11,10 +11,9 @@
 //! but not to the pixel (BENCHMARKS.md, "Local matching"); searching only around it costs a
 //! fraction of a full matcher and cannot jump to a far-off repetition of the texture.
 
-use std::thread;
-
 use super::census;
 use super::local_avx2;
+use super::row_chunks::map_chunks;
 use super::selection::unique_minimum;
 use crate::error::{Error, Result};
 use crate::image_io::{DisparityMap, RgbImage};
@@ -98,37 +97,26 @@ pub fn refine(
     // An equal share of rows per thread, matched in strips (the last of each share may be shorter).
     let rows_per = h.div_ceil(threads);
     let mut starts = vec![NO_BAND; w * h];
-    thread::scope(|s| {
-        for (out, estimate) in starts.chunks_mut(rows_per * w).zip(disparity.data.chunks(rows_per * w)) {
-            s.spawn(move || {
-                for (start, &d) in out.iter_mut().zip(estimate) {
-                    *start = band_start(d, r, w).map_or(NO_BAND, |s| s as i32);
-                }
-            });
+    let estimate = &disparity.data;
+    map_chunks(&mut starts, rows_per * w, |chunk, out| {
+        for (start, &d) in out.iter_mut().zip(&estimate[chunk * rows_per * w..]) {
+            *start = band_start(d, r, w).map_or(NO_BAND, |s| s as i32);
         }
     });
-    let replaced: usize = thread::scope(|s| {
-        let workers: Vec<_> = disparity
-            .data
-            .chunks_mut(rows_per * w)
+    let (cl, cr, starts) = (&cl, &cr, &starts);
+    let replaced: usize = map_chunks(&mut disparity.data, rows_per * w, |chunk, out| {
+        let mut scratch = Scratch::default();
+        out.chunks_mut(STRIP * w)
             .enumerate()
-            .map(|(chunk, out)| {
-                let (cl, cr, starts) = (&cl, &cr, &starts);
-                s.spawn(move || {
-                    let mut scratch = Scratch::default();
-                    out.chunks_mut(STRIP * w)
-                        .enumerate()
-                        .map(|(i, strip)| {
-                            let y0 = chunk * rows_per + i * STRIP;
-                            let image = Image { cl, cr, width: w, height: h, starts };
-                            refine_strip_best(&image, y0, strip, cfg, &mut scratch)
-                        })
-                        .sum::<usize>()
-                })
+            .map(|(i, strip)| {
+                let y0 = chunk * rows_per + i * STRIP;
+                let image = Image { cl, cr, width: w, height: h, starts };
+                refine_strip_best(&image, y0, strip, cfg, &mut scratch)
             })
-            .collect();
-        workers.into_iter().map(|t| t.join().expect("a local-matching worker panicked")).sum()
-    });
+            .sum::<usize>()
+    })
+    .into_iter()
+    .sum();
     Ok(LocalMatchStats { replaced: replaced as f64 / (w * h) as f64 })
 }
 

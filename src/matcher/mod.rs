@@ -8,6 +8,7 @@ pub mod aggregation;
 pub mod census;
 pub mod local;
 mod local_avx2;
+mod row_chunks;
 pub mod selection;
 pub mod speckle;
 

@@ -4,6 +4,7 @@
 //! that keeps a pixel only when the right view, matched from the same S, points back at it.
 
 use super::aggregation::Aggregated;
+use super::row_chunks::map_chunks;
 
 /// The first least cost and its index, or None where the uniqueness test fails (some level outside
 /// best ± 1 costs less than best / (1 - uniqueness)) or there is no cost.
@@ -43,14 +44,9 @@ fn winner(costs: &[u16], uniqueness: f32) -> f32 {
 fn by_rows(width: usize, height: usize, threads: usize, per_row: impl Fn(usize, &mut [f32]) + Sync) -> Vec<f32> {
     let mut out = vec![f32::NAN; width * height];
     let rows_per = height.div_ceil(threads.max(1)).max(1);
-    std::thread::scope(|s| {
-        for (chunk_index, chunk) in out.chunks_mut(rows_per * width).enumerate() {
-            let per_row = &per_row;
-            s.spawn(move || {
-                for (i, row) in chunk.chunks_mut(width).enumerate() {
-                    per_row(chunk_index * rows_per + i, row);
-                }
-            });
+    map_chunks(&mut out, rows_per * width, |chunk_index, chunk| {
+        for (i, row) in chunk.chunks_mut(width).enumerate() {
+            per_row(chunk_index * rows_per + i, row);
         }
     });
     out
