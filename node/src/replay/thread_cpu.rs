@@ -51,6 +51,7 @@ impl ThreadCpu {
 }
 
 /// A thread's role by its kernel name (`comm`: the name cut to 15 bytes).
+#[cfg(target_os = "linux")]
 fn role(comm: &str) -> &'static str {
     let kernel_name = |name: &'static str| &name[..name.len().min(15)];
     if comm == kernel_name(INFERENCE_THREAD) {
