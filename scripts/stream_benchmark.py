@@ -138,7 +138,7 @@ def replay(bag, out_dir, rate_factor, learning, extra):
            '--report', str(out_dir), '--summary', str(out_dir / 'summary.json'), '--report-images', '0']
     if KEEP_BAGS:
         # Only on request: compressing the bag takes CPU the node on the robot would not spend
-        # (BENCHMARKS.md, "The output bag's cost").
+        # (BENCHMARKS.md, "the output bag's cost").
         (out_dir / 'out.mcap').unlink(missing_ok=True)  # the replay does not overwrite a bag
         cmd += ['--out', str(out_dir / 'out.mcap')]
     cmd += ['--set', f'online_learning.enabled={"true" if learning else "false"}']

@@ -13,7 +13,7 @@
 //! the bag. That matters most for `--realtime`, which is to measure what the node does on the
 //! robot: compressing the copied and output images runs on threads of their own, beside
 //! inference and the trainer, and takes the trainer's time (BENCHMARKS.md, "Live adaptation",
-//! "The output bag's cost").
+//! "the output bag's cost").
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
