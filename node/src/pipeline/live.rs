@@ -42,8 +42,9 @@ type Pair = SyncedPair<Image, CameraInfo>;
 const OUTPUT_QUEUE: usize = 4;
 const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
-/// The backend's thread names (`replay --realtime` reports CPU time by them).
+/// The trainer thread's name (`replay --realtime` reports CPU time by the threads' names).
 pub const TRAINER_THREAD: &str = "sssmnet-trainer";
+/// The inference thread's name.
 pub const INFERENCE_THREAD: &str = "sssmnet-inference";
 
 pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
