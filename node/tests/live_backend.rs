@@ -9,7 +9,8 @@
 //! * frames arriving faster than inference are superseded (newest wins), the output queue stays
 //!   bounded, and every submitted pair is accounted for;
 //! * periodic and final checkpoints, resume from the newest, corrupt files skipped; a restart
-//!   from the final checkpoint infers what inference had.
+//!   from the final checkpoint infers what inference had;
+//! * `/diagnostics` reports the cores inference and the trainer used.
 //!
 //! The weights are a freshly initialised `fast` network: these tests are about the threads, the
 //! accounting and the guards, not accuracy (`node_e2e.rs` checks that).
@@ -259,6 +260,28 @@ fn checkpoints_in(dir: &Path) -> Vec<String> {
 fn weights_equal(a: &Model, b: &Model) -> bool {
     let (va, vb) = (a.vs.variables(), b.vs.variables());
     va.len() == vb.len() && va.iter().all(|(n, t)| vb.get(n).is_some_and(|u| t.equal(u)))
+}
+
+#[test]
+fn diagnostics_report_the_cores_inference_and_the_trainer_used() {
+    let b = LiveBackend::start(model(0), &settings(true)).unwrap();
+    assert_eq!(diag(&b, "cpu_cores_inference"), "", "a rate in the first second, from one sample");
+    let (t0, end) = (Instant::now(), Instant::now() + TIMEOUT);
+    let mut k = 0;
+    while b.trainer_steps() < 2 || t0.elapsed() < Duration::from_millis(1500) {
+        assert!(Instant::now() < end, "the trainer did not step: {:?}", b.diagnostics());
+        round_trip(&b, k);
+        k += 1;
+    }
+    let cores = |role: &str| {
+        let v = diag(&b, &format!("cpu_cores_{role}"));
+        v.parse::<f64>().unwrap_or_else(|_| panic!("cpu_cores_{role} = `{v}`: {:?}", b.diagnostics()))
+    };
+    assert!(cores("inference") > 0.0 && cores("trainer") > 0.0, "{:?}", b.diagnostics());
+    let all = ["inference", "trainer", "other", "exited"].map(cores).iter().sum::<f64>();
+    let cpus = std::thread::available_parallelism().unwrap().get() as f64;
+    assert!(all <= cpus * 1.05, "{all:.2} cores used of {cpus}: {:?}", b.diagnostics());
+    b.shutdown();
 }
 
 /// A node restarted from its final checkpoint infers what it inferred when it stopped: the

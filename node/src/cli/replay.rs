@@ -106,7 +106,7 @@ pub fn run(args: Args) -> Result<()> {
             rt.trainer_rollbacks
         );
         if !rt.cpu_cores.is_empty() {
-            let cores: Vec<String> = (replay::thread_cpu::ROLES.iter())
+            let cores: Vec<String> = (sssmnet_node::pipeline::thread_cpu::ROLES.iter())
                 .filter_map(|role| rt.cpu_cores.get(*role).map(|c| format!("{role} {c:.2}")))
                 .collect();
             println!("cores used: {}", cores.join(", "));

@@ -23,13 +23,14 @@ use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
-use super::budget::{set_thread_niceness, use_intra_op_threads, BudgetMeter};
+use super::budget::{set_thread_niceness, use_intra_op_threads, BudgetMeter, RATE_WINDOW};
 pub use super::checkpoints::resume_from_checkpoints;
 use super::frame::{infer, prepare, PreparedFrame};
 use super::health::{health, HealthInputs, HealthPrev};
 pub use super::health::{weights_finite, SUPERSEDED_WARN_SHARE, TRAINER_STALL_S};
 use super::scene_weights::{Choice, SceneWeights};
 use super::settings::PipelineSettings;
+use super::thread_cpu::{CpuWindow, ROLES};
 use super::trainer_thread::trainer_loop;
 use crate::drops::{DropCounters, DropReason};
 use crate::params::ParamValue;
@@ -163,6 +164,8 @@ pub enum Fault {
 pub struct LiveBackend {
     shared: Arc<Shared>,
     threads: Mutex<Vec<JoinHandle<()>>>,
+    /// The cores each role of thread used, for `/diagnostics`.
+    cpu: Mutex<CpuWindow>,
 }
 
 impl LiveBackend {
@@ -222,7 +225,7 @@ impl LiveBackend {
             lock(&s2.stats).train_niceness = in_force;
             trainer_loop(&s2, learner)
         })?;
-        Ok(Self { shared, threads: Mutex::new(vec![inference, trainer]) })
+        Ok(Self { shared, threads: Mutex::new(vec![inference, trainer]), cpu: Mutex::new(CpuWindow::new(RATE_WINDOW)) })
     }
 
     /// Stops both threads; the trainer writes its final checkpoint first. Waits at most
@@ -561,6 +564,13 @@ impl StereoBackend for LiveBackend {
             kv("input_pixels_non_finite", st.input_pixels_non_finite.to_string()),
             kv("trainer_alive", self.shared.trainer_alive.load(Ordering::SeqCst).to_string()),
         ]);
+        // Empty in the first second: a rate needs two samples.
+        let cores = lock(&self.cpu).cores();
+        values.extend(
+            ROLES
+                .iter()
+                .map(|r| kv(&format!("cpu_cores_{r}"), cores.get(*r).map_or(String::new(), |c| format!("{c:.2}")))),
+        );
         values
     }
 

@@ -10,4 +10,5 @@ pub mod live;
 pub mod processor;
 mod scene_weights;
 pub mod settings;
+pub mod thread_cpu;
 mod trainer_thread;

@@ -13,7 +13,6 @@ mod output;
 mod progress;
 pub mod realtime;
 pub mod report;
-pub mod thread_cpu;
 
 use std::path::PathBuf;
 

@@ -15,13 +15,13 @@ use sssmnet_msgs::bag::BagReader;
 use super::ground_truth::{raw_disparity, GroundTruth};
 use super::output::OutputBag;
 use super::report::{self, FrameRecord};
-use super::thread_cpu::ThreadCpu;
 use super::ReplayOptions;
 use crate::drops::DropCounters;
 use crate::pipeline::convert::FrameMessages;
 use crate::pipeline::frame::geometry;
 use crate::pipeline::live::LiveBackend;
 use crate::pipeline::processor::FramePair;
+use crate::pipeline::thread_cpu::ThreadCpu;
 use crate::ros::backend::{FrameOutput, StereoBackend};
 
 /// How long the last pairs may take to come out after the bag has ended.
@@ -48,8 +48,9 @@ pub struct RealtimeStats {
     pub trainer_steps: u64,
     pub trainer_steps_per_s: f64,
     pub trainer_rollbacks: u64,
-    /// Cores each role of thread used over the run (`thread_cpu`): inference, the trainer, the
-    /// replay's own threads (`other`), threads that ended (`exited`).
+    /// Cores each role of thread used over the whole run (`pipeline::thread_cpu`; `/diagnostics`
+    /// has the last 30 s): inference, the trainer, the replay's own threads (`other`), threads
+    /// that ended (`exited`).
     pub cpu_cores: BTreeMap<String, f64>,
     /// The backend's `/diagnostics` values at the end.
     pub diagnostics: HashMap<String, String>,

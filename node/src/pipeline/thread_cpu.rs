@@ -1,11 +1,14 @@
-//! The CPU time of this process's threads by role, for `replay --realtime`: how much of the shared
-//! cores inference and the trainer got, and what ran beside them (the replay's own reading,
-//! scoring and bag writing, which the node on the robot does not do). Read from
-//! `/proc/self/task` on Linux; elsewhere nothing is reported.
+//! The CPU time of this process's threads by role: how much of the shared cores inference and the
+//! trainer got, and what ran beside them (the node's DDS and publishing threads; in `replay`, its
+//! reading, scoring and bag writing). `/diagnostics` reports it over the last 30 s
+//! ([`CpuWindow`]), `replay --realtime` over the whole run. Read from `/proc/self/task` on Linux;
+//! elsewhere nothing is reported. The roles are the process's: two backends in one process (tests)
+//! add up.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
+use std::time::{Duration, Instant};
 
-use crate::pipeline::live::{INFERENCE_THREAD, TRAINER_THREAD};
+use super::live::{INFERENCE_THREAD, TRAINER_THREAD};
 
 /// The roles, in the order they are reported.
 pub const ROLES: [&str; 4] = ["inference", "trainer", "other", "exited"];
@@ -47,6 +50,37 @@ impl ThreadCpu {
         }
         let at = |t: &Self, role: &str| t.0.get(role).copied().unwrap_or(0.0);
         ROLES.iter().map(|r| (r.to_string(), ((at(self, r) - at(earlier, r)) / wall_s).max(0.0))).collect()
+    }
+}
+
+/// Cores used per role over a sliding window, from samples taken at most once a second (a
+/// sample reads a few dozen small files).
+#[derive(Debug)]
+pub struct CpuWindow {
+    window: Duration,
+    samples: VecDeque<(Instant, ThreadCpu)>,
+}
+
+impl CpuWindow {
+    pub fn new(window: Duration) -> Self {
+        Self { window, samples: VecDeque::new() }
+    }
+
+    /// Samples if the last sample is a second old, and returns the cores per role between the
+    /// oldest sample of the window and the newest; empty until two samples a second apart.
+    pub fn cores(&mut self) -> BTreeMap<String, f64> {
+        let now = Instant::now();
+        if self.samples.back().is_none_or(|(t, _)| now - *t >= Duration::from_secs(1)) {
+            self.samples.push_back((now, ThreadCpu::now()));
+        }
+        // The oldest kept sample is the last one at least `window` old, so the span stays whole.
+        while self.samples.get(1).is_some_and(|(t, _)| now - *t >= self.window) {
+            self.samples.pop_front();
+        }
+        match (self.samples.front(), self.samples.back()) {
+            (Some((t0, c0)), Some((t1, c1))) if t1 > t0 => c1.cores_since(c0, (*t1 - *t0).as_secs_f64()),
+            _ => BTreeMap::new(),
+        }
     }
 }
 
@@ -132,6 +166,25 @@ mod tests {
         assert_eq!(cores["trainer"], 0.8);
         assert_eq!((cores["other"], cores["exited"]), (0.0, 0.0));
         assert!(t(1.0, 1.0).cores_since(&t(0.0, 0.0), 0.0).is_empty(), "no wall time, no rate");
+    }
+
+    #[test]
+    fn the_window_needs_two_samples_a_second_apart_and_forgets_what_is_older_than_it() {
+        let mut w = CpuWindow::new(Duration::from_secs(3));
+        assert!(w.cores().is_empty(), "one sample: no rate");
+        assert!(w.cores().is_empty(), "a second call within the second takes no sample");
+        std::thread::sleep(Duration::from_millis(1100));
+        assert_eq!(
+            w.cores().keys().map(String::as_str).collect::<Vec<_>>(),
+            ["exited", "inference", "other", "trainer"]
+        );
+        for _ in 0..4 {
+            std::thread::sleep(Duration::from_millis(1050));
+            w.cores();
+        }
+        let (oldest, newest) = (w.samples.front().unwrap().0, w.samples.back().unwrap().0);
+        assert!(newest - oldest >= Duration::from_secs(3), "the window spans its length");
+        assert!(newest - oldest < Duration::from_secs(5), "older samples are dropped: {:?}", newest - oldest);
     }
 
     #[test]
