@@ -60,10 +60,8 @@ pub(super) struct Realtime {
     rate: f64,
     backend: LiveBackend,
     ground_truth: GroundTruth,
-    /// (wall time, log time) of the first message.
-    origin: Option<(Instant, u64)>,
-    /// The threads' CPU time at the first message.
-    cpu_at_origin: ThreadCpu,
+    /// Wall time, log time and the threads' CPU time at the first message.
+    origin: Option<(Instant, u64, ThreadCpu)>,
     /// By stamp; a bag may hold several pairs of one stamp, taken out in submission order.
     submitted: HashMap<i64, VecDeque<Submitted>>,
     pairs_submitted: u64,
@@ -79,7 +77,6 @@ impl Realtime {
             backend: LiveBackend::start(model, &opts.settings)?,
             ground_truth: GroundTruth::read(reader, &opts.topics),
             origin: None,
-            cpu_at_origin: ThreadCpu::default(),
             submitted: HashMap::new(),
             pairs_submitted: 0,
             steps_seen: 0,
@@ -89,10 +86,7 @@ impl Realtime {
 
     /// Waits until the message logged at `log_time_ns` is due, writing outputs as they come.
     pub fn pace(&mut self, log_time_ns: u64, out: &mut OutputBag) -> Result<()> {
-        if self.origin.is_none() {
-            self.cpu_at_origin = ThreadCpu::now();
-        }
-        let (t0, first) = *self.origin.get_or_insert((Instant::now(), log_time_ns));
+        let (t0, first, _) = *self.origin.get_or_insert_with(|| (Instant::now(), log_time_ns, ThreadCpu::now()));
         let due = t0 + Duration::from_secs_f64(log_time_ns.saturating_sub(first) as f64 * 1e-9 / self.rate);
         loop {
             self.collect(out)?;
@@ -142,7 +136,7 @@ impl Realtime {
             infer_ms: latency_ms,
             train_ms: 0.0,
             metrics: self.ground_truth.evaluate(&raw, stamp, s.cx_offset)?,
-            wall_s: self.origin.map(|(t0, _)| t0.elapsed().as_secs_f64()),
+            wall_s: self.origin.as_ref().map(|(t0, ..)| t0.elapsed().as_secs_f64()),
         };
         self.steps_seen = steps;
         let messages =
@@ -170,8 +164,13 @@ impl Realtime {
             std::thread::sleep(POLL);
         }
         self.collect(out)?;
-        let wall_s = self.origin.map_or(0.0, |(t0, _)| t0.elapsed().as_secs_f64());
-        let cpu_cores = ThreadCpu::now().cores_since(&self.cpu_at_origin, wall_s);
+        let (wall_s, cpu_cores) = match &self.origin {
+            Some((t0, _, cpu)) => {
+                let wall_s = t0.elapsed().as_secs_f64();
+                (wall_s, ThreadCpu::now().cores_since(cpu, wall_s))
+            }
+            None => (0.0, BTreeMap::new()),
+        };
         let diagnostics: HashMap<String, String> =
             self.backend.diagnostics().into_iter().map(|kv| (kv.key, kv.value)).collect();
         self.backend.shutdown();
