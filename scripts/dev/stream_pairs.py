@@ -8,22 +8,17 @@ scored pairs with left view 1, which fill the scene's replay buffer, and the pai
 
 Reads what `stream_passes.py` reads.
 """
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import make_bags as mb  # noqa: E402
 import stream_benchmark as sb  # noqa: E402
-from stream_passes import errors  # noqa: E402
+from stream_passes import errors, runs_and_stream  # noqa: E402
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument('runs', type=Path, nargs='+')
-    ap.add_argument('--rate', type=float, default=5.0, help='the rate the stream was recorded at')
-    a = ap.parse_args()
-    seq = sb.stream_order(mb.MB_SCENES, int(1e9 / a.rate))
+    a, seq = runs_and_stream(__doc__)
     k = len(sb.SCORED)
     runs = [errors(run, a.rate) for run in a.runs]
     print(f'first visit, last block - first block, points of bad-1, mean of {len(runs)} run(s):')

@@ -30,12 +30,18 @@ def errors(folder, rate):
     raise SystemExit(f'{folder}: no on_{tag}/frames.csv or on_{tag}_frames.csv')
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def runs_and_stream(doc):
+    """The command line of the stream dev scripts (run folders, `--rate`) described by `doc`, and
+    the stream's frames in order (`stream_benchmark.stream_order`)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('runs', type=Path, nargs='+')
     ap.add_argument('--rate', type=float, default=5.0, help='the rate the stream was recorded at')
     a = ap.parse_args()
-    seq = sb.stream_order(mb.MB_SCENES, int(1e9 / a.rate))
+    return a, sb.stream_order(mb.MB_SCENES, int(1e9 / a.rate))
+
+
+def main():
+    a, seq = runs_and_stream(__doc__)
     k = len(sb.SCORED)
     for run in a.runs:
         e = errors(run, a.rate)
