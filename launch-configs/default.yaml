@@ -103,7 +103,7 @@
     # Set disparity to invalid where confidence is below this; 0 = dense output.
     confidence_threshold: 0.0  # [0.0, 1.0]
     checkpoint:
-      # Directory for adapted-weight checkpoints; empty disables checkpointing.
+      # Directory for checkpoints of the adapted weights (every remembered scene's, with scene memory), the newest resumed at start; empty disables checkpointing.
       dir: ""
       # Seconds between checkpoints; 0 = only at shutdown.
       interval_s: 300.0  # [0.0, 86400.0]

@@ -20,7 +20,13 @@ use crate::model::Model;
 
 const CONFIG_KEY: &str = "__config__";
 
-fn err(path: &Path, reason: impl Into<String>) -> Error {
+/// Entries named `__...` are not weights: the configuration, and what other writers add beside
+/// the weights (`crate::scene_checkpoint`). Loading weights passes over them.
+pub(crate) fn is_reserved(name: &str) -> bool {
+    name.starts_with("__")
+}
+
+pub(crate) fn err(path: &Path, reason: impl Into<String>) -> Error {
     Error::Checkpoint { path: path.to_path_buf(), reason: reason.into() }
 }
 
@@ -29,12 +35,24 @@ fn err(path: &Path, reason: impl Into<String>) -> Error {
 /// error, leaves `path` as it was (the previous checkpoint there, if any, intact) and removes the
 /// temporary file.
 pub fn save(model: &Model, path: &Path) -> Result<()> {
+    save_tensors(&checkpoint_tensors(model, path)?, path)
+}
+
+/// What [`save`] writes: the weights by name, sorted, and the configuration.
+pub(crate) fn checkpoint_tensors(model: &Model, path: &Path) -> Result<Vec<(String, Tensor)>> {
     let json = serde_json::to_vec(model.config()).map_err(|e| err(path, e.to_string()))?;
-    let mut named: Vec<(String, Tensor)> =
-        model.vs.variables().into_iter().map(|(name, t)| (name, t.detach().to_device(Device::Cpu))).collect();
-    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut named = weight_tensors(model, "");
     named.push((CONFIG_KEY.to_string(), Tensor::from_slice(&json)));
-    save_tensors(&named, path)
+    Ok(named)
+}
+
+/// A model's weights on the CPU, named `prefix` + the variable's name, sorted.
+pub(crate) fn weight_tensors(model: &Model, prefix: &str) -> Vec<(String, Tensor)> {
+    let mut named: Vec<(String, Tensor)> = (model.vs.variables().into_iter())
+        .map(|(name, t)| (format!("{prefix}{name}"), t.detach().to_device(Device::Cpu)))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named
 }
 
 /// Saves named tensors (weights, or an optimiser's state) as `save` does: atomically, with the
@@ -307,9 +325,18 @@ impl CheckpointSeries {
         self.save_at(model, SystemTime::now())
     }
 
+    /// [`CheckpointSeries::save`] of a file that `write` writes (atomically) at the path given.
+    pub fn save_with(&mut self, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+        self.save_with_at(write, SystemTime::now())
+    }
+
     /// [`CheckpointSeries::save`] with the time that names the file given. Names increase within
     /// a series even if the clock goes back, and never replace an existing file.
     pub fn save_at(&mut self, model: &Model, now: SystemTime) -> Result<PathBuf> {
+        self.save_with_at(|path| save(model, path), now)
+    }
+
+    fn save_with_at(&mut self, write: impl FnOnce(&Path) -> Result<()>, now: SystemTime) -> Result<PathBuf> {
         std::fs::create_dir_all(&self.dir).map_err(|e| Error::Io { path: self.dir.clone(), source: e })?;
         let millis = now.duration_since(UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
         let mut stamp = millis.max(self.last_stamp + 1);
@@ -318,7 +345,7 @@ impl CheckpointSeries {
         }
         let path = self.path_for(stamp);
         self.remove_stale_tmp_files(&tmp_path(&path));
-        save(model, &path)?;
+        write(&path)?;
         self.last_stamp = stamp;
         self.written.push(path.clone());
         self.prune();
@@ -422,7 +449,7 @@ pub fn read_config(path: &Path) -> Result<NetConfig> {
     config_of(path, &tensors)
 }
 
-fn read(path: &Path) -> Result<HashMap<String, Tensor>> {
+pub(crate) fn read(path: &Path) -> Result<HashMap<String, Tensor>> {
     if !path.exists() {
         return Err(err(path, "file does not exist"));
     }
@@ -431,7 +458,7 @@ fn read(path: &Path) -> Result<HashMap<String, Tensor>> {
     Ok(tensors.into_iter().collect())
 }
 
-fn config_of(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<NetConfig> {
+pub(crate) fn config_of(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<NetConfig> {
     let t = tensors.get(CONFIG_KEY).ok_or_else(|| err(path, format!("no `{CONFIG_KEY}` entry")))?;
     let bytes: Vec<u8> =
         Vec::<u8>::try_from(t.to_kind(Kind::Uint8).flatten(0, -1)).map_err(|e| err(path, e.to_string()))?;
@@ -494,7 +521,7 @@ fn diff_json(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: &m
     }
 }
 
-fn fill(model: &mut Model, path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
+pub(crate) fn fill(model: &mut Model, path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
     copy_weights(model, path, tensors, Missing::Refuse).map(|_| ())
 }
 
@@ -521,7 +548,7 @@ fn copy_weights(
     if let (Missing::Refuse, Some(name)) = (missing, fresh.first()) {
         return Err(err(path, format!("missing weight `{name}`")));
     }
-    for (name, src) in tensors.iter().filter(|(k, _)| *k != CONFIG_KEY) {
+    for (name, src) in tensors.iter().filter(|(k, _)| !is_reserved(k)) {
         match vars.get(name) {
             None => return Err(err(path, format!("unexpected weight `{name}`: no place in this network"))),
             Some(v) if v.size() != src.size() => {

@@ -24,6 +24,7 @@ pub mod proxy;
 pub mod refinement;
 pub mod regularizer;
 pub mod replay_buffer;
+pub mod scene_checkpoint;
 pub mod scene_memory;
 pub mod soft_argmin;
 pub mod stage;

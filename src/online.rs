@@ -14,6 +14,7 @@ use crate::model::Model;
 use crate::modular::{blocks_of, freeze_blocks, frozen_blocks, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
 use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
+use crate::scene_checkpoint::{SavedScene, SceneEntry};
 use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
 use crate::trainer::{Rng, StepReport, Trainer};
 use crate::validation::{HeldOut, Verdict};
@@ -378,6 +379,37 @@ impl OnlineLearner {
     pub fn scene(&self) -> Option<(u64, SceneDescriptor)> {
         let key = self.memory.active_key().filter(|_| self.config.scene_memory > 0)?;
         Some((self.memory.active_id(), key.clone()))
+    }
+
+    /// Every remembered scene's published weights, least recently seen first (empty without
+    /// scene memory, or before the first frame): what a checkpoint of the scene memory holds
+    /// ([`crate::scene_checkpoint`]).
+    pub fn remembered_scenes(&self) -> Vec<SceneEntry<&Model>> {
+        if self.config.scene_memory == 0 {
+            return Vec::new();
+        }
+        (self.memory.scenes().into_iter())
+            .filter_map(|(id, key, parked, in_view)| {
+                let weights = if in_view { &self.scene.last_good } else { &parked?.last_good };
+                Some(SceneEntry { id, key: key.clone(), weights, in_view })
+            })
+            .collect()
+    }
+
+    /// Remembers the scenes of an earlier run (a checkpoint of [`OnlineLearner::remembered_scenes`]),
+    /// none in view: the next frame brings its scene back, or starts a new one from the initial
+    /// weights. Each comes back with its published weights, to train on from a fresh optimiser.
+    /// Nothing is restored without scene memory; beyond its capacity, the most recently seen.
+    pub fn restore_scenes(&mut self, scenes: &[SavedScene]) -> Result<()> {
+        if self.config.scene_memory == 0 {
+            return Ok(());
+        }
+        for s in scenes {
+            let state = SceneState::fresh(&s.weights, &self.config, self.blocks.len())?;
+            self.memory.restore(s.id, s.key.clone(), state);
+        }
+        self.counters.scenes_remembered = self.memory.len();
+        Ok(())
     }
 
     /// True once after each change of the scene in view: inference is to get

@@ -77,6 +77,26 @@ impl SceneDescriptor {
         Self(h)
     }
 
+    /// The bins' shares, channel after channel ([`BINS`] each): what a checkpoint stores.
+    pub fn shares(&self) -> &[f64] {
+        &self.0
+    }
+
+    /// A descriptor from [`SceneDescriptor::shares`]: 3 x [`BINS`] finite, non-negative shares,
+    /// each channel's summing to 1/3.
+    pub fn from_shares(shares: &[f64]) -> Result<Self> {
+        let bins: [f64; 3 * BINS] = shares
+            .try_into()
+            .map_err(|_| Error::Input(format!("a scene descriptor has {} shares, not {}", shares.len(), 3 * BINS)))?;
+        if bins.iter().any(|b| !b.is_finite() || *b < 0.0) {
+            return Err(Error::Input("a scene descriptor's shares must be finite and non-negative".into()));
+        }
+        if let Some(c) = bins.chunks(BINS).position(|ch| (ch.iter().sum::<f64>() - 1.0 / 3.0).abs() > 1e-6) {
+            return Err(Error::Input(format!("channel {c} of a scene descriptor does not sum to 1/3")));
+        }
+        Ok(Self(bins))
+    }
+
     /// Hellinger distance, in [0, 1]: 0 for equal histograms, 1 for disjoint ones.
     pub fn distance(&self, other: &Self) -> f64 {
         let s: f64 = self.0.iter().zip(&other.0).map(|(p, q)| (p.sqrt() - q.sqrt()).powi(2)).sum();
@@ -253,6 +273,40 @@ impl<S> SceneMemory<S> {
         }
     }
 
+    /// The remembered scenes, least recently seen first: (number, descriptor, the parked state
+    /// (None for the scene in view, whose state the caller has), whether it is in view).
+    pub fn scenes(&self) -> Vec<(u64, &SceneDescriptor, Option<&S>, bool)> {
+        let mut order: Vec<usize> = (0..self.slots.len()).collect();
+        order.sort_by_key(|&i| self.slots[i].seen_at);
+        order
+            .into_iter()
+            .map(|i| (self.slots[i].id, &self.slots[i].key, self.slots[i].parked.as_ref(), Some(i) == self.active))
+            .collect()
+    }
+
+    /// Remembers a scene of an earlier run (a checkpoint), parked, as seen after the ones
+    /// remembered so far; its number is kept, and new scenes are numbered after it. A scene of
+    /// that number already remembered is replaced; the least recently seen is forgotten when full.
+    pub fn restore(&mut self, id: u64, key: SceneDescriptor, state: S) {
+        if let Some(i) = self.slots.iter().position(|s| s.id == id) {
+            if Some(i) == self.active {
+                self.active = None;
+            }
+            self.slots.remove(i);
+            if let Some(a) = self.active.as_mut() {
+                if *a > i {
+                    *a -= 1;
+                }
+            }
+        }
+        if self.slots.len() >= self.capacity {
+            self.forget_least_recent();
+        }
+        self.clock += 1;
+        self.scenes_created = self.scenes_created.max(id);
+        self.slots.push(Slot { key, parked: Some(state), seen_at: self.clock, id });
+    }
+
     /// Forgets the least recently seen scene that is not in view; false if there is none.
     fn forget_least_recent(&mut self) -> bool {
         let victim = (self.slots.iter().enumerate())
@@ -333,6 +387,31 @@ mod tests {
             Entered::New => panic!("scene a was forgotten instead of b"),
         }
         assert_eq!((m.counters.switches, m.counters.recalls), (4, 2));
+    }
+
+    #[test]
+    fn restored_scenes_keep_their_numbers_and_order_and_are_recalled() {
+        let mut m: SceneMemory<&'static str> = SceneMemory::new(2, DEFAULT_THRESHOLD);
+        let (a, b, c) = (grey(0.05), grey(0.5), grey(0.95));
+        m.restore(4, a.clone(), "a");
+        m.restore(7, b.clone(), "b");
+        let listed: Vec<_> = m.scenes().into_iter().map(|(id, _, s, in_view)| (id, s.copied(), in_view)).collect();
+        assert_eq!(listed, vec![(4, Some("a"), false), (7, Some("b"), false)], "least recently seen first");
+        assert_eq!(m.active_id(), 0, "none in view until a frame comes");
+        match m.enter(m.recognise(&a), &a, None) {
+            Entered::Recalled(s) => assert_eq!(s, "a"),
+            Entered::New => panic!("a restored scene was not recalled"),
+        }
+        assert_eq!(m.active_id(), 4);
+        let listed: Vec<_> = m.scenes().into_iter().map(|(id, _, _, in_view)| (id, in_view)).collect();
+        assert_eq!(listed, vec![(7, false), (4, true)]);
+        // A new scene is numbered after the restored ones, and the memory of two forgets b.
+        assert!(matches!(m.enter(m.recognise(&c), &c, Some("a, parked")), Entered::New));
+        assert_eq!((m.active_id(), m.len(), m.counters.forgotten), (8, 2, 1));
+        // A restored number already remembered replaces that scene.
+        m.restore(4, a, "a again");
+        assert_eq!(m.len(), 2);
+        assert_eq!(m.scenes().into_iter().find(|s| s.0 == 4).and_then(|s| s.2.copied()), Some("a again"));
     }
 
     #[test]

@@ -7,11 +7,11 @@ mod common;
 
 use std::path::Path;
 
-use sssmnet::checkpoint;
 use sssmnet::image_io::{load_rgb, RgbImage};
 use sssmnet::online::{OnlineConfig, OnlineLearner, StepOutcome};
 use sssmnet::replay_buffer::Admission;
 use sssmnet::scene_memory::{SceneDescriptor, DEFAULT_THRESHOLD};
+use sssmnet::{checkpoint, scene_checkpoint};
 use tch::{Device, Tensor};
 
 use common::weights;
@@ -169,4 +169,42 @@ fn a_revisited_scene_is_validated_on_its_own_held_back_frames_from_its_first_ste
     learner.counters.last_validation_ratio = f64::NAN;
     learner.step().unwrap();
     assert!(learner.counters.last_validation_ratio.is_finite(), "the revisit's first swap was not judged");
+}
+
+/// A learner restored from a checkpoint of another's scene memory (`scene_checkpoint`) brings
+/// each scene back with the weights it had published, and starts a new scene from its own
+/// initial weights.
+#[test]
+fn a_restored_learner_recalls_the_scenes_of_the_checkpoint_and_starts_new_ones_afresh() {
+    let (shipped, config) = shipped_and_config(0);
+    let mut learner = OnlineLearner::new(&shipped, config.clone()).unwrap();
+    let (art, books, wood) = (pair("Art", 1, 5), pair("Books", 1, 5), pair("Wood2", 1, 5));
+    for (k, (l, r)) in [&art, &books].into_iter().enumerate() {
+        learner.observe(l, r, k as i64).unwrap();
+        for _ in 0..2 {
+            assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+        }
+    }
+    let published: Vec<Vec<Tensor>> = learner.remembered_scenes().iter().map(|s| weights(s.weights)).collect();
+    assert_eq!(published.len(), 2);
+    assert!(!same(&published[0], &weights(&shipped)), "Art learnt nothing");
+    let dir = std::env::temp_dir().join(format!("sssmnet_restore_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("scenes.safetensors");
+    scene_checkpoint::save(&learner.remembered_scenes(), learner.published(), &path).unwrap();
+
+    let mut restored = OnlineLearner::new(&shipped, config).unwrap();
+    let scenes = scene_checkpoint::load(&path, &shipped).unwrap().expect("no scenes in the checkpoint");
+    restored.restore_scenes(&scenes).unwrap();
+    assert_eq!(restored.counters.scenes_remembered, 2);
+    for ((l, r), (k, name)) in [&art, &books].into_iter().zip([(0, "Art"), (1, "Books")]) {
+        restored.observe(l, r, 10 + k as i64).unwrap();
+        assert!(restored.take_scene_change(), "{name} was not brought into view");
+        assert!(same(&weights(restored.published()), &published[k]), "{name}'s published weights did not come back");
+        assert!(same(&weights(restored.model()), &published[k]), "{name} trains on from other weights");
+    }
+    restored.observe(&wood.0, &wood.1, 20).unwrap();
+    assert!(same(&weights(restored.published()), &weights(&shipped)), "a new scene does not start afresh");
+    assert_eq!(restored.counters.scenes_remembered, 3);
+    let _ = std::fs::remove_dir_all(&dir);
 }

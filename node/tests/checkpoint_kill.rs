@@ -191,7 +191,7 @@ const SERIES_CHILD: &str = "SSSMNET_CK_SERIES_DIR";
 #[test]
 fn series_child() {
     let Some(dir) = std::env::var_os(SERIES_CHILD) else { return };
-    Checkpointer::default().save(&model(2), Path::new(&dir)).unwrap();
+    Checkpointer::default().save_weights(&model(2), Path::new(&dir)).unwrap();
 }
 
 fn same_weights(a: &sssmnet::Model, b: &sssmnet::Model) -> bool {
@@ -228,14 +228,14 @@ fn node_checkpoints_killed_at_every_stage_keep_the_previous_and_resume_the_newes
 
         // The restarted node resumes the newest complete checkpoint ...
         let mut resumed = model(5);
-        let from = resume_from_checkpoints(&dir, &mut resumed).expect("nothing resumed");
+        let from = resume_from_checkpoints(&dir, &mut resumed, false).expect("nothing resumed").path;
         let expected = if new_written { &saved } else { &previous };
         assert!(same_weights(&resumed, expected), "{case}: resumed {} holds other weights", from.display());
         assert!(new_written || from == *before.last().unwrap(), "{case}: resumed {}", from.display());
         // ... and its first save removes the killed save's temporary file and prunes to 3.
-        let next = Checkpointer::default().save(&resumed, &dir).unwrap();
+        let next = Checkpointer::default().save_weights(&resumed, &dir).unwrap();
         assert!(temp_files(&dir).is_empty(), "{case}: temporary files left: {:?}", names(&dir));
         assert_eq!(names(&dir).len(), 3, "{case}: {:?}", names(&dir));
-        assert_eq!(resume_from_checkpoints(&dir, &mut model(6)), Some(next), "{case}");
+        assert_eq!(resume_from_checkpoints(&dir, &mut model(6), false).map(|r| r.path), Some(next), "{case}");
     }
 }

@@ -281,7 +281,7 @@ fn checkpoint_dir_full_read_only_or_impossible_is_an_error_until_a_save_succeeds
     assert!(problems(&h, DiagnosticStatus::ERROR).is_empty(), "{h:?}");
     b.shutdown();
     let mut m = model(3);
-    assert!(resume_from_checkpoints(&good, &mut m).is_some());
+    assert!(resume_from_checkpoints(&good, &mut m, true).is_some());
 }
 
 // ------------------------------------------------------------------------------------------------

@@ -20,6 +20,8 @@ mod live_common;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use sssmnet::image_io::RgbImage;
+use sssmnet::scene_memory::SceneDescriptor;
 use sssmnet::{checkpoint, Model};
 use sssmnet_msgs::sensor_msgs::Image;
 use sssmnet_msgs::std_msgs::Header;
@@ -320,14 +322,118 @@ fn a_restart_from_the_final_checkpoint_infers_what_inference_had() {
     };
     b.shutdown();
     let mut resumed = model(7);
-    assert!(resume_from_checkpoints(&dir, &mut resumed).is_some(), "no final checkpoint in {}", dir.display());
-    let restarted = LiveBackend::start(resumed, &settings(false)).unwrap();
+    let r = resume_from_checkpoints(&dir, &mut resumed, true);
+    let r = r.unwrap_or_else(|| panic!("no final checkpoint in {}", dir.display()));
+    let restarted = LiveBackend::start_resumed(resumed, &settings(false), r.scenes).unwrap();
     let again = round_trip(&restarted, k - 1);
     restarted.shutdown();
     assert!(
         again.disparity.image.data == last.disparity.image.data,
         "the restarted node infers other disparities than the node did before it stopped"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Motorcycle with each sample through `f`: another scene to the scene memory (other colour
+/// histograms), real structure for the loss.
+fn transformed_pair(k: i32, f: fn(u8) -> u8) -> Pair {
+    let (l, r) = motorcycle();
+    let img = |px: &[u8]| {
+        let v: Vec<u8> = px.iter().map(|&p| f(p)).collect();
+        Image::from_rgb8(Header::default(), W as u32, H as u32, &v).unwrap()
+    };
+    make_pair(k, img(l), img(r))
+}
+
+const INVERTED: fn(u8) -> u8 = |p| 255 - p;
+const DIMMED: fn(u8) -> u8 = |p| p / 4;
+
+/// The disparities a node without scene memory, learning off, infers for `pair` with `weights`.
+fn inferred_with(weights: &Model, pair: Pair) -> Vec<u8> {
+    let mut s = settings(false);
+    s.online.scene_memory = 0;
+    let b = LiveBackend::start(weights.duplicate().unwrap(), &s).unwrap();
+    let k = stamp_of_pair(&pair);
+    b.submit(pair);
+    let o = wait_output(&b, k);
+    b.shutdown();
+    o.disparity.image.data
+}
+
+fn stamp_of_pair(p: &Pair) -> i32 {
+    p.left.header.stamp.sec - 1000
+}
+
+/// A node restarted from its checkpoint recalls every scene it adapted to, not only the one in
+/// view, and a scene it never saw starts from the initial weights, not from one scene's.
+#[test]
+fn a_restart_recalls_every_scene_and_a_new_one_starts_from_the_initial_weights() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("live_backend_scenes_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let descriptor = |p: &Pair| {
+        let rgb = |i: &Image| RgbImage {
+            width: i.width as usize,
+            height: i.height as usize,
+            data: i.data.iter().map(|&v| v as f32 / 255.0).collect(),
+        };
+        SceneDescriptor::of_rgb(&rgb(&p.left))
+    };
+    let (a, b, c) = (
+        descriptor(&good_pair(0)),
+        descriptor(&transformed_pair(0, INVERTED)),
+        descriptor(&transformed_pair(0, DIMMED)),
+    );
+    let threshold = settings(true).online.scene_threshold;
+    for (x, y, names) in [(&a, &b, "A, B"), (&a, &c, "A, C"), (&b, &c, "B, C")] {
+        assert!(x.distance(y) > threshold, "scenes {names} are {:.3} apart: one scene", x.distance(y));
+    }
+
+    let mut s = settings(true);
+    s.checkpoint_dir = dir.display().to_string();
+    s.checkpoint_interval_s = 0.0; // the final checkpoint only
+    let node = LiveBackend::start(model(0), &s).unwrap();
+    let swaps = || diag(&node, "weight_swaps").parse::<u64>().unwrap();
+    let end = Instant::now() + TIMEOUT;
+    let mut k = 0;
+    // Scene A until two swaps, then scene B until a scene change and two swaps more.
+    while swaps() < 2 {
+        assert!(Instant::now() < end, "no weight swaps on scene A: {:?}", node.diagnostics());
+        round_trip(&node, k);
+        k += 1;
+    }
+    let at_change = swaps();
+    while diag(&node, "scene_changes") == "0" || swaps() < at_change + 2 {
+        assert!(Instant::now() < end, "no scene change or swaps on scene B: {:?}", node.diagnostics());
+        node.submit(transformed_pair(k, INVERTED));
+        wait_output(&node, k);
+        k += 1;
+    }
+    node.shutdown();
+
+    let mut initial = model(7);
+    let r = resume_from_checkpoints(&dir, &mut initial, true).expect("no final checkpoint");
+    assert!(weights_equal(&initial, &model(7)), "the initial weights took a scene's");
+    let ids: Vec<(u64, bool)> = r.scenes.iter().map(|s| (s.id, s.in_view)).collect();
+    assert_eq!(ids, vec![(1, false), (2, true)], "A parked, B in view, least recently seen first");
+    let (wa, wb) = (r.scenes[0].weights.duplicate().unwrap(), r.scenes[1].weights.duplicate().unwrap());
+    assert!(!weights_equal(&wa, &model(0)) && !weights_equal(&wb, &model(0)), "a scene learnt nothing");
+
+    // Restarted with learning off: each frame is inferred with its scene's weights.
+    let restarted = LiveBackend::start_resumed(initial, &settings(false), r.scenes).unwrap();
+    assert_eq!((diag(&restarted, "scenes_resumed"), diag(&restarted, "scenes_remembered")), ("2".into(), "2".into()));
+    let infer = |pair: Pair| {
+        let k = stamp_of_pair(&pair);
+        restarted.submit(pair);
+        wait_output(&restarted, k).disparity.image.data
+    };
+    let (out_b, out_a, out_c) =
+        (infer(transformed_pair(k, INVERTED)), infer(good_pair(k + 1)), infer(transformed_pair(k + 2, DIMMED)));
+    restarted.shutdown();
+    assert!(out_b == inferred_with(&wb, transformed_pair(0, INVERTED)), "scene B (in view) not with its weights");
+    assert!(out_a == inferred_with(&wa, good_pair(0)), "scene A (parked) not recalled with its weights");
+    assert!(out_a != inferred_with(&model(7), good_pair(0)), "scene A inferred with the initial weights");
+    assert!(out_c == inferred_with(&model(7), transformed_pair(0, DIMMED)), "a new scene not from the initial weights");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -374,9 +480,17 @@ fn checkpoints_periodic_final_resume_and_corrupt_skipped() {
     let saved = checkpoint::load(&final_path, tch::Device::Cpu).unwrap();
     let mut resumed = model(7);
     assert!(!weights_equal(&resumed, &saved), "seed 7 already equals the checkpoint");
-    assert_eq!(resume_from_checkpoints(&dir, &mut resumed).as_deref(), Some(final_path.as_path()));
+    assert_eq!(resume_from_checkpoints(&dir, &mut resumed, false).map(|r| r.path), Some(final_path.clone()));
     assert!(weights_equal(&resumed, &saved), "resumed weights differ from the final checkpoint");
     assert!(!weights_equal(&resumed, &model(0)), "the final checkpoint holds the initial weights: no learning");
+    // With scene memory (the default) the model keeps the initial weights, and the scene in view
+    // comes back with the checkpoint's.
+    let mut initial = model(7);
+    let r = resume_from_checkpoints(&dir, &mut initial, true).unwrap();
+    assert!(weights_equal(&initial, &model(7)), "the initial weights took a scene's");
+    let in_view: Vec<_> = r.scenes.iter().filter(|s| s.in_view).collect();
+    assert_eq!((r.scenes.len(), in_view.len()), (1, 1), "one scene seen, and in view");
+    assert!(weights_equal(&in_view[0].weights, &saved));
 
     // Corrupt files, newer than every good one, are skipped (and nothing is half loaded).
     std::thread::sleep(Duration::from_millis(20));
@@ -384,14 +498,14 @@ fn checkpoints_periodic_final_resume_and_corrupt_skipped() {
     let bytes = std::fs::read(&final_path).unwrap();
     std::fs::write(dir.join("sssmnet_9999999999998.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
     let mut again = model(7);
-    assert_eq!(resume_from_checkpoints(&dir, &mut again).as_deref(), Some(final_path.as_path()));
+    assert_eq!(resume_from_checkpoints(&dir, &mut again, false).map(|r| r.path), Some(final_path.clone()));
     assert!(weights_equal(&again, &saved));
     // Only corrupt files: nothing is loaded and the model is untouched.
     let only_bad = dir.join("only_bad");
     std::fs::create_dir_all(&only_bad).unwrap();
     std::fs::write(only_bad.join("sssmnet_1.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
     let mut untouched = model(7);
-    assert_eq!(resume_from_checkpoints(&only_bad, &mut untouched), None);
+    assert!(resume_from_checkpoints(&only_bad, &mut untouched, true).is_none());
     assert!(weights_equal(&untouched, &model(7)));
     println!(
         "checkpoints: periodic {periodic:?}, final {}, {k} frames, {:.1}s",

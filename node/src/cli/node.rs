@@ -57,11 +57,13 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         "model.max_disparity = {max_disp} does not match the weights' {} (0 = the weights' value)",
         model.config().volume.max_disparity
     );
+    let mut scenes = Vec::new();
     if !settings.checkpoint_dir.is_empty() {
         let dir = PathBuf::from(&settings.checkpoint_dir);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        if let Some(p) = resume_from_checkpoints(&dir, &mut model) {
-            log::info!("resumed from checkpoint {}", p.display());
+        if let Some(r) = resume_from_checkpoints(&dir, &mut model, settings.online.scene_memory > 0) {
+            log::info!("resumed from checkpoint {} ({} scenes remembered)", r.path.display(), r.scenes.len());
+            scenes = r.scenes;
         }
     }
     log::info!(
@@ -71,7 +73,7 @@ pub fn run(argv: Vec<String>) -> Result<()> {
         model.device(),
         if settings.online_enabled { "on" } else { "off" }
     );
-    let backend = Arc::new(LiveBackend::start(model, &settings)?);
+    let backend = Arc::new(LiveBackend::start_resumed(model, &settings, scenes)?);
     let result = run_node(args, backend.clone() as Arc<dyn StereoBackend>);
     // SIGINT/SIGTERM ended run_node, which told the backend to stop: the trainer finishes its
     // admission or step and writes its final checkpoint, within the deadline.

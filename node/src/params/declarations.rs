@@ -254,7 +254,7 @@ fn table() -> Vec<Decl> {
         d("confidence_threshold", Real(|s| &mut s.output.confidence_threshold),
             "Set disparity to invalid where confidence is below this; 0 = dense output.").float_range(0.0, 1.0),
         d("checkpoint.dir", Text(|s| &mut s.checkpoint_dir),
-            "Directory for adapted-weight checkpoints; empty disables checkpointing."),
+            "Directory for checkpoints of the adapted weights (every remembered scene's, with scene memory), the newest resumed at start; empty disables checkpointing."),
         d("checkpoint.interval_s", Real(|s| &mut s.checkpoint_interval_s),
             "Seconds between checkpoints; 0 = only at shutdown.").float_range(0.0, 86_400.0),
         d("use_sim_time", Node(|| ParamValue::Bool(false)), "Use /clock as the node clock (bag replay with --clock)."),

@@ -18,13 +18,14 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::OnlineLearner;
+use sssmnet::scene_checkpoint::SavedScene;
 use sssmnet::scene_memory::{MemoryCounters, SceneDescriptor};
 use sssmnet::Model;
 use sssmnet_msgs::diagnostic_msgs::KeyValue;
 use sssmnet_msgs::sensor_msgs::{CameraInfo, Image};
 
 use super::budget::{set_thread_niceness, use_intra_op_threads, BudgetMeter, RATE_WINDOW};
-pub use super::checkpoints::resume_from_checkpoints;
+pub use super::checkpoints::{resume_from_checkpoints, Resumed};
 use super::frame::{infer, prepare, PreparedFrame};
 use super::health::{health, HealthInputs, HealthPrev};
 pub use super::health::{weights_finite, SUPERSEDED_WARN_SHARE, TRAINER_STALL_S};
@@ -105,6 +106,8 @@ pub(super) struct Stats {
     pub(super) scene: u64,
     pub(super) scenes: MemoryCounters,
     pub(super) scenes_remembered: usize,
+    /// Scenes a checkpoint brought back at start.
+    pub(super) scenes_resumed: usize,
     /// Scene changes inference made before the trainer's handover (super::scene_weights).
     pub(super) scene_switches_ahead: u64,
     /// Running means of the trainer's time per admission of a frame and per step.
@@ -171,6 +174,18 @@ pub struct LiveBackend {
 impl LiveBackend {
     /// Starts the inference and trainer threads from `model`.
     pub fn start(model: Model, settings: &PipelineSettings) -> anyhow::Result<Self> {
+        Self::start_resumed(model, settings, Vec::new())
+    }
+
+    /// [`LiveBackend::start`] remembering the `scenes` of a checkpoint (least recently seen
+    /// first; `resume_from_checkpoints`): inference begins with the weights of the scene that was
+    /// in view and changes to another remembered scene's on its first frame, the trainer recalls
+    /// them, and a new scene starts from `model`. Without scene memory they are ignored.
+    pub fn start_resumed(
+        mut model: Model,
+        settings: &PipelineSettings,
+        scenes: Vec<SavedScene>,
+    ) -> anyhow::Result<Self> {
         let shared = Arc::new(Shared {
             input: Mutex::new(None),
             input_cv: Condvar::new(),
@@ -196,12 +211,27 @@ impl LiveBackend {
             health_prev: Mutex::new(HealthPrev::default()),
             trainer_doing: Mutex::new(("starting", Instant::now())),
         });
-        let learner = OnlineLearner::new(&model, settings.online_config())?;
+        let mut learner = OnlineLearner::new(&model, settings.online_config())?;
         let initial = model.duplicate()?;
+        let capacity = settings.online.scene_memory;
+        let mut remembered = SceneWeights::default();
+        if capacity > 0 && !scenes.is_empty() {
+            learner.restore_scenes(&scenes)?;
+            lock(&shared.stats).scenes_resumed = scenes.len();
+            lock(&shared.stats).scenes_remembered = learner.counters.scenes_remembered;
+            // The scene in view last, so that its weights are the ones in use.
+            let (in_view, parked): (Vec<SavedScene>, Vec<SavedScene>) = scenes.into_iter().partition(|s| s.in_view);
+            for s in parked.into_iter().chain(in_view) {
+                if s.in_view {
+                    model.copy_weights_from(&s.weights)?;
+                }
+                remembered.store(s.id, s.key, s.weights, capacity);
+            }
+        }
         let s1 = shared.clone();
         let inference = std::thread::Builder::new()
             .name(INFERENCE_THREAD.into())
-            .spawn(move || inference_loop(&s1, model, initial))?;
+            .spawn(move || inference_loop(&s1, model, initial, remembered))?;
         let s2 = shared.clone();
         let trainer = std::thread::Builder::new().name(TRAINER_THREAD.into()).spawn(move || {
             // Whatever ends the thread (a panic outside the guarded calls included) is reported.
@@ -336,8 +366,7 @@ impl Drop for LiveBackend {
     }
 }
 
-fn inference_loop(shared: &Shared, mut model: Model, initial: Model) {
-    let mut scenes = SceneWeights::default();
+fn inference_loop(shared: &Shared, mut model: Model, initial: Model, mut scenes: SceneWeights) {
     while !shared.shutdown.load(Ordering::SeqCst) {
         let pair = {
             let mut slot = lock(&shared.input);
@@ -538,6 +567,7 @@ impl StereoBackend for LiveBackend {
             kv("trainer_block", st.last_block.to_string()),
             kv("scene", st.scene.to_string()),
             kv("scenes_remembered", st.scenes_remembered.to_string()),
+            kv("scenes_resumed", st.scenes_resumed.to_string()),
             kv("scene_changes", st.scenes.switches.to_string()),
             kv("scene_recalls", st.scenes.recalls.to_string()),
             kv("scenes_forgotten", st.scenes.forgotten.to_string()),

@@ -15,7 +15,6 @@ use sssmnet::online::{OnlineLearner, StepOutcome};
 use super::budget::{rest_after, use_intra_op_threads, InferencePriority};
 use super::checkpoints;
 use super::frame::PreparedFrame;
-use super::health::weights_finite;
 use super::live::{lock, take_fault, Fault, Handover, Shared};
 use crate::drops::DropReason;
 
@@ -265,16 +264,10 @@ fn maybe_checkpoint(
     }
     *last = Instant::now();
     doing(shared, "writing a checkpoint");
-    // What inference runs for the scene in view is saved (the published weights, judged by the
-    // drift guard), so that a restart resumes it; the trainer's newer weights were not judged, and
-    // with the weight average on they are never what inference gets. Weights that are not finite
-    // are never saved: a resume must not load them.
-    let published = learner.published();
-    let result = if weights_finite(published) {
-        checkpointer.save(published, Path::new(&dir)).map_err(|e| e.to_string())
-    } else {
-        Err("the published weights are not finite; not saved".to_string())
-    };
+    // What inference runs is saved (the published weights, judged by the drift guard), so that a
+    // restart resumes it; the trainer's newer weights were not judged, and with the weight average
+    // on they are never what inference gets.
+    let result = checkpointer.save(learner, Path::new(&dir));
     let mut st = lock(&shared.stats);
     match result {
         Ok(path) => {
