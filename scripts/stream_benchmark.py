@@ -3,7 +3,7 @@
 
     .venv/bin/python scripts/stream_benchmark.py [--rates 5 15] [--scenes Art Books ...]
                                                  [--scale 0.6667] [--out runs/stream]
-                                                 [--set NAME=VALUE ...]
+                                                 [--set NAME=VALUE ...] [--trainer-ms STEP ADMISSION]
 
 The stream: each dev Middlebury scene becomes a short sequence of its rectified pairs (views 0-6:
 pairs (i, i+k) of k = 1 to 4 baseline steps), scenes follow each other, and the whole sequence is
@@ -12,6 +12,10 @@ the baseline, so the pairs whose left view is 1 (k = 1..4) and the pair 5-6 are 
 sequence is those five scored pairs, its thirteen other pairs, then the five scored pairs again,
 so that a scene's first and last frames are the same pairs. Scored over all pixels with ground
 truth (no right-view ground truth for most pairs, so no non-occluded mask), bad-1 in percent.
+
+With --trainer-ms the learning-on replays run the node's trainer in virtual time instead (`sssmnet
+replay --trainer-ms`): deterministic, so two learning settings compare without the run-to-run
+spread of which steps land when; the compute targets are then not measured (null).
 
 The bag is recorded at the lowest rate of --rates; each rate is replayed with `sssmnet replay
 --realtime --rate X` (the live node's threads, newest-wins hand-off and training budget), with
@@ -47,6 +51,7 @@ import sgbm as sg  # noqa: E402  (the SGBM baseline)
 
 VIEWS = 7
 KEEP_BAGS = False  # --keep-bags
+TRAINER_MS = None  # --trainer-ms: (step, admission) of a virtual trainer
 STEPS_BETWEEN_1_AND_5 = 4
 SCORED = [(1, 2), (1, 3), (1, 4), (1, 5), (5, 6)]
 
@@ -131,11 +136,17 @@ def sgbm_errors(frames):
     return out
 
 
-def replay(bag, out_dir, rate_factor, learning, extra):
+def replay(bag, out_dir, rate_factor, learning, extra, duration_s):
     out_dir.mkdir(parents=True, exist_ok=True)
-    cmd = [BIN, 'replay', str(bag),
-           '--realtime', '--rate', str(rate_factor), '--params', str(ROOT / 'launch-configs' / 'default.yaml'),
+    cmd = [BIN, 'replay', str(bag), '--params', str(ROOT / 'launch-configs' / 'default.yaml'),
            '--report', str(out_dir), '--summary', str(out_dir / 'summary.json'), '--report-images', '0']
+    if TRAINER_MS is None:
+        cmd += ['--realtime', '--rate', str(rate_factor)]
+    elif learning:
+        # The bag's time runs rate_factor times faster: the trainer's steps take that much more of it.
+        cmd += ['--trainer-ms', *(str(ms * rate_factor) for ms in TRAINER_MS), '--threads', '2']
+    else:
+        cmd += ['--threads', '2']
     if KEEP_BAGS:
         # Only on request: compressing the bag takes CPU the node on the robot would not spend
         # (BENCHMARKS.md, "the output bag's cost").
@@ -148,7 +159,15 @@ def replay(bag, out_dir, rate_factor, learning, extra):
     subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
     report = json.loads((out_dir / 'frames.json').read_text())
     errors = {f['stamp_ns']: f['metrics']['all']['bad_1'] for f in report['frames'] if f.get('metrics')}
-    return errors, report['summary']['realtime']
+    summary = report['summary']
+    if TRAINER_MS is None:
+        return errors, summary['realtime']
+    # Virtual time: every frame inferred, the trainer's counts from its summary.
+    vt = summary.get('virtual_trainer') or {}
+    steps = vt.get('trainer_steps', 0)
+    return errors, {'inferred_per_s': summary['frames_out'] / duration_s, 'trainer_steps': steps,
+                    'trainer_steps_per_s': steps / duration_s, 'trainer_rollbacks': vt.get('trainer_rollbacks', 0),
+                    'pairs_superseded': 0, 'diagnostics': vt}
 
 
 def scene_targets(seq, on, off):
@@ -252,9 +271,14 @@ def main():
     ap.add_argument('--out', type=Path, default=ROOT / 'runs' / 'stream')
     ap.add_argument('--set', action='append', default=[], help='a node parameter for both runs, NAME=VALUE')
     ap.add_argument('--keep-bags', action='store_true', help="write each replay's output bag and keep it (about 1 GB; compressing it takes CPU time from the replay's trainer)")
+    ap.add_argument('--trainer-ms', type=float, nargs=2, metavar=('STEP', 'ADMISSION'),
+                    help='replay in virtual time instead (`replay --trainer-ms`, deterministic): a trainer whose step and '
+                         'admission take these milliseconds at the lowest rate; for comparing learning settings, the '
+                         'compute targets are not measured')
     a = ap.parse_args()
-    global KEEP_BAGS
+    global KEEP_BAGS, TRAINER_MS
     KEEP_BAGS = a.keep_bags
+    TRAINER_MS = a.trainer_ms
     sg.cv2.setNumThreads(1)
     a.out.mkdir(parents=True, exist_ok=True)
     base = min(a.rates)
@@ -264,11 +288,13 @@ def main():
     by_pair = sgbm_errors(frames)
     sgbm = {s: by_pair[(sc, i, j)] for s, _, sc, (i, j), scored in seq if scored}
     scene_starts = [(seq[k][0], seq[k][2]) for k in range(len(seq)) if k == 0 or seq[k][2] != seq[k - 1][2]]
-    results = {'frames': len(seq), 'scenes': a.scenes, 'scale': a.scale, 'parameters': a.set, 'rates': {}}
+    results = {'frames': len(seq), 'scenes': a.scenes, 'scale': a.scale, 'parameters': a.set,
+               'trainer_ms': a.trainer_ms, 'rates': {}}
     for rate in a.rates:
         tag = f'{rate:g}hz'
-        off, off_rt = replay(bag, a.out / f'off_{tag}', rate / base, False, a.set)
-        on, on_rt = replay(bag, a.out / f'on_{tag}', rate / base, True, a.set)
+        duration_s = len(seq) / rate
+        off, off_rt = replay(bag, a.out / f'off_{tag}', rate / base, False, a.set, duration_s)
+        on, on_rt = replay(bag, a.out / f'on_{tag}', rate / base, True, a.set, duration_s)
         plot(a.out / f'curves_{tag}.png', seq,
              [('learning off', off, (130, 130, 130)), ('learning on', on, (210, 30, 30)),
               ('SGBM-3way', sgbm, (30, 60, 200))], scene_starts)
@@ -287,8 +313,9 @@ def main():
             'mean_relative_gain': mean_relative_gain(scenes),
             'scenes': scenes,
             'targets': {
-                'inference_rate_at_least_80pct': on_rt['inferred_per_s'] >= 0.8 * off_rt['inferred_per_s'],
-                'trainer_at_least_1_step_per_s': on_rt['trainer_steps_per_s'] >= 1.0,
+                # Not measured in virtual time (every frame is inferred, the steps take what was given).
+                'inference_rate_at_least_80pct': None if a.trainer_ms else on_rt['inferred_per_s'] >= 0.8 * off_rt['inferred_per_s'],
+                'trainer_at_least_1_step_per_s': None if a.trainer_ms else on_rt['trainer_steps_per_s'] >= 1.0,
                 'every_scene_last_below_first': all_scenes(scenes, 'last_below_first'),
                 'no_scene_10pct_worse_than_off': all_scenes(scenes, 'within_10pct_of_off'),
                 'second_pass_not_worse': all_scenes(scenes, 'second_pass_not_worse'),

@@ -946,3 +946,59 @@ fn realtime_supersedes_what_inference_cannot_keep_up_with_and_counts_it() {
     let both = replay(&bag, &dir.join("both.mcap"), true, &["--realtime", "--adapt-steps", "2"]);
     assert!(!both.out.status.success() && both.stderr.contains("--adapt-steps"), "{}", both.stderr);
 }
+
+// ------------------------------------------------------------------------------------------------
+// `--trainer-ms`: the node's trainer in the bag's time
+
+/// The disparity images of an output bag, as their bytes.
+fn disparity_bytes(bag: &Path) -> Vec<Vec<u8>> {
+    disparities(&read_all(bag)).into_iter().map(|d| d.image.data).collect()
+}
+
+#[test]
+fn trainer_ms_replays_the_node_s_trainer_in_the_bag_s_time_and_deterministically() {
+    let dir = scratch("trainer_ms");
+    const N: usize = 12; // 10 Hz: 1.1 s from the first frame to the last
+    let (bag, _) = write_bag(&dir, "in.mcap", json!({"frames": frames(&[SMALL; N])}));
+    let learn = |name: &str, step_ms: &str| {
+        let args = ["--trainer-ms", step_ms, "0", "--set", "online_learning.steps_per_swap=1"];
+        let run = replay(&bag, &dir.join(name), true, &args);
+        run.assert_ok();
+        run
+    };
+    let off = replay(&bag, &dir.join("off.mcap"), false, &[]);
+    off.assert_ok();
+    let off_bytes = disparity_bytes(&dir.join("off.mcap"));
+
+    // A step per frame period (100 ms of the bag's time): weights published before a frame arrives
+    // infer it.
+    let a = learn("a.mcap", "100");
+    let steps = a.summary()["virtual_trainer"]["trainer_steps"].as_u64().unwrap();
+    assert!((N as u64 - 1..=N as u64 + 1).contains(&steps), "{steps} steps in 1.1 s at 100 ms: {}", a.summary());
+    assert_eq!(a.summary()["trainer_steps"], steps, "the frames' steps add up to the trainer's");
+    let a_bytes = disparity_bytes(&dir.join("a.mcap"));
+    assert_eq!(a_bytes.len(), N);
+    assert_eq!(a_bytes[0], off_bytes[0], "the first frame came before any step");
+    assert!(a_bytes[1..].iter().zip(&off_bytes[1..]).any(|(x, y)| x != y), "no published weights reached inference");
+    // Deterministic: the same run again gives the same outputs, bit for bit.
+    let b = learn("b.mcap", "100");
+    assert_eq!(b.summary()["virtual_trainer"], a.summary()["virtual_trainer"]);
+    assert!(disparity_bytes(&dir.join("b.mcap")) == a_bytes, "two identical runs inferred different disparities");
+
+    // A trainer whose first step outlasts the bag publishes nothing that reaches inference.
+    let slow = learn("slow.mcap", "5000");
+    assert_eq!(slow.summary()["virtual_trainer"]["trainer_steps"], 1, "{}", slow.summary());
+    assert!(disparity_bytes(&dir.join("slow.mcap")) == off_bytes, "weights published after the bag reached it");
+
+    // Neither the wall-clock mode nor the protocol mixes with it; a step must take some time.
+    for (extra, says) in
+        [(&["--realtime"][..], "cannot be used with"), (&["--adapt-steps", "2"][..], "cannot be used with")]
+    {
+        let mut args = vec!["--trainer-ms", "100", "0"];
+        args.extend(extra);
+        let run = replay(&bag, &dir.join("mixed.mcap"), true, &args);
+        assert!(!run.out.status.success() && run.stderr.contains(says), "{extra:?}: {}", run.stderr);
+    }
+    let zero = replay(&bag, &dir.join("zero.mcap"), true, &["--trainer-ms", "0", "0"]);
+    assert!(!zero.out.status.success() && zero.stderr.contains("step time > 0"), "{}", zero.stderr);
+}

@@ -56,6 +56,12 @@ pub struct Args {
     /// With --realtime: play at this multiple of the recorded rate (as `ros2 bag play --rate`).
     #[arg(long, value_name = "X", requires = "realtime")]
     rate: Option<f64>,
+    /// The node's trainer in the bag's time instead of the machine's (deterministic): every frame
+    /// inferred, and each training step and frame admission taking these milliseconds, e.g. the
+    /// robot's `trainer_step_ms` and `trainer_admission_ms` from `/diagnostics`. The trainer takes
+    /// frames and publishes weights by the node's rules; `train_share` is not modelled.
+    #[arg(long, num_args = 2, value_names = ["STEP", "ADMISSION"], conflicts_with_all = ["realtime", "adapt_steps"])]
+    trainer_ms: Option<Vec<f64>>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -90,6 +96,7 @@ pub fn run(args: Args) -> Result<()> {
         summary: args.summary,
         report_images: args.report_images,
         realtime: args.realtime.then(|| args.rate.unwrap_or(1.0)),
+        trainer_costs: args.trainer_ms.map(|v| replay::TrainerCosts { step_ms: v[0], admission_ms: v[1] }),
     };
     let outcome = replay::run(&opts, model)?;
     println!("frames in {}, frames out {}", outcome.frames_in, outcome.frames_out);

@@ -42,7 +42,7 @@ type Pair = SyncedPair<Image, CameraInfo>;
 
 /// Outputs waiting for the publisher, and frames waiting for the trainer, are bounded.
 const OUTPUT_QUEUE: usize = 4;
-const TRAIN_QUEUE: usize = 4;
+pub(crate) const TRAIN_QUEUE: usize = 4;
 const LATENCY_WINDOW: usize = 200;
 /// The trainer thread's name (`replay --realtime` reports CPU time by the threads' names).
 pub const TRAINER_THREAD: &str = "sssmnet-trainer";

@@ -15,7 +15,7 @@ struct Entry {
 }
 
 /// What inference is to run a frame with.
-pub(super) enum Choice<'a> {
+pub(crate) enum Choice<'a> {
     /// The weights in use are for the frame's scene (or for any scene).
     Keep,
     /// A remembered scene's weights.
@@ -25,7 +25,7 @@ pub(super) enum Choice<'a> {
 }
 
 #[derive(Default)]
-pub(super) struct SceneWeights {
+pub(crate) struct SceneWeights {
     entries: Vec<Entry>,
     /// The scene of the weights in use (None: the initial weights, or weights for any scene).
     in_use: Option<u64>,
@@ -35,7 +35,7 @@ pub(super) struct SceneWeights {
 impl SceneWeights {
     /// Stores the trainer's handover for scene `id` (now in use), keeping at most `capacity`
     /// scenes (the least recently used forgotten).
-    pub(super) fn store(&mut self, id: u64, key: SceneDescriptor, weights: Model, capacity: usize) {
+    pub(crate) fn store(&mut self, id: u64, key: SceneDescriptor, weights: Model, capacity: usize) {
         self.clock += 1;
         self.in_use = Some(id);
         self.entries.retain(|e| e.id != id);
@@ -49,12 +49,12 @@ impl SceneWeights {
     }
 
     /// Whether the weights in use are one scene's (else any frame keeps them).
-    pub(super) fn in_use(&self) -> bool {
+    pub(crate) fn in_use(&self) -> bool {
         self.in_use.is_some()
     }
 
     /// Weights for any scene are in use (scene memory off): nothing to choose.
-    pub(super) fn forget_all(&mut self) {
+    pub(crate) fn forget_all(&mut self) {
         self.entries.clear();
         self.in_use = None;
     }
@@ -63,7 +63,7 @@ impl SceneWeights {
     /// ([`recognise_among`]): those in use while the frame is their scene's, else a remembered
     /// scene's, else the initial weights. Only the trainer's handovers decide which scene initial
     /// weights are for.
-    pub(super) fn choose(&mut self, frame: &SceneDescriptor, threshold: f64) -> Choice<'_> {
+    pub(crate) fn choose(&mut self, frame: &SceneDescriptor, threshold: f64) -> Choice<'_> {
         let Some(in_use) = self.in_use else { return Choice::Keep };
         let active = self.entries.iter().position(|e| e.id == in_use);
         match recognise_among(self.entries.iter().map(|e| &e.key), active, frame, threshold) {

@@ -60,14 +60,8 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         // Admissions and the step are the trainer's compute; waiting for frames is not.
         let started = Instant::now();
-        // The newest waiting frame only, every `steps_per_frame` steps: each admission costs a
-        // forward pass (and the matcher when admitted), which frames arriving faster than steps
-        // would otherwise spend the budget on. While the buffer fills (a new scene), at every
-        // step: those admissions skip the gate, and a scene trained on one frame overfits it.
         let steps = learner.counters.steps;
-        let take = learner.buffer.filling()
-            || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame)
-            || newest_is_new_scene(shared, &learner);
+        let take = takes_a_frame(&learner, steps_at_take, steps_per_frame, || newest_is_new_scene(shared, &learner));
         let frames: Vec<PreparedFrame> = if !take {
             Vec::new()
         } else {
@@ -220,6 +214,22 @@ fn publish(shared: &Shared, weights: &sssmnet::Model, learner: &OnlineLearner) {
         }
         Err(e) => log::error!("cannot copy weights for the swap: {e}"),
     }
+}
+
+/// Whether the trainer takes the newest waiting frame before its next step (`steps_at_take`: its
+/// step count when it last took one). Every `steps_per_frame` steps: each admission costs a
+/// forward pass (and the matcher when admitted), which frames arriving faster than steps would
+/// otherwise spend the budget on. While the buffer fills (a new scene), at every step: those
+/// admissions skip the gate, and a scene trained on one frame overfits it. And at once when the
+/// newest frame shows another scene (`new_scene`).
+pub(crate) fn takes_a_frame(
+    learner: &OnlineLearner,
+    steps_at_take: Option<u64>,
+    steps_per_frame: u64,
+    new_scene: impl FnOnce() -> bool,
+) -> bool {
+    let steps = learner.counters.steps;
+    learner.buffer.filling() || steps_at_take.is_none_or(|at| steps >= at + steps_per_frame) || new_scene()
 }
 
 /// Whether the newest frame waiting for the trainer shows another scene than the one it adapts

@@ -13,6 +13,7 @@ use sssmnet_msgs::bag::BagReader;
 use super::ground_truth::GroundTruth;
 use super::output::OutputBag;
 use super::report::{self, FrameRecord};
+use super::virtual_trainer::VirtualTrainer;
 use super::ReplayOptions;
 use crate::drops::DropReason;
 use crate::pipeline::frame::{infer, prepare, PreparedFrame};
@@ -22,6 +23,8 @@ pub(super) struct FrameRunner<'a> {
     opts: &'a ReplayOptions,
     inference: Model,
     learner: Option<OnlineLearner>,
+    /// `--trainer-ms`: the node's trainer in virtual time, in place of `learner`.
+    virtual_trainer: Option<VirtualTrainer>,
     ground_truth: GroundTruth,
     pub records: Vec<FrameRecord>,
     saved_images: usize,
@@ -29,7 +32,11 @@ pub(super) struct FrameRunner<'a> {
 
 impl<'a> FrameRunner<'a> {
     pub fn new(opts: &'a ReplayOptions, model: Model, reader: &BagReader) -> Result<Self> {
-        let learner = if opts.settings.online_enabled {
+        let virtual_trainer = match opts.trainer_costs {
+            Some(costs) if opts.settings.online_enabled => Some(VirtualTrainer::new(costs, &opts.settings, &model)?),
+            _ => None,
+        };
+        let learner = if opts.settings.online_enabled && virtual_trainer.is_none() {
             let mut cfg = opts.settings.online_config();
             // The protocol trains the whole network on the frame itself: it must be in the buffer
             // whatever its loss.
@@ -42,13 +49,21 @@ impl<'a> FrameRunner<'a> {
             None
         };
         let ground_truth = GroundTruth::read(reader, &opts.topics);
-        Ok(Self { opts, inference: model, learner, ground_truth, records: Vec::new(), saved_images: 0 })
+        Ok(Self {
+            opts,
+            inference: model,
+            learner,
+            virtual_trainer,
+            ground_truth,
+            records: Vec::new(),
+            saved_images: 0,
+        })
     }
 
     /// One pair: its outputs written to `out` and its record kept. A pair that cannot be converted
     /// is logged and its drop reason returned (both of its images are lost).
     pub fn process(&mut self, fp: FramePair, out: &mut OutputBag) -> Result<Option<DropReason>> {
-        let frame = match prepare(&fp.pair) {
+        let mut frame = match prepare(&fp.pair) {
             Ok(f) => f,
             Err(e) => {
                 eprintln!("replay: frame at {} ns dropped: {e}", fp.pair.stamp_ns);
@@ -56,15 +71,23 @@ impl<'a> FrameRunner<'a> {
             }
         };
         let t_train = Instant::now();
-        let (steps, loss) = match self.learner.as_mut() {
-            Some(l) => learn(l, &mut self.inference, &frame, self.opts.adapt_steps)?,
-            None => (0, f64::NAN),
+        let (steps, loss) = match (self.learner.as_mut(), self.virtual_trainer.as_mut()) {
+            (Some(l), _) => learn(l, &mut self.inference, &frame, self.opts.adapt_steps)?,
+            (None, Some(vt)) => {
+                vt.describe(&mut frame);
+                let steps = vt.until(frame.stamp_ns, frame.scene.as_ref(), &mut self.inference)?;
+                (steps, vt.learner().counters.last_loss)
+            }
+            (None, None) => (0, f64::NAN),
         };
         let train_ms = t_train.elapsed().as_secs_f64() * 1e3;
         let t_infer = Instant::now();
         let result = infer(&self.inference, &frame, &self.opts.settings.output)?;
         let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
         out.write_frame(fp.log_time_ns, frame.stamp_ns.max(0) as u64, &result.messages)?;
+        if let Some(vt) = self.virtual_trainer.as_mut() {
+            vt.hand(&frame);
+        }
         let (gt, gt_right) = self.ground_truth.maps(frame.stamp_ns, frame.geometry.cx_offset())?;
         if let Some(g) = &gt {
             self.save_pngs(&result.raw, g)?;
@@ -86,6 +109,11 @@ impl<'a> FrameRunner<'a> {
         }
         self.records.push(record);
         Ok(None)
+    }
+
+    /// What the virtual trainer did (`--trainer-ms`).
+    pub fn trainer_summary(&self) -> Option<serde_json::Value> {
+        self.virtual_trainer.as_ref().map(VirtualTrainer::summary)
     }
 
     /// The latest frame's bad-1, for the progress line.

@@ -13,6 +13,7 @@ mod output;
 mod progress;
 pub mod realtime;
 pub mod report;
+pub mod virtual_trainer;
 
 use std::path::PathBuf;
 
@@ -30,6 +31,7 @@ use frames::FrameRunner;
 use output::OutputBag;
 use realtime::{Realtime, RealtimeStats};
 use report::FrameRecord;
+pub use virtual_trainer::TrainerCosts;
 
 /// Topic names of one replay.
 #[derive(Debug, Clone)]
@@ -104,6 +106,9 @@ pub struct ReplayOptions {
     pub report_images: usize,
     /// `--realtime` at this multiple of the recorded rate: the live pipeline, in wall-clock time.
     pub realtime: Option<f64>,
+    /// `--trainer-ms`: the node's trainer in the bag's time, its steps and admissions this long
+    /// ([`virtual_trainer`]).
+    pub trainer_costs: Option<TrainerCosts>,
 }
 
 /// The first bytes of every MCAP file (the MCAP specification's magic).
@@ -171,6 +176,8 @@ pub struct ReplayOutcome {
     /// Set when the bag ended early (truncated or corrupt).
     pub damage: Option<String>,
     pub realtime: Option<RealtimeStats>,
+    /// `--trainer-ms`: what the virtual trainer did.
+    pub virtual_trainer: Option<serde_json::Value>,
 }
 
 /// What handles the synchronized pairs: the offline runner (every pair, in bag order) or the
@@ -214,6 +221,10 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     anyhow::ensure!(
         opts.realtime.is_none() || opts.adapt_steps == 0,
         "--realtime runs the node's own training budget; --adapt-steps is the offline protocol"
+    );
+    anyhow::ensure!(
+        opts.trainer_costs.is_none() || (opts.realtime.is_none() && opts.adapt_steps == 0),
+        "--trainer-ms replays the node's trainer in virtual time; it goes with neither --realtime nor --adapt-steps"
     );
     let mut runner = match opts.realtime {
         Some(rate) => Runner::Realtime(Box::new(Realtime::new(opts, model, &reader, rate)?)),
@@ -274,12 +285,15 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
     }
     input.flush();
     let mut drops = *input.drops();
-    let (frames, realtime) = match runner {
-        Runner::Offline(r) => (r.records, None),
+    let (frames, realtime, virtual_trainer) = match runner {
+        Runner::Offline(r) => {
+            let trainer = r.trainer_summary();
+            (r.records, None, trainer)
+        }
         Runner::Realtime(mut rt) => {
             let (backend_drops, stats) = rt.finish(&mut out)?;
             drops.add_pairs(&backend_drops);
-            (rt.records, Some(stats))
+            (rt.records, Some(stats), None)
         }
     };
     progress.finish();
@@ -293,7 +307,8 @@ pub fn run(opts: &ReplayOptions, model: Model) -> Result<ReplayOutcome> {
             frames.len()
         )));
     }
-    let outcome = ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops, damage, realtime };
+    let outcome =
+        ReplayOutcome { frames_in, frames_out: frames.len() as u64, frames, drops, damage, realtime, virtual_trainer };
     report::write_reports(opts, &outcome)?;
     Ok(outcome)
 }

@@ -187,12 +187,15 @@ pub fn write_reports(opts: &ReplayOptions, o: &ReplayOutcome) -> Result<()> {
         "pairs_dropped": o.drops.iter().filter(|(_, n)| *n > 0).map(|(r, n)| (r.as_str(), n)).collect::<HashMap<_, _>>(),
         "damage": o.damage,
         "adapt_steps": opts.adapt_steps,
+        "trainer_ms": opts.trainer_costs.map(|c| json!({"step": c.step_ms, "admission": c.admission_ms})),
+        "trainer_steps": o.frames.iter().map(|f| f.train_steps).sum::<u64>(),
         "online_learning": opts.settings.online_enabled,
         "mean": mean,
         "mean_infer_ms": o.frames.iter().map(|f| f.infer_ms).sum::<f64>() / n,
         "mean_train_ms": o.frames.iter().map(|f| f.train_ms).sum::<f64>() / n,
         "mean_frame_ms": o.frames.iter().map(|f| f.infer_ms + f.train_ms).sum::<f64>() / n,
         "realtime": o.realtime,
+        "virtual_trainer": o.virtual_trainer,
     });
     if let Some(path) = &opts.summary {
         write_json(path, &summary)?;
