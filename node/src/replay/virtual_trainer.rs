@@ -58,6 +58,8 @@ pub(super) struct VirtualTrainer {
     initial: Model,
     /// Frames the trainer passed over (newer ones had come).
     pub frames_passed_over: u64,
+    /// The frames it took, by stamp, and what the replay buffer did with each.
+    taken: Vec<(i64, String)>,
 }
 
 fn ns(ms: f64) -> i64 {
@@ -88,6 +90,7 @@ impl VirtualTrainer {
             scenes: SceneWeights::default(),
             initial: initial.duplicate()?,
             frames_passed_over: 0,
+            taken: Vec::new(),
         })
     }
 
@@ -164,8 +167,9 @@ impl VirtualTrainer {
                 if self.learner.take_scene_change() {
                     self.publish(now)?;
                 }
-                if let Err(e) = self.learner.admit(&f.left, &f.right, f.stamp_ns) {
-                    eprintln!("replay: frame at {} ns not admitted: {e}", f.stamp_ns);
+                match self.learner.admit(&f.left, &f.right, f.stamp_ns) {
+                    Ok(a) => self.taken.push((f.stamp_ns, format!("{a:?}"))),
+                    Err(e) => eprintln!("replay: frame at {} ns not admitted: {e}", f.stamp_ns),
                 }
                 self.clock_ns += ns(self.costs.admission_ms);
             }
@@ -211,6 +215,7 @@ impl VirtualTrainer {
             "scene_changes": c.scenes.switches,
             "scene_recalls": c.scenes.recalls,
             "train_frames_dropped": self.frames_passed_over,
+            "frames_taken": self.taken.iter().map(|(stamp, a)| serde_json::json!([stamp, a])).collect::<Vec<_>>(),
         })
     }
 }
