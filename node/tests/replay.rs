@@ -1001,4 +1001,15 @@ fn trainer_ms_replays_the_node_s_trainer_in_the_bag_s_time_and_deterministically
     }
     let zero = replay(&bag, &dir.join("zero.mcap"), true, &["--trainer-ms", "0", "0"]);
     assert!(!zero.out.status.success() && zero.stderr.contains("step time > 0"), "{}", zero.stderr);
+
+    // A gap of 1000 s in the bag (a paused recording) is not trained through: at 10 s a step, 100
+    // steps; the trainer resumes 60 s before the next frame instead.
+    let mut spec = frames(&[SMALL; 4]);
+    spec[3]["stamp_ns"] = json!(stamp(3) + 1_000_000_000_000);
+    let (gap_bag, _) = write_bag(&dir, "gap.mcap", json!({ "frames": spec }));
+    let gap = replay(&gap_bag, &dir.join("gap_out.mcap"), true, &["--trainer-ms", "10000", "0"]);
+    gap.assert_ok();
+    let steps = gap.summary()["virtual_trainer"]["trainer_steps"].as_u64().unwrap();
+    assert!(steps <= 8, "{steps} steps through a gap of 1000 s: {}", gap.summary());
+    assert!(gap.stderr.contains("without frames: the virtual trainer skips"), "{}", gap.stderr);
 }

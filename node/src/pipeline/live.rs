@@ -9,7 +9,8 @@
 //!   `online_learning.enabled` is true; toggling it takes effect before the next step. A panic or a
 //!   non-finite loss in a step is caught, counted and rolled back; inference goes on.
 //! - Checkpoints every `checkpoint.interval_s` and at shutdown, atomically; on start the newest
-//!   valid checkpoint of `checkpoint.dir` is resumed.
+//!   valid checkpoint of `checkpoint.dir` is resumed, with scene memory every remembered scene
+//!   ([`LiveBackend::start_resumed`]).
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

@@ -62,6 +62,9 @@ pub(super) struct VirtualTrainer {
     taken: Vec<(i64, String)>,
 }
 
+/// The most of the bag's time the trainer trains through between two frames.
+const MAX_CATCH_UP_NS: i64 = 60_000_000_000;
+
 fn ns(ms: f64) -> i64 {
     (ms * 1e6).round() as i64
 }
@@ -108,6 +111,16 @@ impl VirtualTrainer {
         let steps = self.learner.counters.steps;
         if self.clock_ns == i64::MIN {
             self.clock_ns = stamp_ns;
+        }
+        // A gap in the bag longer than MAX_CATCH_UP_NS (a paused recording, a stamp from another
+        // clock) is not trained through: the trainer resumes that long before the frame.
+        if stamp_ns.saturating_sub(self.clock_ns) > MAX_CATCH_UP_NS {
+            eprintln!(
+                "replay: {:.1} s of the bag's time without frames: the virtual trainer skips to {:.0} s before the next",
+                stamp_ns.saturating_sub(self.clock_ns) as f64 * 1e-9,
+                MAX_CATCH_UP_NS as f64 * 1e-9
+            );
+            self.clock_ns = stamp_ns - MAX_CATCH_UP_NS;
         }
         while self.clock_ns < stamp_ns {
             self.iterate(stamp_ns)?;
@@ -171,7 +184,7 @@ impl VirtualTrainer {
                     Ok(a) => self.taken.push((f.stamp_ns, format!("{a:?}"))),
                     Err(e) => eprintln!("replay: frame at {} ns not admitted: {e}", f.stamp_ns),
                 }
-                self.clock_ns += ns(self.costs.admission_ms);
+                self.clock_ns = self.clock_ns.saturating_add(ns(self.costs.admission_ms));
             }
         }
         let outcome = self.learner.step().unwrap_or_else(|e| {
@@ -182,10 +195,10 @@ impl VirtualTrainer {
             // Nothing to train on: the trainer waits for the next frame.
             StepOutcome::Idle => {
                 let next = self.handed.iter().map(|f| f.stamp_ns).find(|&s| s > self.clock_ns);
-                self.clock_ns = next.unwrap_or(until_ns).max(self.clock_ns + 1);
+                self.clock_ns = next.unwrap_or(until_ns).max(self.clock_ns.saturating_add(1));
             }
             outcome => {
-                self.clock_ns += ns(self.costs.step_ms);
+                self.clock_ns = self.clock_ns.saturating_add(ns(self.costs.step_ms));
                 if matches!(outcome, StepOutcome::Trained { swap_due: true, .. }) {
                     self.publish(self.clock_ns)?;
                 }
