@@ -98,9 +98,12 @@ pub struct OnlineConfig {
     /// Decay of the moving average of the trained weights that is judged and published
     /// ([`crate::weight_average`]); 0 = the trained weights themselves.
     pub weight_average: f64,
+    /// Steps over which the learning rate ramps up after the optimiser (re)starts ([`WARMUP_STEPS`]).
+    pub warmup_steps: u64,
 }
 
-/// Steps over which the learning rate ramps up after the optimiser (re)starts. Adam's first
+/// The default of [`OnlineConfig::warmup_steps`], the steps over which the learning rate ramps up
+/// after the optimiser (re)starts (a new scene, a rollback). Adam's first
 /// update moves every weight by about the learning rate whatever its gradient (m/sqrt(v) is +-1
 /// at the first step): from the shipped weights a single step at 1e-3 more than doubled a scene's
 /// bad-1 (BENCHMARKS.md, "Live adaptation"); the ramp lets the moments settle first (the warm-up
@@ -139,6 +142,7 @@ impl Default for OnlineConfig {
             stages: None,
             freeze_features: false,
             weight_average: 0.0,
+            warmup_steps: WARMUP_STEPS,
         }
     }
 }
@@ -535,7 +539,7 @@ impl OnlineLearner {
             .then(|| self.scene.sampler.sample(&mut self.rng, |b| !frozen.contains(&blocks[b].name)))
             .flatten();
         let scene = &mut self.scene;
-        let warmup = ((scene.optimiser_steps + 1) as f64 / WARMUP_STEPS as f64).min(1.0);
+        let warmup = ((scene.optimiser_steps + 1) as f64 / self.config.warmup_steps.max(1) as f64).min(1.0);
         scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
         scene.optimiser_steps += 1;
         let _frozen = freeze_blocks(&scene.trainer.model, frozen);
@@ -709,6 +713,17 @@ mod tests {
         learner.rollback_to_last_good().unwrap();
         learner.step().unwrap();
         assert!((learner.scene.trainer.learning_rate() - lr / WARMUP_STEPS as f64).abs() < 1e-12);
+        // The ramp's length is a setting (`online_learning.warmup_steps`).
+        learner.reconfigure(OnlineConfig { warmup_steps: 3, ..learner.config().clone() }).unwrap();
+        learner.rollback_to_last_good().unwrap();
+        let rates: Vec<f64> = (0..4)
+            .map(|_| {
+                learner.step().unwrap();
+                learner.scene.trainer.learning_rate()
+            })
+            .collect();
+        let expected = [lr / 3.0, 2.0 * lr / 3.0, lr, lr];
+        assert!(rates.iter().zip(expected).all(|(r, e)| (r - e).abs() < 1e-12), "{rates:?}");
     }
 
     #[test]
