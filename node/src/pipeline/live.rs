@@ -218,8 +218,11 @@ impl LiveBackend {
         let mut remembered = SceneWeights::default();
         if capacity > 0 && !scenes.is_empty() {
             learner.restore_scenes(&scenes)?;
-            lock(&shared.stats).scenes_resumed = scenes.len();
-            lock(&shared.stats).scenes_remembered = learner.counters.scenes_remembered;
+            // What the memory kept: a checkpoint of more scenes than it holds gives the most recent.
+            let mut st = lock(&shared.stats);
+            st.scenes_resumed = learner.counters.scenes_remembered;
+            st.scenes_remembered = learner.counters.scenes_remembered;
+            drop(st);
             // The scene in view last, so that its weights are the ones in use.
             let (in_view, parked): (Vec<SavedScene>, Vec<SavedScene>) = scenes.into_iter().partition(|s| s.in_view);
             for s in parked.into_iter().chain(in_view) {
