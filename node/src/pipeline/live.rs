@@ -30,7 +30,7 @@ pub use super::checkpoints::{resume_from_checkpoints, Resumed};
 use super::frame::{infer, prepare, PreparedFrame};
 use super::health::{health, HealthInputs, HealthPrev};
 pub use super::health::{weights_finite, SUPERSEDED_WARN_SHARE, TRAINER_STALL_S};
-use super::scene_weights::{Choice, SceneWeights};
+use super::scene_weights::SceneWeights;
 use super::settings::PipelineSettings;
 use super::thread_cpu::{CpuWindow, ROLES};
 use super::trainer_thread::trainer_loop;
@@ -400,10 +400,7 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model, mut scenes:
             } else if let Err(e) = model.copy_weights_from(&h.weights) {
                 log::error!("weight swap failed: {e}");
             } else {
-                match h.scene {
-                    Some((id, key)) => scenes.store(id, key, h.weights, scene_memory),
-                    None => scenes.forget_all(),
-                }
+                scenes.handed_over(h.scene, h.weights, scene_memory);
             }
         }
         let t = Instant::now();
@@ -424,11 +421,8 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model, mut scenes:
             frame.scene = Some(SceneDescriptor::of_rgb(&frame.left));
         }
         // Weights adapted to one scene are not used on another (super::scene_weights).
-        let switched = match frame.scene.as_ref().map(|d| scenes.choose(d, scene_threshold)) {
-            None | Some(Choice::Keep) => Ok(false),
-            Some(Choice::Scene(w)) => model.copy_weights_from(w).map(|()| true),
-            Some(Choice::Initial) => model.copy_weights_from(&initial).map(|()| true),
-        };
+        let switched =
+            frame.scene.as_ref().map_or(Ok(false), |d| scenes.switch(d, scene_threshold, &mut model, &initial));
         match switched {
             Ok(true) => lock(&shared.stats).scene_switches_ahead += 1,
             Ok(false) => {}

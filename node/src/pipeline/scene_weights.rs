@@ -15,7 +15,7 @@ struct Entry {
 }
 
 /// What inference is to run a frame with.
-pub(crate) enum Choice<'a> {
+enum Choice<'a> {
     /// The weights in use are for the frame's scene (or for any scene).
     Keep,
     /// A remembered scene's weights.
@@ -59,11 +59,36 @@ impl SceneWeights {
         self.in_use = None;
     }
 
+    /// Takes the trainer's hand-over of the weights inference now runs: scene `scene`'s (stored,
+    /// [`SceneWeights::store`]), or weights for any scene (None: scene memory off).
+    pub(crate) fn handed_over(&mut self, scene: Option<(u64, SceneDescriptor)>, weights: Model, capacity: usize) {
+        match scene {
+            Some((id, key)) => self.store(id, key, weights, capacity),
+            None => self.forget_all(),
+        }
+    }
+
+    /// Sets `model` to the weights for a frame of appearance `frame` ([`SceneWeights::choose`]),
+    /// `initial` for a scene none of them is for; true when it changed them.
+    pub(crate) fn switch(
+        &mut self,
+        frame: &SceneDescriptor,
+        threshold: f64,
+        model: &mut Model,
+        initial: &Model,
+    ) -> sssmnet::Result<bool> {
+        match self.choose(frame, threshold) {
+            Choice::Keep => Ok(false),
+            Choice::Scene(w) => model.copy_weights_from(w).map(|()| true),
+            Choice::Initial => model.copy_weights_from(initial).map(|()| true),
+        }
+    }
+
     /// The weights for a frame of appearance `frame`, by the learner's rule
     /// ([`recognise_among`]): those in use while the frame is their scene's, else a remembered
     /// scene's, else the initial weights. Only the trainer's handovers decide which scene initial
     /// weights are for.
-    pub(crate) fn choose(&mut self, frame: &SceneDescriptor, threshold: f64) -> Choice<'_> {
+    fn choose(&mut self, frame: &SceneDescriptor, threshold: f64) -> Choice<'_> {
         let Some(in_use) = self.in_use else { return Choice::Keep };
         let active = self.entries.iter().position(|e| e.id == in_use);
         match recognise_among(self.entries.iter().map(|e| &e.key), active, frame, threshold) {

@@ -17,7 +17,7 @@ use sssmnet::Model;
 use tch::Tensor;
 
 use crate::pipeline::frame::PreparedFrame;
-use crate::pipeline::scene_weights::{Choice, SceneWeights};
+use crate::pipeline::scene_weights::SceneWeights;
 use crate::pipeline::settings::PipelineSettings;
 use crate::pipeline::trainer_thread::takes_a_frame;
 
@@ -128,15 +128,10 @@ impl VirtualTrainer {
         let due = self.pending.iter().take_while(|p| p.at_ns <= stamp_ns).count();
         if let Some(p) = self.pending.drain(..due).next_back() {
             inference.copy_weights_from(&p.weights)?;
-            match p.scene {
-                Some((id, key)) => self.scenes.store(id, key, p.weights, self.scene_memory),
-                None => self.scenes.forget_all(),
-            }
+            self.scenes.handed_over(p.scene, p.weights, self.scene_memory);
         }
-        match scene.map(|d| self.scenes.choose(d, self.scene_threshold)) {
-            None | Some(Choice::Keep) => {}
-            Some(Choice::Scene(w)) => inference.copy_weights_from(w)?,
-            Some(Choice::Initial) => inference.copy_weights_from(&self.initial)?,
+        if let Some(d) = scene {
+            self.scenes.switch(d, self.scene_threshold, inference, &self.initial)?;
         }
         Ok(self.learner.counters.steps - steps)
     }
