@@ -73,10 +73,33 @@ pub fn save(scenes: &[SceneEntry<&Model>], fallback: &Model, path: &Path) -> Res
 /// malformed, is an error, and nothing of it is returned.
 pub fn load(path: &Path, like: &Model) -> Result<Option<Vec<SavedScene>>> {
     let tensors = read(path)?;
-    let stored = config_of(path, &tensors)?;
+    check_config(path, &tensors, like)?;
+    scenes_in(path, &tensors, like)
+}
+
+/// A node's resume from one checkpoint, read once: with `scenes` and a checkpoint of the scene
+/// memory, its scenes ([`load`]), `model` (the weights new scenes start from) left as it is;
+/// otherwise `model` takes the checkpoint's weights (the scene in view's, for a checkpoint of the
+/// scene memory) and no scenes are returned. Malformed scenes are an error either way, and an
+/// error leaves `model` as it was.
+pub fn resume(path: &Path, model: &mut Model, scenes: bool) -> Result<Vec<SavedScene>> {
+    let tensors = read(path)?;
+    check_config(path, &tensors, model)?;
+    match scenes_in(path, &tensors, model)? {
+        Some(saved) if scenes => Ok(saved),
+        _ => fill(model, path, &tensors).map(|()| Vec::new()),
+    }
+}
+
+fn check_config(path: &Path, tensors: &HashMap<String, Tensor>, like: &Model) -> Result<()> {
+    let stored = config_of(path, tensors)?;
     if &stored != like.config() {
         return Err(err(path, format!("configuration mismatch: {}", describe_mismatch(&stored, like.config()))));
     }
+    Ok(())
+}
+
+fn scenes_in(path: &Path, tensors: &HashMap<String, Tensor>, like: &Model) -> Result<Option<Vec<SavedScene>>> {
     let Some(json) = tensors.get(SCENES_KEY) else { return Ok(None) };
     let bytes = Vec::<u8>::try_from(json.flatten(0, -1)).map_err(|e| err(path, e.to_string()))?;
     let records: Vec<SceneRecord> =
@@ -146,10 +169,18 @@ mod tests {
         let mut into = model(7);
         crate::checkpoint::load_into(&mut into, &path).unwrap();
         assert!(same(&into, &b));
-        // A plain checkpoint has no scenes.
+        // A resume returns the scenes and leaves the model, or gives the model the in-view weights.
+        let mut resumed = model(7);
+        assert_eq!(resume(&path, &mut resumed, true).unwrap().len(), 2);
+        assert!(same(&resumed, &model(7)), "a resume with the scenes changed the model");
+        assert!(resume(&path, &mut resumed, false).unwrap().is_empty());
+        assert!(same(&resumed, &b));
+        // A plain checkpoint has no scenes: the model takes its weights either way.
         let plain = d.join("plain.safetensors");
         crate::checkpoint::save(&a, &plain).unwrap();
         assert!(load(&plain, &initial).unwrap().is_none());
+        assert!(resume(&plain, &mut resumed, true).unwrap().is_empty());
+        assert!(same(&resumed, &a));
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -37,12 +37,7 @@ pub fn resume_from_checkpoints(dir: &Path, model: &mut Model, scenes: bool) -> O
         .collect();
     files.sort_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
     for (_, path) in files {
-        let loaded = match scene_checkpoint::load(&path, model) {
-            Ok(Some(saved)) if scenes => Ok(saved),
-            Ok(_) => checkpoint::load_into(model, &path).map(|()| Vec::new()),
-            Err(e) => Err(e),
-        };
-        match loaded {
+        match scene_checkpoint::resume(&path, model, scenes) {
             Ok(scenes) => return Some(Resumed { path, scenes }),
             Err(e) => log::warn!("skipping checkpoint {}: {e}", path.display()),
         }
