@@ -449,8 +449,10 @@ fn checkpoints_periodic_final_resume_and_corrupt_skipped() {
     let b = LiveBackend::start(model(0), &s).unwrap();
     let mut k = 0;
     let end = Instant::now() + TIMEOUT;
-    while checkpoints_in(&dir).is_empty() {
-        assert!(Instant::now() < end, "no periodic checkpoint: {:?}", b.diagnostics());
+    // A checkpoint holds the published weights: until the first swap those are the initial ones,
+    // which the final checkpoint is checked against below.
+    while checkpoints_in(&dir).is_empty() || diag(&b, "weight_swaps") == "0" {
+        assert!(Instant::now() < end, "no periodic checkpoint or no swap: {:?}", b.diagnostics());
         round_trip(&b, k);
         k += 1;
     }
