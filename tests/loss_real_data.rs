@@ -182,3 +182,69 @@ fn the_max_depth_heuristic_at_the_papers_weight_prefers_a_flattened_floor() {
     let (truth, flat) = (total(&dl, &dr, 0.0), total(&flat_l, &flat_r, 0.0));
     assert!(truth < flat, "without it: truth {truth:.4}, flattened {flat:.4}");
 }
+
+/// A disparity map whose unknown pixels take the farther (smaller) of the nearest known
+/// disparities on their row: Middlebury leaves occlusions unknown, and an occluded pixel lies on
+/// the background.
+fn filled_with_the_background(d: &DisparityMap) -> Tensor {
+    let (w, h) = (d.width, d.height);
+    let mut out = d.data.clone();
+    for v in 0..h {
+        let row = &d.data[v * w..(v + 1) * w];
+        let mut left_known = vec![f32::NAN; w];
+        let mut last = f32::NAN;
+        for u in 0..w {
+            last = if row[u].is_finite() { row[u] } else { last };
+            left_known[u] = last;
+        }
+        let mut next = f32::NAN;
+        for u in (0..w).rev() {
+            next = if row[u].is_finite() { row[u] } else { next };
+            if !row[u].is_finite() {
+                let (a, b) = (left_known[u], next);
+                out[v * w + u] = if a.is_finite() && b.is_finite() {
+                    a.min(b)
+                } else if a.is_finite() {
+                    a
+                } else {
+                    b
+                };
+            }
+        }
+    }
+    Tensor::from_slice(&out).view([1, 1, h as i64, w as i64]).nan_to_num(0.0, None, None)
+}
+
+#[test]
+fn the_occlusions_the_true_disparity_implies_are_middleburys_and_their_error_is_left_out() {
+    let (left, right, gt_left, gt_right) = art();
+    let (d_left, d_right) = (filled_with_the_background(&gt_left), filled_with_the_background(&gt_right));
+    let seen = sssmnet::warp::visible(&d_left, Lookup::Left);
+    let seen: Vec<f32> = Vec::try_from(seen.view(-1)).unwrap();
+    // Middlebury's occlusions of the left view: no ground truth there (the right view does not
+    // see the point), or the two views' ground truths disagree.
+    let noc = non_occluded(&gt_left, &gt_right);
+    let occluded_found = seen.iter().zip(&noc).filter(|(s, n)| **s == 0.0 && !**n).count() as f64;
+    let marked = seen.iter().filter(|s| **s == 0.0).count() as f64;
+    let occluded = noc.iter().filter(|n| !**n).count() as f64;
+    let (precision, recall) = (occluded_found / marked, occluded_found / occluded);
+    eprintln!("Art: {marked} pixels marked occluded, precision {precision:.3}, recall {recall:.3} of {occluded}");
+    // A quarter of Art's pixels are occluded (or unknown) by Middlebury's check, which allows 1 px:
+    // a mark at random would be right a quarter of the time, these are 0.71 and 0.55.
+    let base_rate = occluded / noc.len() as f64;
+    assert!(base_rate < 0.3 && precision > 0.6 && recall > 0.5, "precision {precision:.3}, recall {recall:.3}");
+    // At the true disparity, the unary and loop terms over the pixels both views see are lower
+    // than over all of them: the occluded pixels' error is of the wrong surface.
+    let (l, r) = (left.to_tensor(), right.to_tensor());
+    let terms = |mask_occluded| {
+        let cfg = LossConfig { mask_occluded, ..LossConfig::default() };
+        total_loss(&l, &r, &d_left, &d_right, &cfg, 0.0, 0.0).1
+    };
+    let (all, masked) = (terms(false), terms(true));
+    eprintln!(
+        "unary {:.4} -> {:.4}, loop {:.4} -> {:.4}",
+        all.unary, masked.unary, all.consistency, masked.consistency
+    );
+    assert!(masked.unary < 0.95 * all.unary, "unary {} vs {}", masked.unary, all.unary);
+    assert!(masked.consistency < all.consistency, "loop {} vs {}", masked.consistency, all.consistency);
+}
