@@ -135,11 +135,6 @@ pub struct LossConfig {
     /// drags them away from what the initial weights got right; 0 leaves them free.
     #[serde(default)]
     pub w_anchor: f64,
-    /// Leave the pixels that the predicted disparities themselves say are occluded in the other
-    /// view (`warp::visible`) out of the unary and loop terms, as the out-of-view ones: their
-    /// photometric error matches another surface, so it pulls them to a wrong disparity.
-    #[serde(default)]
-    pub mask_occluded: bool,
 }
 
 fn default_scales() -> Vec<i64> {
@@ -166,7 +161,6 @@ impl Default for LossConfig {
             photometric_hold: 0,
             w_proxy: 0.0,
             w_anchor: 0.0,
-            mask_occluded: false,
         }
     }
 }

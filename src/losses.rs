@@ -8,7 +8,7 @@ use tch::{Kind, Tensor};
 
 use crate::config::LossConfig;
 use crate::unary_kernel;
-use crate::warp::{visible, warp, Lookup};
+use crate::warp::{warp, Lookup};
 
 /// SSIM's stabilising constants (0.01 and 0.03 of the dynamic range 1), squared.
 pub(crate) const SSIM_C1: f64 = 0.01 * 0.01;
@@ -190,15 +190,11 @@ fn photometric_terms(
 ) -> (Tensor, Tensor) {
     let (left_rec, left_valid) = warp(right, d_left, Lookup::Left);
     let (right_rec, right_valid) = warp(left, d_right, Lookup::Right);
-    let (mut left_mask, mut right_mask) = if cfg.mask_out_of_view {
+    let (left_mask, right_mask) = if cfg.mask_out_of_view {
         (left_valid, right_valid)
     } else {
         (left_valid.ones_like(), right_valid.ones_like())
     };
-    if cfg.mask_occluded {
-        left_mask = left_mask * visible(d_left, Lookup::Left);
-        right_mask = right_mask * visible(d_right, Lookup::Right);
-    }
     // I_L'' = (I_L warped to the right view with d_R) warped back with d_L, and its twin.
     let (left_loop, _) = warp(&right_rec, d_left, Lookup::Left);
     let (right_loop, _) = warp(&left_rec, d_right, Lookup::Right);
@@ -215,15 +211,8 @@ fn photometric_terms(
 /// tells every level how well it matches and pulls probability mass to the best one.
 ///
 /// `reference`/`target` [B, 3, H, W]: the views of the batched pass (reference looks up the target
-/// at u - d); `prob` [B, D, H', W'] at 1/`downsample` of the padded input; `seen` [B, 1, H, W]
-/// (None: all) weighs each pixel of the reference, 0 for the occluded ones (`mask_occluded`).
-pub fn hypothesis_term(
-    reference: &Tensor,
-    target: &Tensor,
-    prob: &Tensor,
-    downsample: i64,
-    seen: Option<&Tensor>,
-) -> Tensor {
+/// at u - d); `prob` [B, D, H', W'] at 1/`downsample` of the padded input.
+pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downsample: i64) -> Tensor {
     let (_, d, hp, wp) = prob.size4().expect("probabilities must be [B, D, H, W]");
     let (h, w) = (reference.size()[2], reference.size()[3]);
     // Matching at 1/(downsample/2) resolution, two shifts per level: finer matching costs
@@ -251,15 +240,8 @@ pub fn hypothesis_term(
     let centred = e.pad([0, 0, 0, 0, half / 2, half - half / 2 + shifts - matched], "constant", Some(1.0));
     let per_level = centred.narrow(1, 0, d * half).view([b, d, half, h2, w2]).amin([2i64].as_slice(), false);
     let per_level = per_level.avg_pool2d([half, half], [half, half], [0, 0], false, true, None);
-    let expected = (prob * per_level.detach()).sum_dim_intlist([1i64].as_slice(), true, Kind::Float);
-    match seen {
-        None => expected.mean(Kind::Float),
-        Some(m) => {
-            // The share of each volume cell's pixels that are seen.
-            let m = pad(m).avg_pool2d([downsample, downsample], [downsample, downsample], [0, 0], false, true, None);
-            (expected * &m).sum(Kind::Float) / (m.sum(Kind::Float) + 1.0)
-        }
-    }
+    let expected = (prob * per_level.detach()).sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
+    expected.mean(Kind::Float)
 }
 
 #[cfg(test)]
@@ -300,7 +282,7 @@ mod tests {
         let opts = (Kind::Float, Device::Cpu);
         let (reference, target) = (Tensor::rand([2, 3, 48, 96], opts), Tensor::rand([2, 3, 48, 96], opts));
         let prob = Tensor::rand([2, 16, 6, 12], opts).softmax(1, Kind::Float);
-        let h = hypothesis_term(&reference, &target, &prob, 8, None).double_value(&[]);
+        let h = hypothesis_term(&reference, &target, &prob, 8).double_value(&[]);
         assert!(h.is_finite() && h > 0.0, "{h}");
     }
 }

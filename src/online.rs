@@ -100,12 +100,6 @@ pub struct OnlineConfig {
     pub weight_average: f64,
     /// Steps over which the learning rate ramps up after the optimiser (re)starts ([`WARMUP_STEPS`]).
     pub warmup_steps: u64,
-    /// A new scene's optimiser, and one restarted by a rollback, starts from the second moments
-    /// (the per-weight gradient scale) of the adaptation trained last, and without the warm-up:
-    /// the warm-up exists because a second moment estimated from one gradient makes Adam's first
-    /// updates the learning rate times the gradient's sign. The first scene, with none to carry,
-    /// warms up.
-    pub carry_second_moments: bool,
 }
 
 /// The default of [`OnlineConfig::warmup_steps`], the steps over which the learning rate ramps up
@@ -149,7 +143,6 @@ impl Default for OnlineConfig {
             freeze_features: false,
             weight_average: 0.0,
             warmup_steps: WARMUP_STEPS,
-            carry_second_moments: false,
         }
     }
 }
@@ -223,8 +216,6 @@ pub struct OnlineCounters {
     /// The number of the scene in view (0 before the first frame, or without scene memory).
     pub scene: u64,
     pub scenes_remembered: usize,
-    /// Optimiser starts (new scenes, rollbacks) seeded with carried second moments.
-    pub seeded_starts: u64,
 }
 
 /// What the learner adapts for one scene: the weights being trained and their optimiser, the
@@ -298,9 +289,6 @@ pub struct OnlineLearner {
     /// The weights the learner started from: validation never accepts worse, and a new scene
     /// starts from them.
     initial: Model,
-    /// The second moments of the adaptation trained last, carried to the next optimiser that
-    /// starts (`carry_second_moments`).
-    second_moments: Option<Vec<(String, Tensor)>>,
     /// Frames of the scene in view.
     pub buffer: ReplayBuffer,
     config: OnlineConfig,
@@ -318,7 +306,6 @@ impl OnlineLearner {
             memory: SceneMemory::new(config.scene_memory, config.scene_threshold),
             scene_changed: false,
             initial: initial.duplicate()?,
-            second_moments: None,
             buffer: ReplayBuffer::new(config.replay_capacity, config.replay_capacity_bytes, config.novelty_gate),
             rng: Rng::new(config.seed),
             config,
@@ -461,9 +448,7 @@ impl OnlineLearner {
             // running) is its own.
             self.memory.enter(recognition, descriptor, None);
         } else {
-            self.keep_second_moments();
-            let mut fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
-            Self::seed_optimiser(&self.second_moments, &self.config, &mut self.counters, &mut fresh);
+            let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
                 Self::configure_scene(&mut state, &self.config)?;
@@ -575,7 +560,7 @@ impl OnlineLearner {
         let guard = &mut scene.guards[block.unwrap_or(self.blocks.len())];
         let spiked = guard.count >= 10 && loss > self.config.rollback_factor * guard.mean;
         if !loss.is_finite() || spiked {
-            self.rollback_to_last_good(false)?;
+            self.rollback_to_last_good()?;
             self.counters.rollbacks += 1;
             return Ok(StepOutcome::RolledBack { loss });
         }
@@ -593,7 +578,7 @@ impl OnlineLearner {
                 Verdict::Rejected { ratio, ratio_to_initial } => {
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_rejections += 1;
-                    self.rollback_to_last_good(true)?;
+                    self.rollback_to_last_good()?;
                     return Ok(StepOutcome::Discarded { ratio, ratio_to_initial });
                 }
                 Verdict::Withheld { ratio } => {
@@ -613,13 +598,8 @@ impl OnlineLearner {
         Ok(StepOutcome::Trained { loss, swap_due })
     }
 
-    /// Restores the last good weights and a fresh optimiser (its running averages may be poisoned:
-    /// after a spike its second moments are not carried, those of before are). `sound`: the
-    /// rollback follows no spike (a discard by the drift guard), so the moments are carried.
-    fn rollback_to_last_good(&mut self, sound: bool) -> Result<()> {
-        if sound {
-            self.keep_second_moments();
-        }
+    /// Restores the last good weights and a fresh optimiser (its running averages may be poisoned).
+    fn rollback_to_last_good(&mut self) -> Result<()> {
         let scene = &mut self.scene;
         let step = scene.trainer.step;
         scene.trainer = Self::make_trainer(scene.last_good.duplicate()?, &self.config)?;
@@ -628,33 +608,7 @@ impl OnlineLearner {
         if let Some(average) = &mut scene.average {
             average.reset_to(&scene.last_good)?;
         }
-        Self::seed_optimiser(&self.second_moments, &self.config, &mut self.counters, scene);
         Ok(())
-    }
-
-    /// Remembers the second moments of the scene in view's optimiser, when it has trained and
-    /// they are finite, as what the next optimiser to start is seeded with.
-    fn keep_second_moments(&mut self) {
-        if let Some(v) = self.scene.trainer.second_moments().filter(|v| !v.is_empty()) {
-            self.second_moments = Some(v);
-        }
-    }
-
-    /// Seeds a freshly started optimiser with the carried second moments, skipping the warm-up
-    /// (`carry_second_moments`; nothing without any carried yet).
-    fn seed_optimiser(
-        carried: &Option<Vec<(String, Tensor)>>,
-        config: &OnlineConfig,
-        counters: &mut OnlineCounters,
-        scene: &mut SceneState,
-    ) {
-        let Some(prior) = carried.as_ref().filter(|_| config.carry_second_moments) else {
-            return;
-        };
-        if scene.trainer.seed_second_moments(prior) > 0 {
-            scene.optimiser_steps = config.warmup_steps;
-            counters.seeded_starts += 1;
-        }
     }
 
     /// Crops of one common size from `batch_size` drawn frames, with their proxy and anchor labels
@@ -756,12 +710,12 @@ mod tests {
         assert!(rates.windows(2).all(|w| w[1] >= w[0]), "{rates:?}");
         assert!(rates[WARMUP_STEPS as usize - 1..].iter().all(|r| (r - lr).abs() < 1e-12), "{rates:?}");
         // A rollback restarts the optimiser, and the ramp with it.
-        learner.rollback_to_last_good(false).unwrap();
+        learner.rollback_to_last_good().unwrap();
         learner.step().unwrap();
         assert!((learner.scene.trainer.learning_rate() - lr / WARMUP_STEPS as f64).abs() < 1e-12);
         // The ramp's length is a setting (`online_learning.warmup_steps`).
         learner.reconfigure(OnlineConfig { warmup_steps: 3, ..learner.config().clone() }).unwrap();
-        learner.rollback_to_last_good(false).unwrap();
+        learner.rollback_to_last_good().unwrap();
         let rates: Vec<f64> = (0..4)
             .map(|_| {
                 learner.step().unwrap();
@@ -770,51 +724,6 @@ mod tests {
             .collect();
         let expected = [lr / 3.0, 2.0 * lr / 3.0, lr, lr];
         assert!(rates.iter().zip(expected).all(|(r, e)| (r - e).abs() < 1e-12), "{rates:?}");
-    }
-
-    #[test]
-    fn a_new_scene_and_a_restart_start_from_the_carried_second_moments_at_the_full_rate() {
-        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
-        let lr = 1e-3;
-        let cfg = |carry| OnlineConfig {
-            learning_rate: lr,
-            novelty_gate: false,
-            max_crop: (32, 64),
-            validation_frames: 0,
-            scene_memory: 4,
-            carry_second_moments: carry,
-            ..OnlineConfig::default()
-        };
-        tch::manual_seed(4);
-        // Two scenes far apart in appearance: dark and bright noise.
-        let dark = Tensor::rand([1, 3, 32, 64], (Kind::Float, Device::Cpu)) * 0.3;
-        let bright = 1.0 - &dark;
-        for carry in [true, false] {
-            let mut learner = OnlineLearner::new(&model, cfg(carry)).unwrap();
-            learner.observe(&dark, &dark.roll([-2], [3]), 0).unwrap();
-            learner.step().unwrap();
-            // The first scene has nothing to carry: it warms up.
-            assert!((learner.scene.trainer.learning_rate() - lr / WARMUP_STEPS as f64).abs() < 1e-12);
-            learner.step().unwrap();
-            assert_eq!(learner.counters.seeded_starts, 0);
-            learner.observe(&bright, &bright.roll([-2], [3]), 1).unwrap();
-            assert_eq!(learner.counters.scenes.switches, 1, "the bright frame is another scene");
-            learner.step().unwrap();
-            let first = learner.scene.trainer.learning_rate();
-            if carry {
-                assert_eq!(learner.counters.seeded_starts, 1);
-                assert!((first - lr).abs() < 1e-12, "a seeded start at {first}");
-                // A spike's restart carries what was kept before it, a discard's the scene's own.
-                learner.rollback_to_last_good(false).unwrap();
-                learner.rollback_to_last_good(true).unwrap();
-                assert_eq!(learner.counters.seeded_starts, 3);
-                learner.step().unwrap();
-                assert!((learner.scene.trainer.learning_rate() - lr).abs() < 1e-12);
-            } else {
-                assert_eq!(learner.counters.seeded_starts, 0);
-                assert!((first - lr / WARMUP_STEPS as f64).abs() < 1e-12, "an unseeded start at {first}");
-            }
-        }
     }
 
     #[test]
@@ -948,7 +857,7 @@ mod tests {
         assert!(!changed_since(&published, learner.adapted(), ""), "the adapted weights are not the published");
         // A rollback restores the published weights to the trainer and the average alike.
         learner.step().unwrap();
-        learner.rollback_to_last_good(false).unwrap();
+        learner.rollback_to_last_good().unwrap();
         assert!(!changed_since(&snapshot(learner.published()), learner.adapted(), ""));
         assert!(!changed_since(&snapshot(learner.published()), learner.model(), ""));
         // Averaging switched off at run time: the trained weights are the adapted ones again.

@@ -32,10 +32,6 @@ pub struct Optim {
     /// moments corrected as if they had averaged many gradients (after thousands of updates,
     /// 3.2x the learning rate).
     counts: Vec<u64>,
-    /// Variables whose second moments were seeded ([`Optim::seed_second_moments`]): their v is an
-    /// estimate already, which Adam's bias correction (meant for a v that starts at 0) would
-    /// inflate.
-    seeded: Vec<bool>,
     pub learning_rate: f64,
 }
 
@@ -44,48 +40,8 @@ impl Optim {
         let mut params: Vec<(String, Tensor)> = vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
         params.sort_by(|a, b| a.0.cmp(&b.0));
         let zeros = |p: &[(String, Tensor)]| p.iter().map(|(_, t)| t.zeros_like().detach()).collect::<Vec<_>>();
-        let (counts, seeded) = (vec![0; params.len()], vec![false; params.len()]);
-        Self { kind, m: zeros(&params), v: zeros(&params), params, updates: 0, counts, seeded, learning_rate }
-    }
-
-    /// The second moments (squared-gradient averages, Adam's bias-corrected) of the variables that
-    /// have been updated, by name: the scale of each weight's gradient, which another optimiser of
-    /// the same network can start from. None when any of them is not finite (a spike's).
-    pub fn second_moments(&self) -> Option<Vec<(String, Tensor)>> {
-        let b2 = ADAM_BETAS.1;
-        let mut out = Vec::with_capacity(self.params.len());
-        for (i, (name, _)) in self.params.iter().enumerate() {
-            if self.counts[i] == 0 {
-                continue;
-            }
-            let v = match self.kind {
-                Optimizer::Adam if !self.seeded[i] => {
-                    &self.v[i] / (1.0 - b2.powi(self.counts[i].min(i32::MAX as u64) as i32))
-                }
-                _ => self.v[i].shallow_clone(),
-            };
-            out.push((name.clone(), v.detach().copy()));
-        }
-        let finite = out.iter().all(|(_, v)| v.isfinite().all().int64_value(&[]) != 0);
-        finite.then_some(out)
-    }
-
-    /// Starts each named variable's second moment at `prior` (from [`Optim::second_moments`]) and
-    /// leaves the first moment at 0: Adam's first update is then the gradient over its usual scale
-    /// instead of the learning rate times its sign, for every weight whatever its gradient. Names
-    /// this optimiser does not train, or of another shape, are skipped; returns how many were seeded.
-    pub fn seed_second_moments(&mut self, prior: &[(String, Tensor)]) -> usize {
-        let mut seeded = 0;
-        for (name, v) in prior {
-            let Ok(i) = self.params.binary_search_by(|(n, _)| n.as_str().cmp(name)) else { continue };
-            if v.size() != self.params[i].1.size() {
-                continue;
-            }
-            self.v[i] = v.to_device(self.params[i].1.device()).to_kind(Kind::Float).detach();
-            self.seeded[i] = true;
-            seeded += 1;
-        }
-        seeded
+        let counts = vec![0; params.len()];
+        Self { kind, m: zeros(&params), v: zeros(&params), params, updates: 0, counts, learning_rate }
     }
 
     pub fn zero_grad(&mut self) {
@@ -138,8 +94,7 @@ impl Optim {
                         self.m[i] = &self.m[i] * b1 + &g * (1.0 - b1);
                         self.v[i] = &self.v[i] * b2 + g.square() * (1.0 - b2);
                         let m_hat = &self.m[i] / (1.0 - b1.powi(t));
-                        let v_hat =
-                            if self.seeded[i] { self.v[i].shallow_clone() } else { &self.v[i] / (1.0 - b2.powi(t)) };
+                        let v_hat = &self.v[i] / (1.0 - b2.powi(t));
                         let _ = p.f_sub_(&(m_hat * lr / (v_hat.sqrt() + ADAM_EPS)));
                     }
                 }
@@ -154,9 +109,6 @@ impl Optim {
             out.push((format!("m.{name}"), self.m[i].to_device(tch::Device::Cpu)));
             out.push((format!("v.{name}"), self.v[i].to_device(tch::Device::Cpu)));
             out.push((format!("n.{name}"), Tensor::from_slice(&[self.counts[i] as i64])));
-            if self.seeded[i] {
-                out.push((format!("s.{name}"), Tensor::from_slice(&[1i64])));
-            }
         }
         out.push(("updates".into(), Tensor::from_slice(&[self.updates as i64])));
         out
@@ -186,7 +138,6 @@ impl Optim {
         for (i, (name, _)) in self.params.iter().enumerate() {
             self.counts[i] =
                 state.get(&format!("n.{name}")).map_or(self.updates, |n| n.int64_value(&[0]).max(0) as u64);
-            self.seeded[i] = state.get(&format!("s.{name}")).is_some_and(|s| s.int64_value(&[0]) != 0);
         }
         Ok(())
     }
@@ -243,46 +194,6 @@ mod tests {
         let state: HashMap<String, Tensor> = opt.state().into_iter().collect();
         assert_eq!(state["n.y"].int64_value(&[0]), 1);
         assert_eq!(state["n.x"].int64_value(&[0]), 21);
-    }
-
-    #[test]
-    fn a_seeded_first_update_is_the_gradient_over_the_carried_scale() {
-        // The prior: 20 Adam steps on (x - 3)^2 from 0, gradients of about -6 to -2.
-        let (_, trained, _) = descend(Optimizer::Adam, 20);
-        let prior = trained.second_moments().expect("finite moments");
-        assert_eq!(prior.len(), 1);
-        let v = prior[0].1.double_value(&[0]);
-        assert!(v > 1.0 && v < 40.0, "v = {v}");
-        // A new variable of the same name whose gradient is a hundredth of that: seeded, it moves by
-        // lr * g / sqrt(v) (Adam's first m_hat is g), not by the learning rate as unseeded.
-        let first_update = |seed: bool| {
-            let vs = nn::VarStore::new(Device::Cpu);
-            let x = vs.root().zeros("x", &[1]);
-            let mut opt = Optim::new(&vs, Optimizer::Adam, 0.1);
-            if seed {
-                assert_eq!(opt.seed_second_moments(&prior), 1);
-            }
-            opt.zero_grad();
-            ((&x - 3.0).square() * 0.01).sum(Kind::Float).backward();
-            opt.step();
-            x.double_value(&[0])
-        };
-        let g: f64 = -0.06;
-        let expected = -0.1 * g / ((ADAM_BETAS.1 * v + (1.0 - ADAM_BETAS.1) * g * g).sqrt() + ADAM_EPS);
-        assert!((first_update(true) - expected).abs() < 1e-6, "{} vs {expected}", first_update(true));
-        assert!((first_update(false) - 0.1).abs() < 1e-6);
-        // Names it does not train, and shapes that differ, are skipped.
-        let vs = nn::VarStore::new(Device::Cpu);
-        let _y = vs.root().zeros("x", &[2]);
-        let mut opt = Optim::new(&vs, Optimizer::Adam, 0.1);
-        let other = [("y".to_string(), Tensor::ones([2], (Kind::Float, Device::Cpu)))];
-        assert_eq!(opt.seed_second_moments(&prior), 0);
-        assert_eq!(opt.seed_second_moments(&other), 0);
-        // Nothing is carried before an update, nor when a moment is not finite.
-        assert_eq!(opt.second_moments().map(|m| m.len()), Some(0));
-        let mut nan = trained;
-        nan.v[0] = Tensor::from_slice(&[f32::NAN]);
-        assert!(nan.second_moments().is_none());
     }
 
     #[test]

@@ -12,7 +12,6 @@ use crate::modular::Block;
 use crate::optimizer::Optim;
 use crate::profile::Laps;
 use crate::proxy::ProxyLabels;
-use crate::warp::{visible, Lookup};
 
 pub struct Trainer {
     pub model: Model,
@@ -58,16 +57,6 @@ impl Trainer {
 
     pub fn load_optimizer_state(&mut self, state: &std::collections::HashMap<String, Tensor>) -> Result<()> {
         self.opt.load_state(state)
-    }
-
-    /// The optimiser's second moments ([`Optim::second_moments`]): a new optimiser's starting scale.
-    pub fn second_moments(&self) -> Option<Vec<(String, Tensor)>> {
-        self.opt.second_moments()
-    }
-
-    /// Starts the optimiser's second moments at `prior` ([`Optim::seed_second_moments`]).
-    pub fn seed_second_moments(&mut self, prior: &[(String, Tensor)]) -> usize {
-        self.opt.seed_second_moments(prior)
     }
 
     pub fn learning_rate(&self) -> f64 {
@@ -155,11 +144,7 @@ impl Trainer {
             let refs = Tensor::cat(&[left.shallow_clone(), right.flip([3])], 0);
             let targets = Tensor::cat(&[right.shallow_clone(), left.flip([3])], 0);
             let prob = Tensor::cat(&[pl.probabilities, pr.probabilities], 0);
-            let seen = self.loss.mask_occluded.then(|| {
-                let right_seen = visible(&pr.disparity, Lookup::Right).flip([3]);
-                Tensor::cat(&[visible(&pl.disparity, Lookup::Left), right_seen], 0)
-            });
-            let h = hypothesis_term(&refs, &targets, &prob, self.model.config().feature.downsample, seen.as_ref());
+            let h = hypothesis_term(&refs, &targets, &prob, self.model.config().feature.downsample);
             terms.hypothesis = h.double_value(&[]);
             terms.total += self.loss.w_volume * terms.hypothesis;
             loss += h * self.loss.w_volume;

@@ -37,85 +37,10 @@ pub fn warp(source: &Tensor, disparity: &Tensor, lookup: Lookup) -> (Tensor, Ten
     (warped, valid)
 }
 
-/// How much of each pixel of a view a warp by `disparity` [B, 1, H, W] can reconstruct, in
-/// [0, 1]: 0 where something nearer covers the point in the other view (an occlusion), as the
-/// disparity map itself says. A left pixel u is looked up at x(u) = u - d(u); where the view is
-/// seen whole, x grows by a pixel a column.
-/// - Covered: a pixel to its right lands less than half a pixel right of it, min over u' > u of
-///   x(u') < x(u) + 1/2 (a sharp depth edge).
-/// - Squeezed: x grows by less than a pixel to the next column, 1 - (d(u+1) - d(u)) < 1, and only
-///   that share of the pixel has a place of its own in the other view: a smooth estimate (a coarse
-///   stage's, upsampled) spreads an occlusion as wide as the depth step over the pixels of the
-///   step.
-///
-/// The right view is the left one mirrored.
-pub fn visible(disparity: &Tensor, lookup: Lookup) -> Tensor {
-    let d = disparity.detach();
-    if lookup == Lookup::Right {
-        return visible(&d.flip([3]), Lookup::Left).flip([3]);
-    }
-    let w = d.size()[3];
-    if w < 2 {
-        return d.ones_like();
-    }
-    let u = Tensor::arange(w, (Kind::Float, d.device())).view([1, 1, 1, w]);
-    let x = u - &d;
-    // min over u' > u: a cumulative minimum from the right, moved one pixel left.
-    let (from_right, _) = x.flip([3]).cummin(3);
-    let none = x.narrow(3, 0, 1).full_like(f64::INFINITY);
-    let beyond = Tensor::cat(&[from_right.flip([3]).narrow(3, 1, w - 1), none], 3);
-    let uncovered = beyond.ge_tensor(&(&x + 0.5)).to_kind(Kind::Float);
-    let growth = x.narrow(3, 1, w - 1) - x.narrow(3, 0, w - 1);
-    let share = Tensor::cat(&[growth.clamp(0.0, 1.0), x.narrow(3, 0, 1).ones_like()], 3);
-    uncovered * share
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use tch::Device;
-
-    #[test]
-    fn the_band_a_nearer_surface_covers_is_occluded_in_both_views() {
-        // A fronto-parallel background at disparity 2 and a nearer bar at 6 over columns 10..20 of
-        // the left view. In the right view the bar is 6 px left (4..14 there), covering the 4 px of
-        // background left of it: left columns 6..10, whose lookups 4..8 fall under the bar.
-        let opts = (Kind::Float, Device::Cpu);
-        let w = 32;
-        let bar = Tensor::arange(w, opts).ge(10.0).logical_and(&Tensor::arange(w, opts).lt(20.0));
-        let d_left = (bar.to_kind(Kind::Float) * 4.0 + 2.0).view([1, 1, 1, w]).expand([1, 1, 3, w], false);
-        let seen = visible(&d_left, Lookup::Left);
-        let row: Vec<f32> = Vec::try_from(seen.get(0).get(0).get(1)).unwrap();
-        let occluded: Vec<usize> = (0..w as usize).filter(|&u| row[u] == 0.0).collect();
-        assert_eq!(occluded, vec![6, 7, 8, 9]);
-        // The same scene from the right view: the bar at right columns 4..14 (d 6) and the
-        // background at 2; the background right of the bar, right columns 14..18, is seen by the
-        // left view at 16..20, under the bar there.
-        let columns = Tensor::arange(w, opts);
-        let bar_r = columns.ge(4.0).logical_and(&columns.lt(14.0));
-        let d_right = (bar_r.to_kind(Kind::Float) * 4.0 + 2.0).view([1, 1, 1, w]);
-        let row: Vec<f32> = Vec::try_from(visible(&d_right, Lookup::Right).view(-1)).unwrap();
-        let occluded: Vec<usize> = (0..w as usize).filter(|&u| row[u] == 0.0).collect();
-        assert_eq!(occluded, vec![14, 15, 16, 17]);
-        // Disparity falling to the right (the far side of a bar, a surface turning away) occludes
-        // nothing, and nothing flows into the mask's gradient.
-        let falling = (Tensor::arange(w, opts) * -0.3 + 12.0).view([1, 1, 1, w]).set_requires_grad(true);
-        let m = visible(&falling, Lookup::Left);
-        assert_eq!(m.sum(Kind::Float).double_value(&[]), w as f64);
-        assert!(!m.requires_grad());
-        // The same depth step of 4 px, smoothed over 8 columns (as a coarse stage upsampled gives
-        // it): no pixel is covered, but 4 pixels' worth are squeezed out, over the step's columns.
-        let ramp = (Tensor::arange(w, opts) - 8.0).clamp(0.0, 8.0) * 0.5 + 2.0;
-        let m = visible(&ramp.view([1, 1, 1, w]), Lookup::Left);
-        let lost = w as f64 - m.sum(Kind::Float).double_value(&[]);
-        assert!((lost - 4.0).abs() < 1e-5, "{lost} px squeezed out");
-        let row: Vec<f32> = Vec::try_from(m.view(-1)).unwrap();
-        assert!(
-            row[8..16].iter().all(|v| (v - 0.5).abs() < 1e-6) && row[..8].iter().chain(&row[16..]).all(|v| *v == 1.0)
-        );
-        // A 1-column image has nothing to be covered by.
-        assert_eq!(visible(&Tensor::ones([1, 1, 2, 1], opts), Lookup::Right).sum(Kind::Float).double_value(&[]), 2.0);
-    }
 
     #[test]
     fn constant_shift_is_recovered_exactly() {

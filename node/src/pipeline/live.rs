@@ -72,8 +72,6 @@ pub(super) struct Stats {
     /// Weights the drift guard discarded, its last ratio, and the frames it holds back.
     pub(super) validation_rejections: u64,
     pub(super) validation_withheld: u64,
-    /// Optimiser starts seeded with carried second moments.
-    pub(super) seeded_starts: u64,
     pub(super) validation_ratio: f64,
     pub(super) validation_frames: usize,
     pub(super) trainer_panics: u64,
@@ -553,7 +551,6 @@ impl StereoBackend for LiveBackend {
             kv("trainer_validation_frames", st.validation_frames.to_string()),
             kv("trainer_validation_rejections", st.validation_rejections.to_string()),
             kv("trainer_validation_withheld", st.validation_withheld.to_string()),
-            kv("trainer_seeded_starts", st.seeded_starts.to_string()),
             kv("trainer_validation_ratio", format!("{:.4}", st.validation_ratio)),
             kv("trainer_panics", st.trainer_panics.to_string()),
             kv("weight_swaps", st.swaps.to_string()),

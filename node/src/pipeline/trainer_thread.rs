@@ -169,7 +169,6 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.rollbacks = c.rollbacks;
         st.validation_rejections = c.validation_rejections;
         st.validation_withheld = c.validation_withheld;
-        st.seeded_starts = c.seeded_starts;
         st.validation_ratio = c.last_validation_ratio;
         st.validation_frames = learner.validation_frames();
         st.swaps = c.swaps;

@@ -220,7 +220,6 @@ impl VirtualTrainer {
             "weight_swaps": c.swaps,
             "trainer_validation_rejections": c.validation_rejections,
             "trainer_rollbacks": c.rollbacks,
-            "trainer_seeded_starts": c.seeded_starts,
             "scene_changes": c.scenes.switches,
             "scene_recalls": c.scenes.recalls,
             "train_frames_dropped": self.frames_passed_over,
