@@ -86,6 +86,13 @@ pub const STREAM_SCENE_MEMORY: usize = 32;
 /// at the same mean error (BENCHMARKS.md, "Live adaptation", "2026-12-22").
 pub const STREAM_WEIGHT_AVERAGE: f64 = 0.8;
 
+/// The stream's learning-rate ramp after an optimiser starts (`online_learning.warmup_steps`): a
+/// visit of a scene gets six or seven steps at 5 Hz, which the core's ramp of
+/// [`WARMUP_STEPS`](sssmnet::online::WARMUP_STEPS) spends below the full rate. At 3 the virtual 5
+/// Hz stream's mean error was lower at all three trainer speeds tried, and the main job's too
+/// (BENCHMARKS.md, "Live adaptation", "2026-12-22, evening" and "2026-12-23").
+pub const STREAM_WARMUP_STEPS: u64 = 3;
+
 /// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
 /// with local matching is as accurate as `fast` on the Middlebury protocol at a quarter of its
 /// inference time (BENCHMARKS.md, "Local matching").
@@ -166,6 +173,7 @@ impl Default for PipelineSettings {
                 scene_memory: STREAM_SCENE_MEMORY,
                 learning_rate: STREAM_LEARNING_RATE,
                 weight_average: STREAM_WEIGHT_AVERAGE,
+                warmup_steps: STREAM_WARMUP_STEPS,
                 // Full steps, the learning core's default: on the stream benchmark modular steps
                 // drifted (BENCHMARKS.md, live adaptation).
                 ..OnlineConfig::default()
@@ -256,7 +264,7 @@ mod tests {
     }
 
     #[test]
-    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_smoothness_crop_swaps_scenes_rate_and_average() {
+    fn online_defaults_are_the_learning_core_s_but_for_the_stream_s_own() {
         let s = PipelineSettings::default();
         let core = OnlineConfig::default();
         let stream = OnlineConfig {
@@ -266,6 +274,7 @@ mod tests {
             scene_memory: STREAM_SCENE_MEMORY,
             learning_rate: STREAM_LEARNING_RATE,
             weight_average: STREAM_WEIGHT_AVERAGE,
+            warmup_steps: STREAM_WARMUP_STEPS,
             ..core
         };
         assert_eq!(s.online, stream);
