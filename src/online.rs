@@ -100,10 +100,6 @@ pub struct OnlineConfig {
     pub weight_average: f64,
     /// Steps over which the learning rate ramps up after the optimiser (re)starts ([`WARMUP_STEPS`]).
     pub warmup_steps: u64,
-    /// Each training batch is stretched horizontally by a factor drawn log-uniformly from
-    /// [1/(1 + this), 1 + this], its disparities with it (0 = never): a visit that trains on a few
-    /// frames of one disparity range is then also trained on others.
-    pub stretch: f64,
 }
 
 /// The default of [`OnlineConfig::warmup_steps`], the steps over which the learning rate ramps up
@@ -147,7 +143,6 @@ impl Default for OnlineConfig {
             freeze_features: false,
             weight_average: 0.0,
             warmup_steps: WARMUP_STEPS,
-            stretch: 0.0,
         }
     }
 }
@@ -628,14 +623,6 @@ impl OnlineLearner {
         }
         let h = picks.iter().map(|f| f.size().0).min()?.min(self.config.max_crop.0 as i64);
         let w = picks.iter().map(|f| f.size().1).min()?.min(self.config.max_crop.1 as i64);
-        // Stretched by `s`: a window of w/s columns (w when s < 1) resampled to s times its width,
-        // so that a stretched step costs no more than one at the crop.
-        let s =
-            if self.config.stretch > 0.0 { (1.0 + self.config.stretch).powf(2.0 * self.rng.unit() - 1.0) } else { 1.0 };
-        let crop_w = w;
-        let w_out =
-            |window: i64| ((window as f64 * s).round() as i64).clamp(MIN_FRAME_SIDE, crop_w.max(MIN_FRAME_SIDE));
-        let w = if s > 1.0 { ((w as f64 / s).round() as i64).clamp(1, w) } else { w };
         let labelled = picks.iter().any(|f| f.proxy.is_some());
         let anchored = picks.iter().any(|f| f.anchor.is_some());
         let mut ls = Vec::with_capacity(n);
@@ -659,14 +646,7 @@ impl OnlineLearner {
         }
         let proxy = labelled.then(|| ProxyLabels::cat(&ps));
         let anchor = anchored.then(|| ProxyLabels::cat(&anchors));
-        let (left, right) = (Tensor::cat(&ls, 0), Tensor::cat(&rs, 0));
-        if s == 1.0 {
-            return Some((left, right, proxy, anchor));
-        }
-        let width = w_out(w);
-        let view = |t: &Tensor| t.upsample_bilinear2d([h, width], false, None, None);
-        let labels = |l: Option<ProxyLabels>| l.map(|l| l.stretch(width));
-        Some((view(&left), view(&right), labels(proxy), labels(anchor)))
+        Some((Tensor::cat(&ls, 0), Tensor::cat(&rs, 0), proxy, anchor))
     }
 }
 
@@ -744,39 +724,6 @@ mod tests {
             .collect();
         let expected = [lr / 3.0, 2.0 * lr / 3.0, lr, lr];
         assert!(rates.iter().zip(expected).all(|(r, e)| (r - e).abs() < 1e-12), "{rates:?}");
-    }
-
-    #[test]
-    fn a_stretched_batch_keeps_its_cost_and_scales_its_labels_with_its_columns() {
-        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
-        let cfg = OnlineConfig { stretch: 1.0, novelty_gate: false, max_crop: (32, 64), ..OnlineConfig::default() };
-        let mut learner = OnlineLearner::new(&model, cfg).unwrap();
-        let left = Tensor::rand([1, 3, 32, 96], (Kind::Float, Device::Cpu));
-        learner.observe(&left, &left.roll([-2], [3]), 0).unwrap();
-        // Labels of 4 px on the left half, none on the right half, for a known scale.
-        let columns = Tensor::arange(96, (Kind::Float, Device::Cpu)).view([1, 1, 1, 96]).expand([1, 1, 32, 96], false);
-        let labels = columns.lt(48.0).to_kind(Kind::Float) * 4.0;
-        let labels = labels.where_self(&columns.lt(48.0), &labels.full_like(f64::NAN));
-        learner.buffer.newest_mut().unwrap().proxy = Some(ProxyLabels { left: labels.copy(), right: labels });
-        let mut widths = Vec::new();
-        for _ in 0..40 {
-            let (l, r, proxy, _) = learner.batch().unwrap();
-            let width = l.size()[3];
-            assert_eq!(r.size(), l.size());
-            assert!(width <= 64 && width >= 32, "{width} columns: a stretch beyond the crop's cost");
-            let p = proxy.unwrap().left;
-            assert_eq!(p.size(), [1, 1, 32, width]);
-            let finite = p.isfinite();
-            let values: Vec<f32> = Vec::try_from(p.masked_select(&finite)).unwrap();
-            // Every label is 4 px times the batch's scale, one scale for the batch.
-            let scale = values.first().map(|v| v / 4.0);
-            if let Some(k) = scale {
-                assert!(values.iter().all(|v| (v / 4.0 - k).abs() < 1e-5), "labels not scaled alike");
-                assert!((0.5 - 1e-3..=2.0 + 1e-3).contains(&k), "scale {k}");
-            }
-            widths.push(width);
-        }
-        assert!(widths.iter().any(|w| *w < 60), "no batch was squeezed: {widths:?}");
     }
 
     #[test]

@@ -51,16 +51,6 @@ impl ProxyLabels {
         Self { left: c(&self.left), right: c(&self.right) }
     }
 
-    /// Both views' labels resampled to `width` columns, nearest sample (a label is not averaged
-    /// with its neighbours, nor with their NaN), the disparities scaled with the columns.
-    pub fn stretch(&self, width: i64) -> Self {
-        let f = |t: &Tensor| {
-            let (h, w) = (t.size()[2], t.size()[3]);
-            t.upsample_nearest2d([h, width], None, None) * (width as f64 / w as f64)
-        };
-        Self { left: f(&self.left), right: f(&self.right) }
-    }
-
     pub fn cat(items: &[Self]) -> Self {
         let (l, r): (Vec<_>, Vec<_>) = items.iter().map(|p| (p.left.shallow_clone(), p.right.shallow_clone())).unzip();
         Self { left: Tensor::cat(&l, 0), right: Tensor::cat(&r, 0) }

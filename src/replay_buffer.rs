@@ -230,12 +230,6 @@ impl ReplayBuffer {
         self.frames.back()
     }
 
-    /// The most recent frame, to change (tests give a frame known labels).
-    #[cfg(test)]
-    pub(crate) fn newest_mut(&mut self) -> Option<&mut ReplayFrame> {
-        self.frames.back_mut()
-    }
-
     /// Removes the most recent frame (to hold it back from training).
     pub fn take_newest(&mut self) -> Option<ReplayFrame> {
         let f = self.frames.pop_back()?;

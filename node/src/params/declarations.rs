@@ -229,8 +229,6 @@ fn table() -> Vec<Decl> {
             "Decay of the moving average of the trained weights that the drift guard judges and inference gets: each step moves the average by (1 - this) toward the weights just trained, so that what one crop pulled one way and the next another cancels out; 0 = the trained weights themselves.").float_range(0.0, 0.99),
         d("online_learning.warmup_steps", Count64(|s| &mut s.online.warmup_steps),
             "Steps over which the learning rate ramps up to online_learning.learning_rate after the optimiser starts (a new scene, a rollback): Adam's first updates move every weight by about the learning rate, whatever its gradient.").int_range(1, 1000),
-        d("online_learning.stretch", Real(|s| &mut s.online.stretch),
-            "Each training batch is stretched horizontally by a factor drawn log-uniformly from [1/(1 + this), 1 + this], its disparities with it, so that the few frames a scene's visit trains on also teach other disparity ranges; 0 = never.").float_range(0.0, 3.0),
         d("online_learning.recent_share", Real(|s| &mut s.online.recent_share),
             "Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.").float_range(0.0, 1.0),
         d("online_learning.scene_memory", Count(|s| &mut s.online.scene_memory),
