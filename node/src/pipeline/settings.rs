@@ -87,8 +87,8 @@ pub const STREAM_SCENE_MEMORY: usize = 32;
 pub const STREAM_WEIGHT_AVERAGE: f64 = 0.8;
 
 /// The stream's learning-rate ramp after an optimiser starts (`online_learning.warmup_steps`): a
-/// visit of a scene gets six or seven steps at 5 Hz, which the core's ramp of
-/// [`WARMUP_STEPS`](sssmnet::online::WARMUP_STEPS) spends below the full rate. At 3 the virtual 5
+/// scene's visit at 5 Hz gets few steps on two cores, and the core's ramp of
+/// [`WARMUP_STEPS`](sssmnet::online::WARMUP_STEPS) spends most of them below the full rate. At 3 the virtual 5
 /// Hz stream's mean error was lower at every trainer speed tried, and the main job's too; real
 /// runs did not tell the two apart (BENCHMARKS.md, "Live adaptation", "2026-12-22, evening" and
 /// "2026-12-23").
