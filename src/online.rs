@@ -8,7 +8,7 @@ use tch::Tensor;
 
 use crate::anchor::anchor_labels;
 use crate::config::{LossConfig, OptimConfig, Optimizer};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::matcher::SgmConfig;
 use crate::model::Model;
 use crate::modular::{blocks_of, freeze_blocks, frozen_blocks, Block, BlockSampler};
@@ -475,6 +475,9 @@ impl OnlineLearner {
     /// [`OnlineLearner::observe`] of a frame whose scene is already recognised.
     pub fn admit(&mut self, left: &Tensor, right: &Tensor, stamp_ns: i64) -> Result<Admission> {
         let size = left.size();
+        if right.size() != size {
+            return Err(Error::Input(format!("the views differ in size: left {size:?}, right {:?}", right.size())));
+        }
         if size.len() != 4 || size[2] < MIN_FRAME_SIDE || size[3] < MIN_FRAME_SIDE {
             self.buffer.counters.too_small += 1;
             return Ok(Admission::TooSmall);
@@ -657,7 +660,7 @@ mod tests {
     use tch::{Device, Kind};
 
     #[test]
-    fn frames_too_small_for_the_loss_are_refused_not_a_panic() {
+    fn frames_too_small_for_the_loss_or_with_views_of_different_sizes_are_refused_not_a_panic() {
         let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
         let mut learner = OnlineLearner::new(&model, OnlineConfig::default()).unwrap();
         for (h, w) in [(1, 1), (1, 64), (4000, 1), (8, 640)] {
@@ -665,6 +668,14 @@ mod tests {
             assert_eq!(learner.observe(&t, &t, 0).unwrap(), Admission::TooSmall, "{h}x{w}");
         }
         assert_eq!(learner.buffer.counters.too_small, 4);
+        // Views of different sizes would be cropped to the same window and trained on misaligned.
+        let (l, r) = (
+            Tensor::rand([1, 3, 64, 96], (Kind::Float, Device::Cpu)),
+            Tensor::rand([1, 3, 64, 128], (Kind::Float, Device::Cpu)),
+        );
+        let e = learner.observe(&l, &r, 0).unwrap_err().to_string();
+        assert!(e.contains("views differ in size"), "{e}");
+        assert!(learner.buffer.is_empty());
         assert!(matches!(learner.step().unwrap(), StepOutcome::Idle));
     }
 
