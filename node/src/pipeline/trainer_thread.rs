@@ -11,6 +11,9 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use sssmnet::online::{OnlineLearner, StepOutcome};
+use sssmnet::replay_buffer::Admission;
+use sssmnet::scene_memory::SceneDescriptor;
+use tch::Tensor;
 
 use super::budget::{rest_after, use_intra_op_threads, InferencePriority};
 use super::checkpoints;
@@ -84,29 +87,24 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             }
             doing(shared, "admitting a frame");
             let (left, right) = (f.left.to_tensor(), f.right.to_tensor());
-            // The scene first (inference computed the frame's appearance), so that another scene's
-            // weights reach inference before the admission; both as guarded as a step (admission
-            // runs the loss and the matcher).
-            if let Some(scene) = &f.scene {
-                match catch_unwind(AssertUnwindSafe(|| learner.recognise_scene(scene))) {
-                    Ok(Ok(())) => {}
-                    Ok(Err(e)) => log::warn!("scene of the frame at {} ns not recognised: {e}", f.stamp_ns),
-                    Err(_) => {
+            let offered = offer_frame(
+                &mut learner,
+                Offered { left: &left, right: &right, stamp_ns: f.stamp_ns, scene: f.scene.as_ref() },
+                |l| {
+                    publish(shared, l.published(), l);
+                    Ok(())
+                },
+                |trouble| {
+                    if matches!(trouble, OfferTrouble::Panicked(_)) {
                         lock(&shared.stats).trainer_panics += 1;
-                        log::error!("recognising the scene of the frame at {} ns panicked", f.stamp_ns);
+                        log::error!("frame at {} ns: {trouble}; frame skipped", f.stamp_ns);
+                    } else {
+                        log::warn!("frame at {} ns: {trouble}", f.stamp_ns);
                     }
-                }
-            }
-            if learner.take_scene_change() {
-                publish(shared, learner.published(), &learner);
-            }
-            match catch_unwind(AssertUnwindSafe(|| learner.admit(&left, &right, f.stamp_ns))) {
-                Ok(Ok(_)) => {}
-                Ok(Err(e)) => log::warn!("replay buffer: frame at {} ns not admitted: {e}", f.stamp_ns),
-                Err(_) => {
-                    lock(&shared.stats).trainer_panics += 1;
-                    log::error!("admitting the frame at {} ns panicked; frame skipped", f.stamp_ns);
-                }
+                },
+            );
+            if let Err(e) = offered {
+                log::error!("frame at {} ns: {e}", f.stamp_ns);
             }
         }
         // The flag is read again right before the step: a pause takes effect at once.
@@ -216,6 +214,68 @@ fn publish(shared: &Shared, weights: &sssmnet::Model, learner: &OnlineLearner) {
     }
 }
 
+/// A frame the trainer took, as [`offer_frame`] offers it to the learner.
+pub(crate) struct Offered<'a> {
+    pub left: &'a Tensor,
+    pub right: &'a Tensor,
+    pub stamp_ns: i64,
+    /// Its appearance, computed by inference (None: the scene memory is off).
+    pub scene: Option<&'a SceneDescriptor>,
+}
+
+/// What went wrong while a frame was offered ([`offer_frame`]); the trainer goes on.
+#[derive(Debug)]
+pub(crate) enum OfferTrouble {
+    Scene(sssmnet::Error),
+    Admission(sssmnet::Error),
+    /// What panicked: recognising the scene or admitting the frame.
+    Panicked(&'static str),
+}
+
+impl std::fmt::Display for OfferTrouble {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Scene(e) => write!(f, "scene not recognised: {e}"),
+            Self::Admission(e) => write!(f, "not admitted to the replay buffer: {e}"),
+            Self::Panicked(what) => write!(f, "{what} panicked"),
+        }
+    }
+}
+
+/// Offers a frame the trainer took to `learner`, in the order the node's trainer loop and `replay
+/// --trainer-ms` share: its scene first, so that another scene's weights reach inference
+/// (`publish`) before the admission, which runs the loss and the matcher; then the replay buffer.
+/// Each part is as guarded as a step: an error or a panic goes to `trouble` and the frame is
+/// skipped. The admission, where there was one; an error only from `publish`.
+pub(crate) fn offer_frame(
+    learner: &mut OnlineLearner,
+    frame: Offered,
+    mut publish: impl FnMut(&OnlineLearner) -> anyhow::Result<()>,
+    mut trouble: impl FnMut(OfferTrouble),
+) -> anyhow::Result<Option<Admission>> {
+    if let Some(scene) = frame.scene {
+        match catch_unwind(AssertUnwindSafe(|| learner.recognise_scene(scene))) {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => trouble(OfferTrouble::Scene(e)),
+            Err(_) => trouble(OfferTrouble::Panicked("recognising the scene")),
+        }
+    }
+    if learner.take_scene_change() {
+        publish(learner)?;
+    }
+    Ok(match catch_unwind(AssertUnwindSafe(|| learner.admit(frame.left, frame.right, frame.stamp_ns))) {
+        Ok(Ok(a)) => Some(a),
+        Ok(Err(e)) => {
+            trouble(OfferTrouble::Admission(e));
+            None
+        }
+        Err(_) => {
+            trouble(OfferTrouble::Panicked("admitting the frame"));
+            None
+        }
+    })
+}
+
 /// Whether the trainer takes the newest waiting frame before its next step (`steps_at_take`: its
 /// step count when it last took one). Every `steps_per_frame` steps: each admission costs a
 /// forward pass (and the matcher when admitted), which frames arriving faster than steps would
@@ -293,4 +353,64 @@ fn maybe_checkpoint(
     }
     drop(st);
     doing(shared, "waiting for frames");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sssmnet::config::NetConfig;
+    use sssmnet::online::OnlineConfig;
+    use sssmnet::Model;
+    use tch::{Device, Kind};
+
+    /// Noise around a brightness: frames of different brightness are different scenes.
+    fn frame(brightness: f64, width: i64) -> Tensor {
+        Tensor::rand([1, 3, 64, width], (Kind::Float, Device::Cpu)) * 0.2 + brightness
+    }
+
+    #[test]
+    fn another_scene_s_weights_are_published_before_its_frame_is_admitted_and_troubles_are_reported() {
+        tch::manual_seed(0);
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let config =
+            OnlineConfig { scene_memory: 4, validation_frames: 0, max_crop: (64, 96), ..OnlineConfig::default() };
+        let mut learner = OnlineLearner::new(&model, config).unwrap();
+        let (dark, bright) = ((frame(0.1, 96), frame(0.1, 96)), (frame(0.7, 96), frame(0.7, 96)));
+        let offer = |learner: &mut OnlineLearner, (l, r): &(Tensor, Tensor), stamp_ns| {
+            let scene = SceneDescriptor::of(l).unwrap();
+            let (mut buffer_at_publication, mut troubles) = (Vec::new(), Vec::new());
+            let admission = offer_frame(
+                learner,
+                Offered { left: l, right: r, stamp_ns, scene: Some(&scene) },
+                |l| {
+                    buffer_at_publication.push(l.buffer.len());
+                    Ok(())
+                },
+                |t| troubles.push(t.to_string()),
+            )
+            .unwrap();
+            (admission, buffer_at_publication, troubles)
+        };
+
+        let (admission, published, troubles) = offer(&mut learner, &dark, 0);
+        assert_eq!((admission, published, troubles.len()), (Some(Admission::Admitted), vec![], 0), "the first scene");
+        assert_eq!(learner.buffer.len(), 1);
+        // Another scene: its weights go to inference while the buffer is still empty of its frame.
+        let (admission, published, _) = offer(&mut learner, &bright, 1);
+        assert_eq!((admission, published), (Some(Admission::Admitted), vec![0]));
+        assert_eq!(learner.buffer.len(), 1);
+
+        // Views of different widths: the admission fails, is reported, and the learner goes on.
+        let broken = (frame(0.7, 96), frame(0.7, 128));
+        let (admission, published, troubles) = offer(&mut learner, &broken, 2);
+        assert_eq!((admission, published), (None, vec![]));
+        assert_eq!(troubles.len(), 1, "{troubles:?}");
+        assert_eq!(learner.buffer.len(), 1);
+        assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+
+        // A publication that fails is the caller's error.
+        let scene = SceneDescriptor::of(&dark.0).unwrap();
+        let offered = Offered { left: &dark.0, right: &dark.1, stamp_ns: 3, scene: Some(&scene) };
+        assert!(offer_frame(&mut learner, offered, |_| anyhow::bail!("no room"), |_| {}).is_err());
+    }
 }

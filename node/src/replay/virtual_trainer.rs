@@ -1,6 +1,7 @@
 //! `replay --trainer-ms STEP ADMISSION`: the live node's trainer in virtual time. Frames arrive at
 //! their recorded stamps and every one is inferred; the trainer takes frames by the node's rule
-//! (`trainer_thread::takes_a_frame`), and each admission and each step takes the given
+//! (`trainer_thread::takes_a_frame`) and offers them in its order (`trainer_thread::offer_frame`),
+//! and each admission and each step takes the given
 //! milliseconds of the bag's time, so the weights it publishes reach inference when they would on
 //! a machine whose trainer runs at that speed. Inference switches weights between scenes as the
 //! node's does (`scene_weights`). Deterministic: the same bag and settings give the same outputs,
@@ -19,7 +20,7 @@ use tch::Tensor;
 use crate::pipeline::frame::PreparedFrame;
 use crate::pipeline::scene_weights::SceneWeights;
 use crate::pipeline::settings::PipelineSettings;
-use crate::pipeline::trainer_thread::takes_a_frame;
+use crate::pipeline::trainer_thread::{offer_frame, takes_a_frame, OfferTrouble, Offered};
 
 /// Virtual milliseconds a training step and a frame's admission take.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,6 +61,12 @@ pub(super) struct VirtualTrainer {
     pub frames_passed_over: u64,
     /// The frames it took, by stamp, and what the replay buffer did with each.
     taken: Vec<(i64, String)>,
+}
+
+/// Queues `learner`'s published weights to reach inference at `at_ns`.
+fn publication(pending: &mut VecDeque<Publication>, learner: &OnlineLearner, at_ns: i64) -> Result<()> {
+    pending.push_back(Publication { at_ns, weights: learner.published().duplicate()?, scene: learner.scene() });
+    Ok(())
 }
 
 /// The most of the bag's time the trainer trains through between two frames.
@@ -169,15 +176,12 @@ impl VirtualTrainer {
                 self.frames_passed_over += arrived as u64 - 1;
                 self.steps_at_take = Some(self.learner.counters.steps);
                 // As in the node, a failed admission or step is reported and the replay goes on.
-                if let Some(Err(e)) = f.scene.as_ref().map(|d| self.learner.recognise_scene(d)) {
-                    eprintln!("replay: scene of the frame at {} ns not recognised: {e}", f.stamp_ns);
-                }
-                if self.learner.take_scene_change() {
-                    self.publish(now)?;
-                }
-                match self.learner.admit(&f.left, &f.right, f.stamp_ns) {
-                    Ok(a) => self.taken.push((f.stamp_ns, format!("{a:?}"))),
-                    Err(e) => eprintln!("replay: frame at {} ns not admitted: {e}", f.stamp_ns),
+                let frame = Offered { left: &f.left, right: &f.right, stamp_ns: f.stamp_ns, scene: f.scene.as_ref() };
+                let pending = &mut self.pending;
+                let publish = |l: &OnlineLearner| publication(pending, l, now);
+                let trouble = |t: OfferTrouble| eprintln!("replay: frame at {} ns: {t}", f.stamp_ns);
+                if let Some(a) = offer_frame(&mut self.learner, frame, publish, trouble)? {
+                    self.taken.push((f.stamp_ns, format!("{a:?}")));
                 }
                 self.clock_ns = self.clock_ns.saturating_add(ns(self.costs.admission_ms));
             }
@@ -195,16 +199,10 @@ impl VirtualTrainer {
             outcome => {
                 self.clock_ns = self.clock_ns.saturating_add(ns(self.costs.step_ms));
                 if matches!(outcome, StepOutcome::Trained { swap_due: true, .. }) {
-                    self.publish(self.clock_ns)?;
+                    publication(&mut self.pending, &self.learner, self.clock_ns)?;
                 }
             }
         }
-        Ok(())
-    }
-
-    fn publish(&mut self, at_ns: i64) -> Result<()> {
-        let weights = self.learner.published().duplicate()?;
-        self.pending.push_back(Publication { at_ns, weights, scene: self.learner.scene() });
         Ok(())
     }
 
