@@ -26,18 +26,8 @@ pub fn anchor_labels(
         Some(p) => d.where_self(&p.to_device(device).isnan(), &d.full_like(f64::NAN)),
         None => d.shallow_clone(),
     };
-    let (mut l, mut r) = (unlabelled(&pl.disparity, proxy.map(|p| &p.left)), unlabelled(&pr.disparity, proxy.map(|p| &p.right)));
-    // Experiment: anchored only where the mean |horizontal gradient| over 9x9 is below SSSMNET_ANCHOR_FLAT.
-    if let Ok(t) = std::env::var("SSSMNET_ANCHOR_FLAT") {
-        let t: f64 = t.parse().unwrap();
-        let flat = |img: &Tensor| {
-            let g = img.to_device(device).mean_dim(&[1i64][..], true, tch::Kind::Float);
-            let dx = (g.narrow(3, 1, g.size()[3] - 1) - g.narrow(3, 0, g.size()[3] - 1)).abs();
-            let dx = Tensor::cat(&[dx.shallow_clone(), dx.narrow(3, dx.size()[3] - 1, 1)], 3);
-            dx.avg_pool2d([9, 9], [1, 1], [4, 4], false, false, None::<i64>).lt(t)
-        };
-        l = l.where_self(&flat(left), &l.full_like(f64::NAN));
-        r = r.where_self(&flat(right), &r.full_like(f64::NAN));
-    }
-    Ok(ProxyLabels { left: l, right: r })
+    Ok(ProxyLabels {
+        left: unlabelled(&pl.disparity, proxy.map(|p| &p.left)),
+        right: unlabelled(&pr.disparity, proxy.map(|p| &p.right)),
+    })
 }

@@ -522,18 +522,7 @@ impl OnlineLearner {
             }
         });
         if admission == Admission::Admitted && self.scene.held_out.claims_next() {
-            if let Some(mut frame) = self.buffer.take_newest() {
-                // Experiment: the held-back frame labelled by a looser matcher ("uniqueness,speckle_size,lr_max_diff").
-                if let Ok(y) = std::env::var("SSSMNET_GUARD_MATCHER") {
-                    let v: Vec<f64> = y.split(',').map(|x| x.parse().unwrap()).collect();
-                    let m = crate::matcher::SgmConfig {
-                        uniqueness: v[0] as f32,
-                        speckle_size: v[1] as usize,
-                        lr_max_diff: v[2] as f32,
-                        ..matcher.clone()
-                    };
-                    frame.proxy = Some(ProxyLabels::compute(&frame.left, &frame.right, &m)?);
-                }
+            if let Some(frame) = self.buffer.take_newest() {
                 let scene = &mut self.scene;
                 scene.held_out.hold(&frame, &self.initial, &scene.last_good)?;
                 return Ok(Admission::HeldOut);

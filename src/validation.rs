@@ -75,14 +75,6 @@ pub fn probe_error(
     match labels {
         Some(p) => {
             let (pl, _) = model.predict_stages(&l, &r, Views::Left, stages)?;
-            // Experiment: the distance truncated at SSSMNET_GUARD_TRUNC pixels.
-            if let Ok(t) = std::env::var("SSSMNET_GUARD_TRUNC") {
-                let t: f64 = t.parse().unwrap();
-                let proxy = p.left.to_device(device);
-                let mask = proxy.isfinite().to_kind(Kind::Float);
-                let e = (&pl.disparity - proxy.nan_to_num(0.0, 0.0, 0.0)).abs().clamp_max(t);
-                return Ok(((e * &mask).sum(Kind::Float) / mask.sum(Kind::Float).clamp_min(1.0)).double_value(&[]));
-            }
             Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
         }
         None => {
