@@ -181,15 +181,6 @@ pub fn total_loss(
 }
 
 /// (L_u^l + L_u^r, L_c^l + L_c^r) at one scale.
-/// Experiment: 1 where the mean |horizontal grey gradient| over 9x9 reaches `t`, else 0 [B, 1, H, W].
-fn textured(image: &Tensor, t: f64) -> Tensor {
-    let g = image.mean_dim([1i64].as_slice(), true, Kind::Float);
-    let w = g.size()[3];
-    let dx = (g.narrow(3, 1, w - 1) - g.narrow(3, 0, w - 1)).abs();
-    let dx = Tensor::cat(&[dx.shallow_clone(), dx.narrow(3, w - 2, 1)], 3);
-    dx.avg_pool2d([9, 9], [1, 1], [4, 4], false, false, None::<i64>).ge(t).to_kind(Kind::Float).detach()
-}
-
 fn photometric_terms(
     left: &Tensor,
     right: &Tensor,
@@ -203,13 +194,6 @@ fn photometric_terms(
         (left_valid, right_valid)
     } else {
         (left_valid.ones_like(), right_valid.ones_like())
-    };
-    let (left_mask, right_mask) = match std::env::var("SSSMNET_PHOTO_TEXTURE") {
-        Ok(t) => {
-            let t: f64 = t.parse().unwrap();
-            (&left_mask * textured(left, t), &right_mask * textured(right, t))
-        }
-        Err(_) => (left_mask, right_mask),
     };
     // I_L'' = (I_L warped to the right view with d_R) warped back with d_L, and its twin.
     let (left_loop, _) = warp(&right_rec, d_left, Lookup::Left);
@@ -257,11 +241,6 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
     let per_level = centred.narrow(1, 0, d * half).view([b, d, half, h2, w2]).amin([2i64].as_slice(), false);
     let per_level = per_level.avg_pool2d([half, half], [half, half], [0, 0], false, true, None);
     let expected = (prob * per_level.detach()).sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
-    if let Ok(t) = std::env::var("SSSMNET_PHOTO_TEXTURE") {
-        let t: f64 = t.parse().unwrap();
-        let m = textured(&pad(reference), t).avg_pool2d([downsample, downsample], [downsample, downsample], [0, 0], false, true, None).squeeze_dim(1);
-        return (expected * &m).sum(Kind::Float) / m.sum(Kind::Float).clamp_min(1.0);
-    }
     expected.mean(Kind::Float)
 }
 
