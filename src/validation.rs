@@ -185,38 +185,6 @@ impl HeldOut {
         let c = |t: &Tensor| t.narrow(2, y, h).narrow(3, x, w).contiguous();
         let (left, right) = (c(&frame.left), c(&frame.right));
         let labels = frame.proxy.as_ref().map(|p| p.crop(y, x, h, w));
-        // Experiment (SSSMNET_GUARD_FILL): the pixels the matcher leaves unlabelled are judged
-        // against the initial weights' output there.
-        let labels = match labels {
-            Some(p) if std::env::var("SSSMNET_GUARD_FILL").is_ok() => {
-                // The value: the mean |horizontal grey gradient| over 9x9 below which a pixel is
-                // filled (1: every unlabelled pixel).
-                let t: f64 = std::env::var("SSSMNET_GUARD_FILL").unwrap().parse().unwrap();
-                let device = initial.device();
-                let (pl, _) = initial.predict_stages(
-                    &left.to_device(device),
-                    &right.to_device(device),
-                    Views::Left,
-                    self.stages,
-                )?;
-                let d0 = pl.disparity.detach().to_device(p.left.device());
-                let g = left.mean_dim([1i64].as_slice(), true, tch::Kind::Float);
-                let w = g.size()[3];
-                let dx = (g.narrow(3, 1, w - 1) - g.narrow(3, 0, w - 1)).abs();
-                let dx = Tensor::cat(&[dx.shallow_clone(), dx.narrow(3, w - 2, 1)], 3);
-                let flat = dx.avg_pool2d([9, 9], [1, 1], [4, 4], false, false, None::<i64>).lt(t);
-                // SSSMNET_GUARD_FILL_EVERY=k: only every k-th flat pixel along a row is filled.
-                let every: i64 =
-                    std::env::var("SSSMNET_GUARD_FILL_EVERY").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
-                let cols = Tensor::arange(w, (tch::Kind::Int64, flat.device())).remainder(every).eq(0);
-                let flat = flat.logical_and(&cols.view([1, 1, 1, w]));
-                let flat = flat.to_device(p.left.device()).expand_as(&p.left);
-                let keep = p.left.isfinite().logical_or(&flat.logical_not());
-                let filled = p.left.where_self(&keep, &d0);
-                Some(ProxyLabels { left: filled, right: p.right })
-            }
-            other => other,
-        };
         let initial = probe_error(initial, &left, &right, labels.as_ref(), self.stages)?;
         let accepted = probe_error(accepted, &left, &right, labels.as_ref(), self.stages)?;
         self.probes.push_back(Probe { left, right, labels, initial, accepted });
