@@ -144,6 +144,23 @@ fn trainer_panic_is_caught_counted_and_reported() {
 }
 
 #[test]
+fn trainer_error_is_counted_and_reported_and_training_goes_on() {
+    let b = LiveBackend::start(model(0), &settings(true)).unwrap();
+    let k = feed_until(&b, 0, "first step", |b| b.trainer_steps() >= 1);
+    assert!(b.health().is_empty(), "{:?}", b.health());
+    b.inject(Fault::TrainerError);
+    let k = feed_until(&b, k, "the injected error", |b| diag(b, "trainer_errors") == "1");
+    let h = b.health();
+    let warn = problems(&h, DiagnosticStatus::WARN);
+    assert!(warn.iter().any(|m| m.starts_with("1 training step(s) or offered frame(s) failed")), "{h:?}");
+    let steps = b.trainer_steps();
+    feed_until(&b, k, "steps after the error", |b| b.trainer_steps() >= steps + 2);
+    assert_eq!((diag(&b, "trainer_panics").as_str(), diag(&b, "trainer_alive").as_str()), ("0", "true"));
+    assert!(b.health().iter().all(|(_, m)| !m.contains("failed")), "{:?}", b.health());
+    b.shutdown();
+}
+
+#[test]
 fn nan_trainer_weights_roll_back_and_reach_neither_inference_nor_disk() {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fi_nan_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

@@ -7,6 +7,7 @@ use sssmnet::Model;
 pub(super) struct HealthPrev {
     pub rollbacks: u64,
     pub panics: u64,
+    pub errors: u64,
     pub swaps_refused: u64,
     pub non_finite_frames: u64,
 }
@@ -28,6 +29,7 @@ pub struct HealthInputs {
     pub trainer_alive: bool,
     pub shutting_down: bool,
     pub new_panics: u64,
+    pub new_errors: u64,
     pub new_rollbacks: u64,
     pub new_swaps_refused: u64,
     pub new_non_finite_frames: u64,
@@ -51,6 +53,12 @@ pub fn health(h: &HealthInputs) -> Vec<(u8, String)> {
     }
     if h.new_panics > 0 {
         out.push((D::WARN, format!("trainer panicked {} time(s) since the last report (step skipped)", h.new_panics)));
+    }
+    if h.new_errors > 0 {
+        out.push((
+            D::WARN,
+            format!("{} training step(s) or offered frame(s) failed since the last report (see the log)", h.new_errors),
+        ));
     }
     if h.new_swaps_refused > 0 {
         out.push((
@@ -106,6 +114,7 @@ mod tests {
             checkpoint_failing: true,
             last_checkpoint_error: "/x: No space left on device".into(),
             new_panics: 2,
+            new_errors: 1,
             ..healthy()
         };
         assert_eq!(
@@ -113,6 +122,7 @@ mod tests {
             vec![
                 (D::ERROR, "checkpoint failed: /x: No space left on device".into()),
                 (D::WARN, "trainer panicked 2 time(s) since the last report (step skipped)".into()),
+                (D::WARN, "1 training step(s) or offered frame(s) failed since the last report (see the log)".into()),
             ]
         );
     }

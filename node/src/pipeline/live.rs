@@ -75,6 +75,8 @@ pub(super) struct Stats {
     pub(super) validation_ratio: f64,
     pub(super) validation_frames: usize,
     pub(super) trainer_panics: u64,
+    /// Steps and offered frames that failed with an error (each logged); the trainer went on.
+    pub(super) trainer_errors: u64,
     pub(super) swaps: u64,
     pub(super) buffer_frames: usize,
     pub(super) buffer_bytes: usize,
@@ -155,6 +157,8 @@ pub const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(20);
 pub enum Fault {
     /// The next training step panics.
     TrainerPanic,
+    /// The next training step fails with an error.
+    TrainerError,
     /// The trainer's weights turn NaN before its next step (a diverged update).
     NanTrainerWeights,
     /// The next weights handed to inference are NaN.
@@ -553,6 +557,7 @@ impl StereoBackend for LiveBackend {
             kv("trainer_validation_withheld", st.validation_withheld.to_string()),
             kv("trainer_validation_ratio", format!("{:.4}", st.validation_ratio)),
             kv("trainer_panics", st.trainer_panics.to_string()),
+            kv("trainer_errors", st.trainer_errors.to_string()),
             kv("weight_swaps", st.swaps.to_string()),
             kv("train_frames_dropped", st.train_frames_dropped.to_string()),
             kv("train_frames_non_finite", st.train_frames_non_finite.to_string()),
@@ -612,6 +617,7 @@ impl StereoBackend for LiveBackend {
         let now = HealthPrev {
             rollbacks: st.rollbacks,
             panics: st.trainer_panics,
+            errors: st.trainer_errors,
             swaps_refused: st.weight_swaps_refused,
             non_finite_frames: st.train_frames_non_finite,
         };
@@ -621,6 +627,7 @@ impl StereoBackend for LiveBackend {
             trainer_alive: self.shared.trainer_alive.load(Ordering::SeqCst),
             shutting_down: self.shared.shutdown.load(Ordering::SeqCst),
             new_panics: now.panics.saturating_sub(prev.panics),
+            new_errors: now.errors.saturating_sub(prev.errors),
             new_rollbacks: now.rollbacks.saturating_sub(prev.rollbacks),
             new_swaps_refused: now.swaps_refused.saturating_sub(prev.swaps_refused),
             new_non_finite_frames: now.non_finite_frames.saturating_sub(prev.non_finite_frames),

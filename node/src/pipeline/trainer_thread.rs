@@ -99,6 +99,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
                         lock(&shared.stats).trainer_panics += 1;
                         log::error!("frame at {} ns: {trouble}; frame skipped", f.stamp_ns);
                     } else {
+                        lock(&shared.stats).trainer_errors += 1;
                         log::warn!("frame at {} ns: {trouble}", f.stamp_ns);
                     }
                 },
@@ -120,11 +121,15 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         let admitting = started.elapsed();
         let inject_panic = take_fault(shared, Fault::TrainerPanic);
+        let inject_error = take_fault(shared, Fault::TrainerError);
         let slow = take_fault(shared, Fault::SlowStep);
         doing(shared, "a training step");
         let outcome = catch_unwind(AssertUnwindSafe(|| {
             if inject_panic {
                 panic!("injected trainer panic");
+            }
+            if inject_error {
+                return Err(sssmnet::Error::Input("injected trainer error".into()));
             }
             if slow {
                 std::thread::sleep(Duration::from_secs(60));
@@ -134,7 +139,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         doing(shared, "waiting for frames");
         let busy = started.elapsed();
         let stepped = !matches!(outcome, Ok(Ok(StepOutcome::Idle)));
-        let mut panicked = false;
+        let (mut panicked, mut failed) = (false, false);
         match outcome {
             Ok(Ok(StepOutcome::Idle)) => {
                 let q = lock(&shared.train_frames);
@@ -148,7 +153,10 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
             Ok(Ok(StepOutcome::Discarded { ratio, ratio_to_initial })) => log::info!(
                 "weights discarded: {ratio:.3} x the published weights' error on the held-back frames ({ratio_to_initial:.3} x the initial weights')"
             ),
-            Ok(Err(e)) => log::warn!("training step failed: {e}"),
+            Ok(Err(e)) => {
+                failed = true;
+                log::warn!("training step failed: {e}");
+            }
             Err(_) => {
                 panicked = true;
                 log::error!("training step panicked; continuing");
@@ -156,6 +164,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         }
         let mut st = lock(&shared.stats);
         st.trainer_panics += panicked as u64;
+        st.trainer_errors += failed as u64;
         let c = learner.counters;
         if c.steps != st.steps {
             st.last_step_at = Some(Instant::now());
