@@ -543,13 +543,7 @@ impl OnlineLearner {
             .flatten();
         let scene = &mut self.scene;
         let warmup = ((scene.optimiser_steps + 1) as f64 / self.config.warmup_steps.max(1) as f64).min(1.0);
-        // Experiment (SSSMNET_LR_DECAY=tau): the rate falls with the scene's steps as
-        // 1 / sqrt(1 + steps / tau), so that a revisited scene moves less than a new one.
-        let decay = std::env::var("SSSMNET_LR_DECAY")
-            .ok()
-            .and_then(|v| v.parse::<f64>().ok())
-            .map_or(1.0, |tau| (1.0 + scene.trainer.step as f64 / tau).powf(-0.5));
-        scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup * decay);
+        scene.trainer.learning_rate_override = Some(self.config.learning_rate * warmup);
         scene.optimiser_steps += 1;
         let _frozen = freeze_blocks(&scene.trainer.model, frozen);
         let result = match block {
