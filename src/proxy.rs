@@ -26,48 +26,12 @@ fn to_tensor(map: &DisparityMap) -> Tensor {
     Tensor::from_slice(&map.data).view([1, 1, map.height as i64, map.width as i64])
 }
 
-/// Experiment (SSSMNET_LABEL_FILL=agree px, SSSMNET_LABEL_FILL_RUN=longest run): the switch.
-pub fn label_fill() -> Option<(f32, usize)> {
-    let agree = std::env::var("SSSMNET_LABEL_FILL").ok()?.parse().ok()?;
-    let run = std::env::var("SSSMNET_LABEL_FILL_RUN").ok().and_then(|v| v.parse().ok()).unwrap_or(usize::MAX);
-    Some((agree, run))
-}
-
-/// Experiment: a run of unlabelled pixels along a row, between two labels within `agree` px of
-/// each other and at most `run` long, labelled by their linear interpolation (one surface).
-pub fn fill_runs(map: &mut DisparityMap, agree: f32, run: usize) {
-    let w = map.width;
-    for row in map.data.chunks_mut(w) {
-        let mut last: Option<usize> = None;
-        for x in 0..w {
-            if !row[x].is_finite() {
-                continue;
-            }
-            if let Some(a) = last {
-                let (da, db) = (row[a], row[x]);
-                if x - a > 1 && x - a - 1 <= run && (da - db).abs() <= agree {
-                    for (k, v) in row[a + 1..x].iter_mut().enumerate() {
-                        let t = (k + 1) as f32 / (x - a) as f32;
-                        *v = da + t * (db - da);
-                    }
-                }
-            }
-            last = Some(x);
-        }
-    }
-}
-
 impl ProxyLabels {
     /// Labels a pair of [1, 3, H, W] images in [0, 1].
     pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig) -> Result<Self> {
         let cpu = tch::Device::Cpu;
         let (l, r) = (RgbImage::from_tensor(&left.to_device(cpu))?, RgbImage::from_tensor(&right.to_device(cpu))?);
-        let mut p = matcher::match_pair(&l, &r, cfg)?;
-        if let Some((agree, run)) = label_fill() {
-            fill_runs(&mut p.left, agree, run);
-            fill_runs(&mut p.right, agree, run);
-        }
-        Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
+        Self::from_images(&l, &r, cfg)
     }
 
     pub fn from_images(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<Self> {

@@ -39,11 +39,7 @@ pub fn run(args: Args) -> Result<()> {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
-        let mut proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
-        if let Some((agree, run)) = sssmnet::proxy::label_fill() {
-            sssmnet::proxy::fill_runs(&mut proxy.left, agree, run);
-            sssmnet::proxy::fill_runs(&mut proxy.right, agree, run);
-        }
+        let proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let mask = sample.gt_right.as_ref().map(|r| metrics::non_occluded(gt, r));
         let q = metrics::label_quality(&proxy.left, gt, mask.as_deref());
