@@ -71,6 +71,9 @@ pub struct OnlineConfig {
     /// The matcher that labels admitted frames for the proxy term (`loss.w_proxy` > 0); its
     /// disparity range is capped at the network's.
     pub matcher: SgmConfig,
+    /// The matcher's labels filled along rows between two labels within this many pixels of each
+    /// other ([`crate::proxy::fill_rows`]); 0 = the matcher's labels alone.
+    pub label_fill: f64,
     /// Frames held back from training to validate weights before they are published (the drift
     /// guard, [`crate::validation`]); 0 = publish without validation.
     pub validation_frames: usize,
@@ -133,6 +136,7 @@ impl Default for OnlineConfig {
             seed: 0,
             loss: LossConfig { w_volume: 1.0, w_m: 0.0, w_proxy: 0.1, ..LossConfig::default() },
             matcher: SgmConfig::default(),
+            label_fill: 1.0,
             validation_frames: 3,
             validation_tolerance: 0.02,
             validation_margin: 0.0,
@@ -502,10 +506,11 @@ impl OnlineLearner {
         let want_labels = self.config.loss.w_proxy > 0.0;
         let want_anchor = self.config.loss.w_anchor > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.scene.trainer.model.config());
+        let fill = self.config.label_fill as f32;
         let (counters, initial, stages) = (&mut self.counters, &self.initial, self.config.stages);
         let admission = self.buffer.offer(frame, loss, |f| {
             if want_labels {
-                match ProxyLabels::compute(&f.left, &f.right, &matcher) {
+                match ProxyLabels::compute(&f.left, &f.right, &matcher, fill) {
                     Ok(p) => {
                         counters.last_label_density = p.density();
                         f.proxy = Some(p);

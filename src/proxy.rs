@@ -26,12 +26,47 @@ fn to_tensor(map: &DisparityMap) -> Tensor {
     Tensor::from_slice(&map.data).view([1, 1, map.height as i64, map.width as i64])
 }
 
+/// Labels the runs of unlabelled pixels along each row that lie between two labels within `agree`
+/// pixels of each other, by the two labels' linear interpolation: what lies between two points of
+/// one surface, on a textureless wall or plane, is taken to be that surface. No matcher labels
+/// such a region (its cost is flat), and the photometric error leaves it free, so without labels
+/// adaptation moves it at will (BENCHMARKS.md, "2026-12-23, later" and "evening"). Runs that reach
+/// the row's ends, or whose ends disagree (an occlusion, a depth edge), stay unlabelled; `agree`
+/// <= 0 or not finite fills nothing.
+pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
+    if agree.is_nan() || agree <= 0.0 || map.width == 0 {
+        return;
+    }
+    for row in map.data.chunks_mut(map.width) {
+        let mut last: Option<usize> = None;
+        for x in 0..row.len() {
+            if !row[x].is_finite() {
+                continue;
+            }
+            if let Some(a) = last.filter(|&a| x > a + 1) {
+                let (da, db) = (row[a], row[x]);
+                if (da - db).abs() <= agree {
+                    let span = (x - a) as f32;
+                    for (k, v) in row[a + 1..x].iter_mut().enumerate() {
+                        *v = da + (k + 1) as f32 / span * (db - da);
+                    }
+                }
+            }
+            last = Some(x);
+        }
+    }
+}
+
 impl ProxyLabels {
-    /// Labels a pair of [1, 3, H, W] images in [0, 1].
-    pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig) -> Result<Self> {
+    /// Labels a pair of [1, 3, H, W] images in [0, 1]; then, with `fill` > 0, the rows of both
+    /// views' labels are filled between labels within `fill` pixels of each other ([`fill_rows`]).
+    pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig, fill: f32) -> Result<Self> {
         let cpu = tch::Device::Cpu;
         let (l, r) = (RgbImage::from_tensor(&left.to_device(cpu))?, RgbImage::from_tensor(&right.to_device(cpu))?);
-        Self::from_images(&l, &r, cfg)
+        let mut p = matcher::match_pair(&l, &r, cfg)?;
+        fill_rows(&mut p.left, fill);
+        fill_rows(&mut p.right, fill);
+        Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 
     pub fn from_images(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<Self> {
@@ -67,5 +102,51 @@ impl ProxyLabels {
     /// Fraction of left-view pixels with a label.
     pub fn density(&self) -> f64 {
         self.left.isfinite().to_kind(Kind::Float).mean(Kind::Float).double_value(&[])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(values: &[f32]) -> DisparityMap {
+        DisparityMap { width: values.len(), height: 1, data: values.to_vec() }
+    }
+
+    const N: f32 = f32::NAN;
+
+    #[test]
+    fn a_run_between_agreeing_labels_is_their_interpolation() {
+        let mut m = row(&[10.0, N, N, N, 11.0]);
+        fill_rows(&mut m, 1.0);
+        assert_eq!(m.data, vec![10.0, 10.25, 10.5, 10.75, 11.0]);
+    }
+
+    #[test]
+    fn runs_at_a_depth_edge_or_the_rows_ends_stay_unlabelled() {
+        let mut m = row(&[N, 10.0, N, N, 20.0, N, 20.5, N]);
+        fill_rows(&mut m, 1.0);
+        let labelled: Vec<bool> = m.data.iter().map(|v| v.is_finite()).collect();
+        assert_eq!(labelled, vec![false, true, false, false, true, true, true, false]);
+        assert_eq!(m.data[5], 20.25);
+    }
+
+    #[test]
+    fn rows_are_filled_each_on_its_own_and_no_fill_changes_nothing() {
+        // Two rows: a label at the end of the first and one at the start of the second are not
+        // the ends of one run.
+        let mut m = DisparityMap { width: 3, height: 2, data: vec![N, N, 5.0, 5.0, N, N] };
+        fill_rows(&mut m, 1.0);
+        assert_eq!(m.data.iter().filter(|v| v.is_finite()).count(), 2);
+        for agree in [0.0, -1.0, f32::NAN] {
+            let mut m = row(&[3.0, N, 3.0]);
+            fill_rows(&mut m, agree);
+            assert!(m.data[1].is_nan(), "agree {agree} filled");
+        }
+        // Degenerate maps.
+        fill_rows(&mut DisparityMap { width: 0, height: 0, data: vec![] }, 1.0);
+        let mut one = row(&[N]);
+        fill_rows(&mut one, 1.0);
+        assert!(one.data[0].is_nan());
     }
 }

@@ -8,6 +8,7 @@ use sssmnet::dataset::StereoSample;
 use sssmnet::image_io::RgbImage;
 use sssmnet::matcher::{match_pair, SgmConfig};
 use sssmnet::metrics::{label_quality, non_occluded};
+use sssmnet::proxy::fill_rows;
 
 /// A Middlebury scene's pair 1-5 with ground truth at the evaluation size (third size).
 fn middlebury(scene: &str) -> StereoSample {
@@ -75,4 +76,34 @@ fn a_constant_shift_is_recovered() {
     assert!(kept.len() as f64 > 0.99 * inside.len() as f64, "labelled {} of {}", kept.len(), inside.len());
     assert!(rounded as f64 > 0.999 * kept.len() as f64, "{rounded} of {} round to {k}", kept.len());
     assert!(mean < 0.1 && exact as f64 > 0.7 * kept.len() as f64, "mean |d - k| {mean}, {exact} within 0.1 px");
+}
+
+#[test]
+fn filled_rows_label_the_walls_the_matcher_leaves_and_beat_the_network_there() {
+    // Midd1: a white wall behind the objects that no matcher labels (BENCHMARKS.md, "2026-12-23,
+    // later"), and where adaptation without labels moves the network's output at will.
+    let s = middlebury("Midd1");
+    let (gl, gr) = (s.gt_left.as_ref().unwrap(), s.gt_right.as_ref().unwrap());
+    let p = match_pair(&s.left, &s.right, &SgmConfig::default()).unwrap();
+    let mut filled = p.left.clone();
+    fill_rows(&mut filled, 1.0);
+    let noc = non_occluded(gl, gr);
+    let new: Vec<bool> = noc
+        .iter()
+        .zip(p.left.data.iter().zip(&filled.data))
+        .map(|(&n, (a, b))| n && a.is_nan() && b.is_finite())
+        .collect();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = sssmnet::checkpoint::load(&root.join("weights/fast.safetensors"), tch::Device::Cpu).unwrap();
+    let (network, _) = model.predict_images(&s.left, &s.right).unwrap();
+    let (q_fill, q_net) = (label_quality(&filled, gl, Some(&new)), label_quality(&network, gl, Some(&new)));
+    let before = label_quality(&p.left, gl, Some(&noc));
+    let after = label_quality(&filled, gl, Some(&noc));
+    eprintln!(
+        "density {:.1} -> {:.1} %; the filled pixels: bad-1 {:.1} %, the network's {:.1} %",
+        before.density, after.density, q_fill.bad_1, q_net.bad_1
+    );
+    // Measured: 54.2 -> 60.2 %; the filled pixels 18.2 % bad-1, the network's 72.2 %.
+    assert!(after.density > before.density + 3.0, "{before:?} -> {after:?}");
+    assert!(q_fill.bad_1 < 30.0 && q_fill.bad_1 < 0.5 * q_net.bad_1, "filled {q_fill:?}, network {q_net:?}");
 }

@@ -21,6 +21,11 @@ pub struct Args {
     /// Matcher settings as YAML, e.g. `{p2: 150, uniqueness: 0.15}` (fields of `SgmConfig`).
     #[arg(long, default_value = "{}")]
     matcher: String,
+    /// Fill the labels' rows between labels within this many pixels of each other, as the online
+    /// learner does (`sssmnet::proxy::fill_rows`; default: the node's `online_learning.label_fill`;
+    /// 0: the matcher's labels alone).
+    #[arg(long)]
+    fill: Option<f64>,
     /// Write per-pair and mean figures as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -28,6 +33,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let cfg = sgm_config(&args.matcher)?;
+    let fill = args.fill.unwrap_or(sssmnet::online::OnlineConfig::default().label_fill) as f32;
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -39,7 +45,8 @@ pub fn run(args: Args) -> Result<()> {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
-        let proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
+        let mut proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
+        sssmnet::proxy::fill_rows(&mut proxy.left, fill);
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let mask = sample.gt_right.as_ref().map(|r| metrics::non_occluded(gt, r));
         let q = metrics::label_quality(&proxy.left, gt, mask.as_deref());
@@ -56,7 +63,7 @@ pub fn run(args: Args) -> Result<()> {
     println!("{:<28} {:>7.2}% {:>7.2} {:>7.2} {:>7} {:>8.1}", "MEAN", density, bad_0_5, bad_1, "", ms);
     if let Some(path) = &args.json {
         let out = json!({
-            "matcher": cfg, "scale": args.scale,
+            "matcher": cfg, "fill": fill, "scale": args.scale,
             "pairs": rows.iter().map(|(name, q, ms)| json!({"name": name, "labels": q, "ms": ms})).collect::<Vec<_>>(),
             "mean": {"density": density, "bad_0_5": bad_0_5, "bad_1": bad_1, "ms": ms},
         });

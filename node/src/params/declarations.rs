@@ -191,6 +191,8 @@ fn table() -> Vec<Decl> {
             "Weight of the hypothesis-level matching term added to the paper's loss (0 = the paper's loss alone); it keeps adaptation from collapsing on weakly textured scenes.").float_range(0.0, 10.0),
         d("online_learning.proxy_weight", Real(|s| &mut s.online.loss.w_proxy),
             "Weight of the proxy term: L1 distance to the confident disparities of the built-in semi-global matcher, computed once per frame admitted to the replay buffer (0 = the photometric loss alone).").float_range(0.0, 10.0),
+        d("online_learning.label_fill", Real(|s| &mut s.online.label_fill),
+            "The matcher's labels are filled along each row between two labels within this many pixels of each other, by their linear interpolation: textureless walls and planes, which no matcher labels and adaptation otherwise moves at will, get the surface around them (0 = the matcher's labels alone).").float_range(0.0, 16.0),
         d("online_learning.anchor_weight", Real(|s| &mut s.online.loss.w_anchor),
             "Weight of the anchor term: L1 distance to the initial weights' own disparities at the pixels the matcher leaves unlabelled (occlusions, no texture), where adaptation has nothing to go by and otherwise drifts (0 = those pixels free).").float_range(0.0, 10.0),
         d("online_learning.max_depth_weight", Real(|s| &mut s.online.loss.w_m),
