@@ -106,6 +106,10 @@ pub struct Args {
     /// weights).
     #[arg(long, default_value_t = OnlineConfig::default().weight_average)]
     adapt_weight_average: f64,
+    /// The matcher's labels filled along rows between labels within this many pixels of each
+    /// other during adaptation (`online_learning.label_fill`; 0 = the matcher's labels alone).
+    #[arg(long, default_value_t = OnlineConfig::default().label_fill)]
+    adapt_label_fill: f64,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -168,6 +172,7 @@ pub fn run(args: Args) -> Result<()> {
                 stages: inference.online_config().stages,
                 freeze_features: args.adapt_freeze_features,
                 weight_average: args.adapt_weight_average,
+                label_fill: args.adapt_label_fill,
                 ..Default::default()
             };
             let (l, r) = (sample.left.to_tensor(), sample.right.to_tensor());
