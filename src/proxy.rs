@@ -57,12 +57,6 @@ pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
     }
 }
 
-pub fn transposed(m: &DisparityMap) -> DisparityMap {
-    let (w, h) = (m.width, m.height);
-    let data = (0..w).flat_map(|x| (0..h).map(move |y| m.data[y * w + x])).collect();
-    DisparityMap { width: h, height: w, data }
-}
-
 impl ProxyLabels {
     /// Labels a pair of [1, 3, H, W] images in [0, 1]; then, with `fill` > 0, the rows of both
     /// views' labels are filled between labels within `fill` pixels of each other ([`fill_rows`]).
@@ -72,14 +66,6 @@ impl ProxyLabels {
         let mut p = matcher::match_pair(&l, &r, cfg)?;
         fill_rows(&mut p.left, fill);
         fill_rows(&mut p.right, fill);
-        // Experiment (SSSMNET_LABEL_FILL_COLS): the columns filled after the rows, the same way.
-        if std::env::var("SSSMNET_LABEL_FILL_COLS").is_ok() {
-            for m in [&mut p.left, &mut p.right] {
-                let mut t = transposed(m);
-                fill_rows(&mut t, fill);
-                *m = transposed(&t);
-            }
-        }
         Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 

@@ -47,11 +47,6 @@ pub fn run(args: Args) -> Result<()> {
         let t = Instant::now();
         let mut proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
         sssmnet::proxy::fill_rows(&mut proxy.left, fill);
-        if std::env::var("SSSMNET_LABEL_FILL_COLS").is_ok() {
-            let mut t = sssmnet::proxy::transposed(&proxy.left);
-            sssmnet::proxy::fill_rows(&mut t, fill);
-            proxy.left = sssmnet::proxy::transposed(&t);
-        }
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let mask = sample.gt_right.as_ref().map(|r| metrics::non_occluded(gt, r));
         let q = metrics::label_quality(&proxy.left, gt, mask.as_deref());
