@@ -32,7 +32,7 @@ fn to_tensor(map: &DisparityMap) -> Tensor {
 /// such a region (its cost is flat), and the photometric error leaves it free, so without labels
 /// adaptation moves it at will (BENCHMARKS.md, "2026-12-23, later" and "evening"). Runs that reach
 /// the row's ends, or whose ends disagree (an occlusion, a depth edge), stay unlabelled; `agree`
-/// <= 0 or not finite fills nothing.
+/// <= 0 or NaN fills nothing.
 pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
     if agree.is_nan() || agree <= 0.0 || map.width == 0 {
         return;
@@ -63,14 +63,18 @@ impl ProxyLabels {
     pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig, fill: f32) -> Result<Self> {
         let cpu = tch::Device::Cpu;
         let (l, r) = (RgbImage::from_tensor(&left.to_device(cpu))?, RgbImage::from_tensor(&right.to_device(cpu))?);
-        let mut p = matcher::match_pair(&l, &r, cfg)?;
-        fill_rows(&mut p.left, fill);
-        fill_rows(&mut p.right, fill);
-        Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
+        Self::matched(&l, &r, cfg, fill)
     }
 
+    /// The matcher's labels of a pair alone (no fill).
     pub fn from_images(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<Self> {
-        let p = matcher::match_pair(left, right, cfg)?;
+        Self::matched(left, right, cfg, 0.0)
+    }
+
+    fn matched(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: f32) -> Result<Self> {
+        let mut p = matcher::match_pair(left, right, cfg)?;
+        fill_rows(&mut p.left, fill);
+        fill_rows(&mut p.right, fill);
         Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 
