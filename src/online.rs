@@ -595,7 +595,8 @@ impl OnlineLearner {
                     return Ok(StepOutcome::Trained { loss, swap_due: false });
                 }
                 Verdict::Accepted { ratio } => self.counters.last_validation_ratio = ratio,
-                Verdict::Unjudged => {}
+                // No frame held back yet (a new scene): no ratio, rather than the last scene's.
+                Verdict::Unjudged => self.counters.last_validation_ratio = f64::NAN,
             }
             // Weights that trained without a spike for a whole swap period, and did no worse on
             // the held-back frames, are published and become the fallback.

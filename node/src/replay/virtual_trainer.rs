@@ -61,6 +61,18 @@ pub(super) struct VirtualTrainer {
     pub frames_passed_over: u64,
     /// The frames it took, by stamp, and what the replay buffer did with each.
     taken: Vec<(i64, String)>,
+    /// The drift guard's judgements, in order.
+    judgements: Vec<Judgement>,
+}
+
+/// What the drift guard said of the weights of a step it judged, at the trainer's clock when the
+/// step began.
+struct Judgement {
+    at_ns: i64,
+    scene: Option<u64>,
+    verdict: &'static str,
+    /// Mean error on the held-back frames relative to the best published weights' (NaN: none).
+    ratio: f64,
 }
 
 /// Queues `learner`'s published weights to reach inference at `at_ns`.
@@ -101,6 +113,7 @@ impl VirtualTrainer {
             initial: initial.duplicate()?,
             frames_passed_over: 0,
             taken: Vec::new(),
+            judgements: Vec::new(),
         })
     }
 
@@ -186,10 +199,23 @@ impl VirtualTrainer {
                 self.clock_ns = self.clock_ns.saturating_add(ns(self.costs.admission_ms));
             }
         }
+        let withheld_before = self.learner.counters.validation_withheld;
         let outcome = self.learner.step().unwrap_or_else(|e| {
             eprintln!("replay: training step failed: {e}");
             StepOutcome::Trained { loss: f64::NAN, swap_due: false }
         });
+        let withheld = self.learner.counters.validation_withheld > withheld_before;
+        let verdict = match outcome {
+            StepOutcome::Trained { swap_due: true, .. } => Some("published"),
+            StepOutcome::Discarded { .. } => Some("discarded"),
+            _ if withheld => Some("withheld"),
+            _ => None,
+        };
+        if let Some(verdict) = verdict {
+            let c = &self.learner.counters;
+            let (scene, ratio) = (self.learner.scene().map(|(id, _)| id), c.last_validation_ratio);
+            self.judgements.push(Judgement { at_ns: self.clock_ns, scene, verdict, ratio });
+        }
         match outcome {
             // Nothing to train on: the trainer waits for the next frame.
             StepOutcome::Idle => {
@@ -222,6 +248,10 @@ impl VirtualTrainer {
             "scene_recalls": c.scenes.recalls,
             "train_frames_dropped": self.frames_passed_over,
             "frames_taken": self.taken.iter().map(|(stamp, a)| serde_json::json!([stamp, a])).collect::<Vec<_>>(),
+            // [stamp, scene, verdict, ratio]: ratio null before any frame is held back.
+            "judgements": self.judgements.iter().map(|j| {
+                serde_json::json!([j.at_ns, j.scene, j.verdict, j.ratio.is_finite().then_some(j.ratio)])
+            }).collect::<Vec<_>>(),
         })
     }
 }
