@@ -976,6 +976,14 @@ fn trainer_ms_replays_the_node_s_trainer_in_the_bag_s_time_and_deterministically
     let steps = a.summary()["virtual_trainer"]["trainer_steps"].as_u64().unwrap();
     assert!((N as u64 - 1..=N as u64 + 1).contains(&steps), "{steps} steps in 1.1 s at 100 ms: {}", a.summary());
     assert_eq!(a.summary()["trainer_steps"], steps, "the frames' steps add up to the trainer's");
+    // The guard's judgements are listed, in the trainer's time, as its counters count them.
+    let vt = &a.summary()["virtual_trainer"];
+    let judgements = vt["judgements"].as_array().expect("judgements");
+    let said = |verdict: &str| judgements.iter().filter(|j| j[2] == verdict).count() as u64;
+    assert_eq!(said("published"), vt["weight_swaps"].as_u64().unwrap(), "{vt}");
+    assert_eq!(said("discarded"), vt["trainer_validation_rejections"].as_u64().unwrap(), "{vt}");
+    assert!(judgements.windows(2).all(|w| w[0][0].as_i64() <= w[1][0].as_i64()), "{vt}");
+    assert!(judgements.iter().any(|j| j[3].is_f64()), "no judgement on a held-back frame: {vt}");
     let a_bytes = disparity_bytes(&dir.join("a.mcap"));
     assert_eq!(a_bytes.len(), N);
     assert_eq!(a_bytes[0], off_bytes[0], "the first frame came before any step");
