@@ -236,11 +236,6 @@ struct SceneState {
     sampler: BlockSampler,
     /// Steps since the optimiser (re)started: the warm-up's clock.
     optimiser_steps: u64,
-    /// Experiment: judgements since weights last did better than the best published on the
-    /// held-back frames.
-    since_best: u64,
-    /// Experiment: the scene was recalled (a revisit).
-    revisit: bool,
     /// The average of the trained weights (`weight_average` > 0), started at the published ones.
     average: Option<WeightAverage>,
 }
@@ -255,8 +250,6 @@ impl SceneState {
             guards: vec![RunningStats::new(GUARD_RATE); blocks + 1],
             sampler: BlockSampler::new(blocks),
             optimiser_steps: 0,
-            since_best: 0,
-            revisit: false,
             average: None,
         };
         state.configure_average(config.weight_average)?;
@@ -463,8 +456,6 @@ impl OnlineLearner {
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
                 Self::configure_scene(&mut state, &self.config)?;
-                state.revisit = true;
-                state.since_best = 0;
                 self.scene = state;
             }
             self.buffer.clear();
@@ -548,11 +539,6 @@ impl OnlineLearner {
     /// One training step on a mini-batch from the buffer: the whole network, or in modular mode
     /// one block drawn by the sampler.
     pub fn step(&mut self) -> Result<StepOutcome> {
-        let patience = std::env::var("SSSMNET_PATIENCE").ok().and_then(|v| v.parse::<u64>().ok());
-        let patience = patience.filter(|_| self.scene.revisit);
-        if patience.is_some_and(|p| self.scene.since_best >= p) {
-            return Ok(StepOutcome::Idle);
-        }
         let Some((left, right, proxy, anchor)) = self.batch() else {
             return Ok(StepOutcome::Idle);
         };
@@ -598,35 +584,17 @@ impl OnlineLearner {
             let (tolerance, margin) = (self.config.validation_tolerance, self.config.validation_margin);
             match scene.held_out.judge(adapted(&scene.trainer, &scene.average), tolerance, margin)? {
                 Verdict::Rejected { ratio, ratio_to_initial } => {
-                    scene.since_best += 1;
-                    if patience.is_some_and(|p| scene.since_best >= p) {
-                        // Settled: back to what inference has.
-                        self.rollback_to_last_good()?;
-                        self.counters.validation_rejections += 1;
-                        return Ok(StepOutcome::Discarded { ratio, ratio_to_initial });
-                    }
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_rejections += 1;
                     self.rollback_to_last_good()?;
                     return Ok(StepOutcome::Discarded { ratio, ratio_to_initial });
                 }
                 Verdict::Withheld { ratio } => {
-                    scene.since_best += 1;
                     self.counters.last_validation_ratio = ratio;
                     self.counters.validation_withheld += 1;
                     return Ok(StepOutcome::Trained { loss, swap_due: false });
                 }
-                Verdict::Accepted { ratio } => {
-                    scene.since_best = if ratio < 1.0 { 0 } else { scene.since_best + 1 };
-                    self.counters.last_validation_ratio = ratio;
-                    if let Some(p) = patience.filter(|_| ratio >= 1.0) {
-                        // A revisit publishes only weights better than the best.
-                        if scene.since_best >= p {
-                            self.rollback_to_last_good()?;
-                        }
-                        return Ok(StepOutcome::Trained { loss, swap_due: false });
-                    }
-                }
+                Verdict::Accepted { ratio } => self.counters.last_validation_ratio = ratio,
                 // No frame held back yet (a new scene): no ratio, rather than the last scene's.
                 Verdict::Unjudged => self.counters.last_validation_ratio = f64::NAN,
             }
