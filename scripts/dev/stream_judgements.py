@@ -7,7 +7,8 @@ worse than the best on those frames, and the bad-1 of the visit's first and last
 
     scripts/dev/stream_judgements.py runs/NAME [--scene Wood2] [--rate 5]
 
-Reads `on_<rate>hz/summary.json` (`virtual_trainer.judgements`) and `on_<rate>hz/frames.json`.
+Reads `on_<rate>hz/summary.json` (`virtual_trainer.judgements`) or `on_<rate>hz_summary.json` (as
+kept in benchmarks/stream_virtual/), and the per-frame errors `stream_passes.py` reads.
 """
 import argparse
 import json
@@ -16,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import stream_benchmark as sb  # noqa: E402
+from stream_passes import errors as frame_errors  # noqa: E402
 
 
 def main():
@@ -25,13 +27,13 @@ def main():
     ap.add_argument('--rate', type=float, default=5.0, help='the rate the stream was recorded at')
     a = ap.parse_args()
     results = json.loads((a.run / 'results.json').read_text())
-    folder = a.run / f'on_{a.rate:g}hz'
-    summary = json.loads((folder / 'summary.json').read_text())
+    tag = f'on_{a.rate:g}hz'
+    path = next((p for p in (a.run / tag / 'summary.json', a.run / f'{tag}_summary.json') if p.exists()), None)
+    summary = json.loads(path.read_text()) if path else {}
     judgements = (summary.get('virtual_trainer') or {}).get('judgements')
     if judgements is None:
-        sys.exit(f'{folder}/summary.json: no judgements (a run with --trainer-ms, by a program from 2026-12-23 on)')
-    frames = json.loads((folder / 'frames.json').read_text())['frames']
-    errors = {f['stamp_ns']: f['metrics']['all']['bad_1'] for f in frames if f.get('metrics')}
+        sys.exit(f'{a.run}: no judgements (a run with --trainer-ms, by a program from 2026-12-23, night, on)')
+    errors = frame_errors(a.run, a.rate)
     period = int(1e9 / a.rate)
     seq = sb.stream_order(results['scenes'], period)
     k = len(sb.SCORED)
