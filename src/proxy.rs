@@ -57,60 +57,6 @@ pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
     }
 }
 
-/// Which view a label map belongs to: occlusions lie on opposite sides of a depth edge in the two.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    Left,
-    Right,
-}
-
-/// Labels the pixels a depth edge hides from the other view with the background's disparity. In
-/// the left view the pixels just left of a foreground edge have no match in the right image: the
-/// foreground, shifted further, covers them there. So the matcher's left-right check leaves them
-/// unlabelled, between a background label `d_b` on their left and a foreground label `d_f` on
-/// their right, in a run as wide as the jump `d_f - d_b`; they lie on the background. A run no
-/// wider than the jump plus `slack` is filled with `d_b`; a wider one may hide foreground pixels
-/// and stays as it is. The image's own edge hides the first `d` columns the same way, and a run
-/// from the row's start to a first label `d` no wider than `d + slack` gets `d`. The right view
-/// is the mirror image. Run after [`fill_rows`], whose runs between agreeing labels are not
-/// occlusions; `slack` < 0 or NaN fills nothing.
-pub fn fill_occlusions(map: &mut DisparityMap, side: Side, slack: f32) {
-    if slack.is_nan() || slack < 0.0 || map.width == 0 {
-        return;
-    }
-    for row in map.data.chunks_mut(map.width) {
-        // The right view's occlusions are the left view's of the mirrored row.
-        if side == Side::Right {
-            row.reverse();
-        }
-        let mut last: Option<usize> = None;
-        for x in 0..row.len() {
-            let d_f = row[x];
-            if !d_f.is_finite() {
-                continue;
-            }
-            let start = last.map_or(0, |a| a + 1);
-            if x > start {
-                let d_b = last.map_or(d_f, |a| row[a]);
-                // At the row's start the edge is the image's: the hidden columns are those below d.
-                let jump = if last.is_some() { d_f - d_b } else { d_f };
-                if jump > 0.0 && (x - start) as f32 <= jump + slack {
-                    row[start..x].iter_mut().for_each(|v| *v = d_b);
-                }
-            }
-            last = Some(x);
-        }
-        if side == Side::Right {
-            row.reverse();
-        }
-    }
-}
-
-/// Experiment: the occlusion fill's slack from SSSMNET_OCC_FILL (unset: none).
-pub fn occlusion_slack() -> f32 {
-    std::env::var("SSSMNET_OCC_FILL").ok().and_then(|v| v.parse().ok()).unwrap_or(-1.0)
-}
-
 impl ProxyLabels {
     /// Labels a pair of [1, 3, H, W] images in [0, 1]; then, with `fill` > 0, the rows of both
     /// views' labels are filled between labels within `fill` pixels of each other ([`fill_rows`]).
@@ -129,11 +75,6 @@ impl ProxyLabels {
         let mut p = matcher::match_pair(left, right, cfg)?;
         fill_rows(&mut p.left, fill);
         fill_rows(&mut p.right, fill);
-        if fill > 0.0 {
-            let slack = occlusion_slack();
-            fill_occlusions(&mut p.left, Side::Left, slack);
-            fill_occlusions(&mut p.right, Side::Right, slack);
-        }
         Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 

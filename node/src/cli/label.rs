@@ -47,15 +47,9 @@ pub fn run(args: Args) -> Result<()> {
         let t = Instant::now();
         let mut proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
         sssmnet::proxy::fill_rows(&mut proxy.left, fill);
-        sssmnet::proxy::fill_occlusions(&mut proxy.left, sssmnet::proxy::Side::Left, sssmnet::proxy::occlusion_slack());
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let mask = sample.gt_right.as_ref().map(|r| metrics::non_occluded(gt, r));
         let q = metrics::label_quality(&proxy.left, gt, mask.as_deref());
-        if let Some(m) = &mask {
-            let occ: Vec<bool> = m.iter().map(|v| !v).collect();
-            let o = metrics::label_quality(&proxy.left, gt, Some(&occ));
-            println!("  occluded {:>7.2}% {:>7.2} {:>7.2} epe {:.2}", o.density, o.bad_0_5, o.bad_1, o.epe);
-        }
         println!(
             "{:<28} {:>7.2}% {:>7.2} {:>7.2} {:>7.3} {:>8.1}",
             spec.name, q.density, q.bad_0_5, q.bad_1, q.epe, ms
