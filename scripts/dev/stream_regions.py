@@ -4,7 +4,9 @@ run kept with its output bags (`stream_benchmark.py --keep-bags`), bad-1 with le
 off at the pair's last showing in each pass, split by the ground truth's disparity (below the
 range the network's first stage resolves well, near its largest output, beyond it) and by texture
 (the mean |horizontal grey-level gradient| over a 9x9 window below --flat grey levels: no signal for
-any matcher there). "Share of change": each region's part of the pair's change in points.
+any matcher there), and by occlusion (the pixels the ground truth says the right view does not see:
+no label, no photometric match). "Share of change": each region's part of the pair's change in
+points. Then the same regions for learning on's second pass against its first.
 
     .venv/bin/python scripts/stream_benchmark.py --rates 5 --trainer-ms 240 198 --scenes Midd1 Midd2 \
         --keep-bags --out runs/midd
@@ -20,6 +22,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import make_bags as mb  # noqa: E402
 import stream_benchmark as sb  # noqa: E402
 
 
@@ -43,6 +46,17 @@ def box_mean(a, k):
     c = np.cumsum(np.cumsum(p, 0), 1)
     c = np.pad(c, ((1, 0), (1, 0)))
     return (c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]) / (k * k)
+
+
+def occluded(raw):
+    """Pixels of a left-view disparity map (image shifts, NaN where unknown) the right view does not
+    see: a pixel to their right lands left of their match by more than 1 px, or their match falls
+    outside the image."""
+    target = np.arange(raw.shape[1])[None, :] - raw
+    target = np.where(np.isfinite(target), target, np.inf)
+    right_of = np.minimum.accumulate(target[:, ::-1], axis=1)[:, ::-1]  # over x' >= x
+    right_of = np.concatenate([right_of[:, 1:], np.full((raw.shape[0], 1), np.inf)], axis=1)
+    return (right_of < target - 1) | (target < 0)
 
 
 def main():
@@ -70,6 +84,9 @@ def main():
     off = messages(off_bag, '/stereo/disparity', stamps)
     gt = messages(on_bag, '/stereo/disparity_gt', stamps)
     left = messages(on_bag, '/stereo/left/image_rect', stamps)
+    frame = sb.pair_frame(mb.DATA, a.scene, *pair, run['scale'])
+    occ = occluded(frame.gt_left - (frame.cam_right.cx - frame.cam_left.cx))
+    by_pass = {}
     for p in (1, 2):
         t = shown[p][-1]
         g = gt[t]
@@ -84,7 +101,7 @@ def main():
         print(f'  {"region":28s} {"share":>6s} {"on":>6s} {"off":>6s} {"share of change":>16s} {"mean d on - off":>16s}')
         regions = [(f'ground truth < {a.near:g}', g < a.near), (f'{a.near:g} to {a.largest:g}', (g >= a.near) & (g < a.largest)),
                    (f'>= {a.largest:g}', g >= a.largest), ('flat', flat), ('textured', ~flat),
-                   (f'flat, ground truth < {a.near:g}', flat & (g < a.near))]
+                   (f'flat, ground truth < {a.near:g}', flat & (g < a.near)), ('occluded', occ), ('visible', ~occ)]
         for name, sel in regions:
             s = scored & sel
             if not s.any():
@@ -92,6 +109,16 @@ def main():
             diff = on[t][s] - off[t][s]
             print(f'  {name:28s} {100 * s.sum() / n:5.1f}% {100 * bad["on"][s].mean():6.2f} {100 * bad["off"][s].mean():6.2f} '
                   f'{100 * (bad["on"][s].sum() - bad["off"][s].sum()) / n:+16.2f} {np.nanmean(diff):+16.2f}')
+        by_pass[p] = bad['on'], scored, regions
+    (bad1, scored, regions), (bad2, _, _) = by_pass[1], by_pass[2]
+    n = scored.sum()
+    print(f'learning on, second pass against the first: bad-1 {100 * bad1[scored].mean():.2f} -> {100 * bad2[scored].mean():.2f}')
+    print(f'  {"region":28s} {"share":>6s} {"pass 1":>6s} {"pass 2":>6s} {"share of change":>16s}')
+    for name, sel in regions:
+        s = scored & sel
+        if s.any():
+            print(f'  {name:28s} {100 * s.sum() / n:5.1f}% {100 * bad1[s].mean():6.2f} {100 * bad2[s].mean():6.2f} '
+                  f'{100 * (bad2[s].sum() - bad1[s].sum()) / n:+16.2f}')
 
 
 if __name__ == '__main__':
