@@ -29,6 +29,5 @@ pub fn anchor_labels(
     Ok(ProxyLabels {
         left: unlabelled(&pl.disparity, proxy.map(|p| &p.left)),
         right: unlabelled(&pr.disparity, proxy.map(|p| &p.right)),
-        bounds: None,
     })
 }

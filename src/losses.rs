@@ -114,18 +114,6 @@ pub fn proxy_term(disparity: &Tensor, proxy: &Tensor) -> Tensor {
     masked_mean(&(disparity - target).abs(), &mask)
 }
 
-/// Experiment: mean of how far `disparity` lies below `lower` or above `upper` (NaN: no bound),
-/// over the pixels with a bound.
-pub fn bound_term(disparity: &Tensor, lower: &Tensor, upper: &Tensor) -> Tensor {
-    let side = |bound: &Tensor, below: bool| {
-        let mask = bound.isfinite().to_kind(Kind::Float);
-        let b = bound.nan_to_num(0.0, 0.0, 0.0);
-        let gap = if below { (&b - disparity).relu() } else { (disparity - &b).relu() };
-        masked_mean(&gap, &mask)
-    };
-    side(lower, true) + side(upper, false)
-}
-
 /// The loss terms of one evaluation, summed over both views, as scalars for logging.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LossTerms {

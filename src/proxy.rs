@@ -14,73 +14,7 @@ use crate::matcher::{self, SgmConfig};
 pub struct ProxyLabels {
     pub left: Tensor,
     pub right: Tensor,
-    /// Experiment: lower and upper bounds (NaN: none) where the labels bound an unlabelled
-    /// pixel's disparity without giving it: an occlusion lies between its background and its
-    /// foreground ([`occlusion_bounds`]).
-    pub bounds: Option<Box<(ProxyLabels, ProxyLabels)>>,
 }
-
-/// Experiment: bounds for the occluded runs of `map`'s rows (see [`fill_occlusions`] for the
-/// geometry): a run before a larger label d_f, no wider than the jump from the label d_b before it
-/// plus `slack`, lies between d_b - 1 and d_f + 1; a run from the row's start before a first label
-/// d no wider than d + `slack` lies above d - 1. Returns (lower, upper) maps, NaN elsewhere.
-pub fn occlusion_bounds(map: &DisparityMap, side: Side, slack: f32) -> (DisparityMap, DisparityMap) {
-    let blank = || DisparityMap { width: map.width, height: map.height, data: vec![f32::NAN; map.data.len()] };
-    let (mut lower, mut upper) = (blank(), blank());
-    if slack.is_nan() || slack < 0.0 || map.width == 0 {
-        return (lower, upper);
-    }
-    let rows = map.data.chunks(map.width).zip(lower.data.chunks_mut(map.width)).zip(upper.data.chunks_mut(map.width));
-    for ((labels, lo), hi) in rows {
-        let mut row = labels.to_vec();
-        if side == Side::Right {
-            row.reverse();
-            lo.reverse();
-            hi.reverse();
-        }
-        let mut last: Option<usize> = None;
-        for x in 0..row.len() {
-            let d_f = row[x];
-            if !d_f.is_finite() {
-                continue;
-            }
-            let start = last.map_or(0, |a| a + 1);
-            if x > start {
-                let d_b = last.map_or(d_f, |a| row[a]);
-                let jump = if last.is_some() { d_f - d_b } else { d_f };
-                if jump > 0.0 && (x - start) as f32 <= jump + slack {
-                    lo[start..x].iter_mut().for_each(|v| *v = d_b - 1.0);
-                    if last.is_some() {
-                        hi[start..x].iter_mut().for_each(|v| *v = d_f + 1.0);
-                    }
-                }
-            }
-            last = Some(x);
-        }
-        if side == Side::Right {
-            lo.reverse();
-            hi.reverse();
-        }
-    }
-    (lower, upper)
-}
-
-/// Experiment: the slack of [`occlusion_bounds`] from SSSMNET_OCC_BOUND (unset: no bounds).
-pub fn bound_slack() -> Option<f32> {
-    std::env::var("SSSMNET_OCC_BOUND").ok().and_then(|v| v.parse().ok())
-}
-
-/// Which view a label map belongs to: occlusions lie on opposite sides of a depth edge in the two.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    Left,
-    Right,
-}
-
-/// Labels the pixels a depth edge hides from the other view with the background's disparity: see
-/// `occlusion_bounds`.
-#[allow(dead_code)]
-fn fill_occlusions(_map: &mut DisparityMap, _side: Side, _slack: f32) {}
 
 /// `matcher` with its disparity range capped at what `net` can output: labels beyond it could
 /// never be matched by the network, only pull it to its limit.
@@ -141,54 +75,28 @@ impl ProxyLabels {
         let mut p = matcher::match_pair(left, right, cfg)?;
         fill_rows(&mut p.left, fill);
         fill_rows(&mut p.right, fill);
-        let bounds = bound_slack().filter(|_| fill > 0.0).map(|slack| {
-            let (ll, lu) = occlusion_bounds(&p.left, Side::Left, slack);
-            let (rl, ru) = occlusion_bounds(&p.right, Side::Right, slack);
-            let labels =
-                |l: &DisparityMap, r: &DisparityMap| Self { left: to_tensor(l), right: to_tensor(r), bounds: None };
-            Box::new((labels(&ll, &rl), labels(&lu, &ru)))
-        });
-        Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right), bounds })
+        Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 
     /// No label anywhere: the proxy term is zero for such a frame.
     pub fn none(batch: i64, height: i64, width: i64) -> Self {
         let t = Tensor::full([batch, 1, height, width], f64::NAN, (Kind::Float, tch::Device::Cpu));
-        Self { left: t.copy(), right: t, bounds: None }
+        Self { left: t.copy(), right: t }
     }
 
     /// The same window of both views' labels.
     pub fn crop(&self, y: i64, x: i64, height: i64, width: i64) -> Self {
         let c = |t: &Tensor| t.narrow(2, y, height).narrow(3, x, width);
-        let bounds =
-            self.bounds.as_ref().map(|b| Box::new((b.0.crop(y, x, height, width), b.1.crop(y, x, height, width))));
-        Self { left: c(&self.left), right: c(&self.right), bounds }
+        Self { left: c(&self.left), right: c(&self.right) }
     }
 
     pub fn cat(items: &[Self]) -> Self {
         let (l, r): (Vec<_>, Vec<_>) = items.iter().map(|p| (p.left.shallow_clone(), p.right.shallow_clone())).unzip();
-        let bounds = items.iter().any(|p| p.bounds.is_some()).then(|| {
-            let side = |k: usize| {
-                let parts: Vec<Self> = items
-                    .iter()
-                    .map(|p| match &p.bounds {
-                        Some(b) => if k == 0 { &b.0 } else { &b.1 }.crop(0, 0, p.left.size()[2], p.left.size()[3]),
-                        None => {
-                            let s = p.left.size();
-                            Self::none(s[0], s[2], s[3])
-                        }
-                    })
-                    .collect();
-                Self::cat(&parts)
-            };
-            Box::new((side(0), side(1)))
-        });
-        Self { left: Tensor::cat(&l, 0), right: Tensor::cat(&r, 0), bounds }
+        Self { left: Tensor::cat(&l, 0), right: Tensor::cat(&r, 0) }
     }
 
     pub fn to_device(&self, device: tch::Device) -> Self {
-        let bounds = self.bounds.as_ref().map(|b| Box::new((b.0.to_device(device), b.1.to_device(device))));
-        Self { left: self.left.to_device(device), right: self.right.to_device(device), bounds }
+        Self { left: self.left.to_device(device), right: self.right.to_device(device) }
     }
 
     pub fn bytes(&self) -> usize {

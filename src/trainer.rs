@@ -153,10 +153,6 @@ impl Trainer {
         if let Some(p) = proxy.filter(|_| self.loss.w_proxy > 0.0) {
             let p = p.to_device(device);
             let mut t = proxy_term(&pl.disparity, &p.left) + proxy_term(&pr.disparity, &p.right);
-            if let Some(b) = &p.bounds {
-                t += crate::losses::bound_term(&pl.disparity, &b.0.left, &b.1.left)
-                    + crate::losses::bound_term(&pr.disparity, &b.0.right, &b.1.right);
-            }
             // Deep supervision of the coarse-to-fine stages' inputs, halving towards the coarsest
             // (AnyNet's weighting), so that every stage starts from an estimate worth refining.
             for (views, labels) in [(&pl.intermediate, &p.left), (&pr.intermediate, &p.right)] {

@@ -75,12 +75,7 @@ pub fn probe_error(
     match labels {
         Some(p) => {
             let (pl, _) = model.predict_stages(&l, &r, Views::Left, stages)?;
-            let mut e = proxy_term(&pl.disparity, &p.left.to_device(device));
-            if let Some(b) = &p.bounds {
-                let (lo, hi) = (b.0.left.to_device(device), b.1.left.to_device(device));
-                e += crate::losses::bound_term(&pl.disparity, &lo, &hi);
-            }
-            Ok(e.double_value(&[]))
+            Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
         }
         None => {
             let (pl, pr) = model.predict_stages(&l, &r, Views::Both, stages)?;

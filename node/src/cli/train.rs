@@ -185,7 +185,7 @@ fn batch(pairs: &[TrainingPair], args: &Args, rng: &mut Rng) -> (Tensor, Tensor,
         if args.vflip && rng.coin() {
             l = l.flip([2]);
             r = r.flip([2]);
-            p = p.map(|p| ProxyLabels { left: p.left.flip([2]), right: p.right.flip([2]), bounds: None });
+            p = p.map(|p| ProxyLabels { left: p.left.flip([2]), right: p.right.flip([2]) });
         }
         ls.push(l);
         rs.push(r);
