@@ -114,18 +114,6 @@ pub fn proxy_term(disparity: &Tensor, proxy: &Tensor) -> Tensor {
     masked_mean(&(disparity - target).abs(), &mask)
 }
 
-/// Mean of how far `disparity` lies below `lower` and above `upper` ([B, 1, H, W]; NaN: no bound),
-/// each over the pixels with that bound: zero within them.
-pub fn bound_term(disparity: &Tensor, lower: &Tensor, upper: &Tensor) -> Tensor {
-    let outside = |bound: &Tensor, below: bool| {
-        let mask = bound.isfinite().to_kind(Kind::Float);
-        let b = bound.nan_to_num(0.0, 0.0, 0.0);
-        let gap = if below { (&b - disparity).relu() } else { (disparity - &b).relu() };
-        masked_mean(&gap, &mask)
-    };
-    outside(lower, true) + outside(upper, false)
-}
-
 /// The loss terms of one evaluation, summed over both views, as scalars for logging.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LossTerms {
@@ -260,18 +248,6 @@ pub fn hypothesis_term(reference: &Tensor, target: &Tensor, prob: &Tensor, downs
 mod tests {
     use super::*;
     use tch::Device;
-
-    #[test]
-    fn the_bound_term_is_zero_within_the_bounds_and_the_distance_outside_them() {
-        let t = |v: &[f32]| Tensor::from_slice(v).view([1, 1, 1, v.len() as i64]);
-        let (n, d) = (f32::NAN, t(&[5.0, 5.0, 5.0, 5.0]));
-        // Within [4, 6]: nothing; no bound: nothing.
-        assert_eq!(bound_term(&d, &t(&[4.0, 4.0, n, n]), &t(&[6.0, n, 6.0, n])).double_value(&[]), 0.0);
-        // 2 below one lower bound and 1 above one upper bound, each the only bounded pixel: the
-        // masked means divide by the count + 1.
-        let v = bound_term(&d, &t(&[7.0, n, n, n]), &t(&[n, 4.0, n, n])).double_value(&[]);
-        assert!((v - (2.0 / 2.0 + 1.0 / 2.0)).abs() < 1e-6, "{v}");
-    }
 
     /// monodepth's SSIM, written with `avg_pool2d`, as `ssim` was before its separable sums.
     fn ssim_by_avg_pool(x: &Tensor, y: &Tensor) -> Tensor {

@@ -57,52 +57,6 @@ pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
     }
 }
 
-/// How much wider than its depth step a run of unlabelled pixels may be and still be taken for the
-/// occlusion that step casts: the matcher's left-right check also drops a pixel or two beside it.
-pub const OCCLUSION_SLACK: f32 = 2.0;
-
-/// Bounds on the disparities of the left-view pixels a depth edge hides from the right view, from
-/// the labels around them: (lower, upper), NaN where there is none. Just left of a foreground edge
-/// the right view sees the foreground instead, so no label exists there, in a run about as wide as
-/// the step from the background label `d_b` on its left to the foreground label `d_f` on its
-/// right; what it hides is behind the foreground and no nearer than the background. A run no
-/// wider than `d_f - d_b` + [`OCCLUSION_SLACK`] lies within [`d_b` - 1, `d_f` + 1]. The image's
-/// edge hides the first `d` columns the same way: a run from the row's start to a first label `d`,
-/// no wider than `d` + the slack, lies above `d` - 1. A wider run may hide foreground pixels and
-/// gets no bound. On the ground truth itself the bounds hold for 94 to 100 % of the bounded
-/// pixels of nine of the dev scenes (`scripts/dev/occlusion_fill.py`), where the background's
-/// value as a label is up to 66 % bad-1; from the matcher's labels of Art, for 78 % of them
-/// (`tests/matcher_real_data.rs`).
-pub fn occlusion_bounds(labels: &DisparityMap) -> (DisparityMap, DisparityMap) {
-    let blank = || DisparityMap { width: labels.width, height: labels.height, data: vec![f32::NAN; labels.data.len()] };
-    let (mut lower, mut upper) = (blank(), blank());
-    if labels.width == 0 {
-        return (lower, upper);
-    }
-    let rows = labels.data.chunks(labels.width).zip(lower.data.chunks_mut(labels.width));
-    for ((row, lo), hi) in rows.zip(upper.data.chunks_mut(labels.width)) {
-        let mut last: Option<usize> = None;
-        for (x, &d_f) in row.iter().enumerate() {
-            if !d_f.is_finite() {
-                continue;
-            }
-            let start = last.map_or(0, |a| a + 1);
-            let (d_b, step) = match last {
-                Some(a) => (row[a], d_f - row[a]),
-                None => (d_f, d_f),
-            };
-            if x > start && step > 0.0 && (x - start) as f32 <= step + OCCLUSION_SLACK {
-                lo[start..x].fill(d_b - 1.0);
-                if last.is_some() {
-                    hi[start..x].fill(d_f + 1.0);
-                }
-            }
-            last = Some(x);
-        }
-    }
-    (lower, upper)
-}
-
 impl ProxyLabels {
     /// Labels a pair of [1, 3, H, W] images in [0, 1]; then, with `fill` > 0, the rows of both
     /// views' labels are filled between labels within `fill` pixels of each other ([`fill_rows`]).
@@ -149,12 +103,6 @@ impl ProxyLabels {
         (self.left.numel() + self.right.numel()) * 4
     }
 
-    /// [`occlusion_bounds`] of the left view's labels of a single frame, as [1, 1, H, W] tensors.
-    pub fn left_occlusion_bounds(&self) -> Result<(Tensor, Tensor)> {
-        let (lower, upper) = occlusion_bounds(&DisparityMap::from_tensor(&self.left.to_device(tch::Device::Cpu))?);
-        Ok((to_tensor(&lower), to_tensor(&upper)))
-    }
-
     /// Fraction of left-view pixels with a label.
     pub fn density(&self) -> f64 {
         self.left.isfinite().to_kind(Kind::Float).mean(Kind::Float).double_value(&[])
@@ -170,45 +118,6 @@ mod tests {
     }
 
     const N: f32 = f32::NAN;
-
-    /// (lower, upper) of one row, NaN as None.
-    fn bounds_of(values: &[f32]) -> (Vec<Option<f32>>, Vec<Option<f32>>) {
-        let (lo, hi) = occlusion_bounds(&row(values));
-        let some = |m: DisparityMap| m.data.iter().map(|v| v.is_finite().then_some(*v)).collect();
-        (some(lo), some(hi))
-    }
-
-    #[test]
-    fn a_run_before_a_foreground_edge_as_wide_as_its_step_lies_between_background_and_foreground() {
-        let (lo, hi) = bounds_of(&[10.0, N, N, N, 13.0]);
-        assert_eq!(lo, vec![None, Some(9.0), Some(9.0), Some(9.0), None]);
-        assert_eq!(hi, vec![None, Some(14.0), Some(14.0), Some(14.0), None]);
-        // The slack: 5 columns before a step of 3.
-        assert!(bounds_of(&[10.0, N, N, N, N, N, 13.0]).0[1..6].iter().all(Option::is_some));
-    }
-
-    #[test]
-    fn wider_runs_runs_after_a_foreground_edge_and_labelled_pixels_get_no_bound() {
-        // 6 columns before a step of 3: wider than it plus the slack.
-        assert!(bounds_of(&[10.0, N, N, N, N, N, N, 13.0]).0.iter().all(Option::is_none));
-        // A run after the foreground (its right side): not an occlusion of the left view.
-        assert!(bounds_of(&[13.0, N, N, 10.0]).0.iter().all(Option::is_none));
-        // A run between agreeing labels is the row fill's, and the row's end is no edge of it.
-        assert!(bounds_of(&[10.0, N, N, 10.0, N]).0.iter().all(Option::is_none));
-    }
-
-    #[test]
-    fn the_columns_the_image_s_edge_hides_lie_above_the_first_label() {
-        let (lo, hi) = bounds_of(&[N, N, N, 2.0, 2.0]);
-        assert_eq!(lo, vec![Some(1.0), Some(1.0), Some(1.0), None, None]);
-        assert!(hi.iter().all(Option::is_none));
-        // More columns than the first label's disparity and the slack: no bound.
-        assert!(bounds_of(&[N, N, N, N, N, 2.0]).0.iter().all(Option::is_none));
-        // Empty, unlabelled and 1x1 rows.
-        assert!(bounds_of(&[]).0.is_empty());
-        assert!(bounds_of(&[N, N]).0.iter().all(Option::is_none));
-        assert_eq!(bounds_of(&[4.0]).0, vec![None]);
-    }
 
     #[test]
     fn a_run_between_agreeing_labels_is_their_interpolation() {

@@ -7,8 +7,7 @@
 //! tolerance and they are discarded. The held-back frames are the scene's (`crate::scene_memory`):
 //! a revisit is judged against what its adaptation had reached. Ground truth plays no part: the error is the distance to the matcher's
 //! confident labels where the frame has them (the proxy term, whose labels are far more accurate
-//! than the network), with how far the estimate lies outside the bounds those labels put on the
-//! occluded pixels (`proxy::occlusion_bounds`), else the self-supervised loss.
+//! than the network), else the self-supervised loss.
 
 use std::collections::VecDeque;
 
@@ -16,7 +15,7 @@ use tch::{Kind, Tensor};
 
 use crate::error::Result;
 use crate::image_io::DisparityMap;
-use crate::losses::{bound_term, proxy_term, total_loss};
+use crate::losses::{proxy_term, total_loss};
 use crate::model::{Model, Views};
 use crate::online::centre_window;
 use crate::proxy::ProxyLabels;
@@ -33,9 +32,6 @@ struct Probe {
     left: Tensor,
     right: Tensor,
     labels: Option<ProxyLabels>,
-    /// Bounds on the occluded pixels' disparities, from the labels of the whole frame
-    /// (`proxy::occlusion_bounds`; the crop's first column is no image edge).
-    bounds: Option<(Tensor, Tensor)>,
     /// Error of the initial weights.
     initial: f64,
     /// The lowest error of the weights accepted since the frame was held back (the published
@@ -74,31 +70,12 @@ pub fn probe_error(
     labels: Option<&ProxyLabels>,
     stages: Option<usize>,
 ) -> Result<f64> {
-    bounded_probe_error(model, left, right, labels, None, stages)
-}
-
-/// [`probe_error`], plus where `bounds` (lower, upper) bound the disparities of pixels without a
-/// label, how far the estimate lies outside them ([`bound_term`]): the occluded pixels, which no
-/// label and no photometric match reach, are where a second visit loses (BENCHMARKS.md,
-/// "2026-12-23, night").
-fn bounded_probe_error(
-    model: &Model,
-    left: &Tensor,
-    right: &Tensor,
-    labels: Option<&ProxyLabels>,
-    bounds: Option<&(Tensor, Tensor)>,
-    stages: Option<usize>,
-) -> Result<f64> {
     let device = model.device();
     let (l, r) = (left.to_device(device), right.to_device(device));
     match labels {
         Some(p) => {
             let (pl, _) = model.predict_stages(&l, &r, Views::Left, stages)?;
-            let mut error = proxy_term(&pl.disparity, &p.left.to_device(device));
-            if let Some((lower, upper)) = bounds {
-                error += bound_term(&pl.disparity, &lower.to_device(device), &upper.to_device(device));
-            }
-            Ok(error.double_value(&[]))
+            Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
         }
         None => {
             let (pl, pr) = model.predict_stages(&l, &r, Views::Both, stages)?;
@@ -208,13 +185,9 @@ impl HeldOut {
         let c = |t: &Tensor| t.narrow(2, y, h).narrow(3, x, w).contiguous();
         let (left, right) = (c(&frame.left), c(&frame.right));
         let labels = frame.proxy.as_ref().map(|p| p.crop(y, x, h, w));
-        let bounds = match &frame.proxy {
-            Some(p) => Some(p.left_occlusion_bounds()?).map(|(lower, upper)| (c(&lower), c(&upper))),
-            None => None,
-        };
-        let error = |m: &Model| bounded_probe_error(m, &left, &right, labels.as_ref(), bounds.as_ref(), self.stages);
-        let (initial, accepted) = (error(initial)?, error(accepted)?);
-        self.probes.push_back(Probe { left, right, labels, bounds, initial, accepted });
+        let initial = probe_error(initial, &left, &right, labels.as_ref(), self.stages)?;
+        let accepted = probe_error(accepted, &left, &right, labels.as_ref(), self.stages)?;
+        self.probes.push_back(Probe { left, right, labels, initial, accepted });
         while self.probes.len() > self.capacity {
             self.probes.pop_front();
         }
@@ -231,14 +204,7 @@ impl HeldOut {
         }
         let mut errors = Vec::with_capacity(self.probes.len());
         for p in &self.probes {
-            errors.push(bounded_probe_error(
-                candidate,
-                &p.left,
-                &p.right,
-                p.labels.as_ref(),
-                p.bounds.as_ref(),
-                self.stages,
-            )?);
+            errors.push(probe_error(candidate, &p.left, &p.right, p.labels.as_ref(), self.stages)?);
         }
         Ok(self.decide(&errors, tolerance, margin))
     }
@@ -313,7 +279,7 @@ mod tests {
     fn one_probe(initial: f64, accepted: f64) -> HeldOut {
         let mut h = HeldOut::new(1, (8, 8), None);
         let t = Tensor::zeros([1, 3, 8, 8], (tch::Kind::Float, tch::Device::Cpu));
-        h.probes.push_back(Probe { left: t.copy(), right: t, labels: None, bounds: None, initial, accepted });
+        h.probes.push_back(Probe { left: t.copy(), right: t, labels: None, initial, accepted });
         h
     }
 

@@ -8,7 +8,7 @@ use sssmnet::dataset::StereoSample;
 use sssmnet::image_io::RgbImage;
 use sssmnet::matcher::{match_pair, SgmConfig};
 use sssmnet::metrics::{label_quality, non_occluded};
-use sssmnet::proxy::{fill_rows, occlusion_bounds};
+use sssmnet::proxy::fill_rows;
 
 /// A Middlebury scene's pair 1-5 with ground truth at the evaluation size (third size).
 fn middlebury(scene: &str) -> StereoSample {
@@ -106,37 +106,4 @@ fn filled_rows_label_the_walls_the_matcher_leaves_and_beat_the_network_there() {
     // Measured: 54.2 -> 60.2 %; the filled pixels 18.2 % bad-1, the network's 72.2 %.
     assert!(after.density > before.density + 3.0, "{before:?} -> {after:?}");
     assert!(q_fill.bad_1 < 30.0 && q_fill.bad_1 < 0.5 * q_net.bad_1, "filled {q_fill:?}, network {q_net:?}");
-}
-
-#[test]
-fn occlusion_bounds_fall_on_occluded_pixels_and_hold_for_their_ground_truth() {
-    // Art: many depth edges, 24 % of its pixels with ground truth hidden from the right view. The
-    // bounds are for the drift guard: weights that move these pixels out of them are judged worse.
-    let s = middlebury("Art");
-    let (gl, gr) = (s.gt_left.as_ref().unwrap(), s.gt_right.as_ref().unwrap());
-    let mut labels = match_pair(&s.left, &s.right, &SgmConfig::default()).unwrap().left;
-    fill_rows(&mut labels, 1.0);
-    let (lower, upper) = occlusion_bounds(&labels);
-    let noc = non_occluded(gl, gr);
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let model = sssmnet::checkpoint::load(&root.join("weights/fast.safetensors"), tch::Device::Cpu).unwrap();
-    let (network, _) = model.predict_images(&s.left, &s.right).unwrap();
-    let within = |d: f32, i: usize| !(d < lower.data[i]) && !(d > upper.data[i]);
-    let (mut bounded, mut occluded, mut gt_within, mut net_within) = (0usize, 0usize, 0usize, 0usize);
-    for (i, &g) in gl.data.iter().enumerate() {
-        if !(g.is_finite() && g > 0.0) || !(lower.data[i].is_finite() || upper.data[i].is_finite()) {
-            continue;
-        }
-        bounded += 1;
-        occluded += usize::from(!noc[i]);
-        gt_within += usize::from(within(g, i));
-        net_within += usize::from(within(network.data[i], i));
-    }
-    let share = |n: usize| 100.0 * n as f64 / bounded.max(1) as f64;
-    let (occluded, gt_within, net_within) = (share(occluded), share(gt_within), share(net_within));
-    eprintln!("{bounded} pixels bounded: {occluded:.1} % occluded; within the bounds: ground truth {gt_within:.1} %, the network {net_within:.1} %");
-    // Measured: 8482 pixels, 75.5 % occluded; the ground truth within 78.0 %, the shipped weights'
-    // output 81.8 % (before any adaptation).
-    assert!(bounded > 5000, "{bounded}");
-    assert!(occluded > 65.0 && gt_within > 70.0 && net_within > 70.0, "{occluded} {gt_within} {net_within}");
 }
