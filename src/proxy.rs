@@ -7,7 +7,7 @@ use tch::{Kind, Tensor};
 use crate::config::NetConfig;
 use crate::error::Result;
 use crate::image_io::{DisparityMap, RgbImage};
-use crate::matcher::{self, SgmConfig};
+use crate::matcher::{self, ProxyDisparity, SgmConfig};
 
 /// Left- and right-view labels, each [B, 1, H, W] (pixels; NaN where the matcher is not confident).
 #[derive(Debug)]
@@ -57,6 +57,16 @@ pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
     }
 }
 
+/// The labels of a pair as the online learner makes them: the matcher's confident disparities of
+/// both views, their rows filled between labels within `fill` pixels of each other ([`fill_rows`];
+/// 0 = the matcher's alone).
+pub fn label_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: f32) -> Result<ProxyDisparity> {
+    let mut p = matcher::match_pair(left, right, cfg)?;
+    fill_rows(&mut p.left, fill);
+    fill_rows(&mut p.right, fill);
+    Ok(p)
+}
+
 impl ProxyLabels {
     /// Labels a pair of [1, 3, H, W] images in [0, 1]; then, with `fill` > 0, the rows of both
     /// views' labels are filled between labels within `fill` pixels of each other ([`fill_rows`]).
@@ -72,9 +82,7 @@ impl ProxyLabels {
     }
 
     fn matched(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: f32) -> Result<Self> {
-        let mut p = matcher::match_pair(left, right, cfg)?;
-        fill_rows(&mut p.left, fill);
-        fill_rows(&mut p.right, fill);
+        let p = label_pair(left, right, cfg, fill)?;
         Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde_json::json;
-use sssmnet::matcher::{self, SgmConfig};
+use sssmnet::matcher::SgmConfig;
 use sssmnet::{dataset, metrics};
 
 #[derive(clap::Args, Debug)]
@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long, default_value = "{}")]
     matcher: String,
     /// Fill the labels' rows between labels within this many pixels of each other, as the online
-    /// learner does (`sssmnet::proxy::fill_rows`; default: the node's `online_learning.label_fill`;
+    /// learner does (`sssmnet::proxy::label_pair`; default: the node's `online_learning.label_fill`;
     /// 0: the matcher's labels alone).
     #[arg(long)]
     fill: Option<f64>,
@@ -45,8 +45,7 @@ pub fn run(args: Args) -> Result<()> {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
-        let mut proxy = matcher::match_pair(&sample.left, &sample.right, &cfg)?;
-        sssmnet::proxy::fill_rows(&mut proxy.left, fill);
+        let proxy = sssmnet::proxy::label_pair(&sample.left, &sample.right, &cfg, fill)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let mask = sample.gt_right.as_ref().map(|r| metrics::non_occluded(gt, r));
         let q = metrics::label_quality(&proxy.left, gt, mask.as_deref());
