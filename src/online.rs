@@ -507,14 +507,7 @@ impl OnlineLearner {
         let want_anchor = self.config.loss.w_anchor > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.scene.trainer.model.config());
         let fill = self.config.label_fill as f32;
-        // Experiment (SSSMNET_ANCHOR_PUBLISHED): the anchor holds the unlabelled pixels near the
-        // scene's published weights' disparities at admission rather than the initial weights'.
-        let anchor_from = if std::env::var_os("SSSMNET_ANCHOR_PUBLISHED").is_some() {
-            &self.scene.last_good
-        } else {
-            &self.initial
-        };
-        let (counters, initial, stages) = (&mut self.counters, anchor_from, self.config.stages);
+        let (counters, initial, stages) = (&mut self.counters, &self.initial, self.config.stages);
         let admission = self.buffer.offer(frame, loss, |f| {
             if want_labels {
                 match ProxyLabels::compute(&f.left, &f.right, &matcher, fill) {
