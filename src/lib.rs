@@ -31,6 +31,7 @@ pub mod stage;
 pub mod trainer;
 pub mod unary_kernel;
 pub mod validation;
+pub mod visibility;
 pub mod warp;
 pub mod weight_average;
 

@@ -22,6 +22,7 @@ use crate::refinement::Refinement;
 use crate::regularizer::ResTdm;
 use crate::soft_argmin;
 use crate::stage::ResidualStage;
+use crate::visibility;
 
 /// Disparity in pixels and confidence in [0, 1], both [B, 1, H, W] at the input size.
 #[derive(Debug)]
@@ -272,6 +273,9 @@ pub struct Model {
     local_match: Option<LocalMatchConfig>,
     /// Coarse-to-fine stages that `predict` runs (None: all); training always runs all.
     inference_stages: Option<usize>,
+    /// `predict_images` fills the runs that the visibility constraint says no right pixel sees
+    /// (`visibility`).
+    visibility_fill: bool,
 }
 
 impl Model {
@@ -280,7 +284,15 @@ impl Model {
         tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let net = SsSMnet::new(&vs.root(), config)?;
-        Ok(Self { vs, net, refine_inference: true, guidance: None, local_match: None, inference_stages: None })
+        Ok(Self {
+            vs,
+            net,
+            refine_inference: true,
+            guidance: None,
+            local_match: None,
+            inference_stages: None,
+            visibility_fill: false,
+        })
     }
 
     /// Inference with or without the refinement: without it, the volume's estimate upsampled, at
@@ -299,6 +311,12 @@ impl Model {
     /// on the calling thread's intra-op thread count whatever `threads` says.
     pub fn set_local_match(&mut self, local_match: Option<LocalMatchConfig>) {
         self.local_match = local_match;
+    }
+
+    /// Whether `predict_images` fills the covered runs of its estimate with the background beside
+    /// them (`visibility::fill_covered`), after local matching.
+    pub fn set_visibility_fill(&mut self, on: bool) {
+        self.visibility_fill = on;
     }
 
     /// Inference stops after the first `stages` coarse-to-fine stages (None: all of them): the
@@ -423,6 +441,9 @@ impl Model {
             // As many threads as the network's pass had (the node's `inference_threads`).
             let threads = tch::get_num_threads().max(1) as usize;
             local::refine(left, right, &mut disparity, &LocalMatchConfig { threads, ..*cfg })?;
+        }
+        if self.visibility_fill {
+            visibility::fill_covered(&mut disparity);
         }
         Ok((disparity, DisparityMap::from_tensor(&p.confidence)?))
     }
