@@ -15,6 +15,7 @@ use sssmnet::model::Views;
 use sssmnet::modular::{blocks_of, freeze_blocks, frozen_blocks};
 use sssmnet::profile::Laps;
 use sssmnet::proxy::{labeller_for, ProxyLabels};
+use sssmnet::visibility;
 use sssmnet::{Model, OptimConfig, Trainer};
 use tch::{Kind, Tensor};
 
@@ -202,6 +203,14 @@ pub fn run(args: Args) -> Result<()> {
         local_replaced = local::refine(&cpu_left, &cpu_right, &mut d, &local_cfg)?.replaced;
         local_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
+    // The visibility fill of that estimate (`model.visibility_fill`).
+    let (mut fill_ms, mut fill_filled) = (Vec::new(), 0);
+    for _ in 0..args.local_match_runs {
+        let mut d = estimate.clone();
+        let t = Instant::now();
+        fill_filled = visibility::fill_covered(&mut d);
+        fill_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
     // What the node does with a pair, as its parameters default: images in, the network, local
     // matching, the disparity map out. The figure to compare with SGBM's.
     let mut node_model = model.duplicate()?;
@@ -272,7 +281,8 @@ pub fn run(args: Args) -> Result<()> {
         "size": [width, height],
         "images": args.pair.as_ref().map_or("random".to_string(), |p| format!("{} {}", p[0].display(), p[1].display())),
         "end_to_end": {"median_ms": end_to_end_median, "fps": 1e3 / end_to_end_median, "runs": end_to_end_ms.len(),
-                       "local_match": node_settings.local_match, "guided": node_settings.guided,
+                       "local_match": node_settings.local_match, "visibility_fill": node_settings.visibility_fill,
+                       "guided": node_settings.guided,
                        "note": "the node's inference as its parameters default: image pair in, network, local matching, disparity map out"},
         "inference": {"both_views": args.both_views, "refinement": !args.no_refinement && model_has_refinement, "stages": args.inference_stages, "median_ms": infer_median, "fps": 1e3 / infer_median, "runs": args.runs, "peak_rss_mib": infer_peak},
         "inference_profile": profile,
@@ -285,6 +295,8 @@ pub fn run(args: Args) -> Result<()> {
         "local_match": {"median_ms": common::median(&mut local_ms), "runs": local_ms.len(), "replaced": local_replaced,
                         "radius": local_cfg.radius, "window": local_cfg.window, "threads": local_cfg.threads,
                         "note": "model.local_match (on in the node by default): its time comes on top of inference's (end_to_end has both)"},
+        "visibility_fill": {"median_ms": common::median(&mut fill_ms), "runs": fill_ms.len(), "filled": fill_filled,
+                            "note": "model.visibility_fill, after local matching when both are on (end_to_end has it when it is on by default)"},
         "guided_network": {"median_ms": common::median(&mut guided_ms), "runs": guided_ms.len(),
                            "note": "guided inference without the matcher's time (add matcher.median_ms)"},
         "decode": decode,

@@ -87,6 +87,10 @@ pub struct Args {
     /// on by default as in the node).
     #[arg(long)]
     no_local_match: bool,
+    /// Fill the covered runs of each estimate with the background (`model.visibility_fill`;
+    /// default the node's).
+    #[arg(long, default_value_t = PipelineSettings::default().visibility_fill, action = clap::ArgAction::Set)]
+    visibility_fill: bool,
     /// Coarse-to-fine stages run at inference (`model.inference_stages`; 0 = all; default the
     /// node's).
     #[arg(long, default_value_t = PipelineSettings::default().inference_stages)]
@@ -129,6 +133,7 @@ pub fn run(args: Args) -> Result<()> {
         refinement: !args.no_refinement,
         guided: args.guided,
         local_match: PipelineSettings::default().local_match && !args.no_local_match,
+        visibility_fill: args.visibility_fill,
         inference_stages: args.inference_stages,
         ..PipelineSettings::default()
     };
@@ -237,7 +242,7 @@ pub fn run(args: Args) -> Result<()> {
         let out = json!({
             "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
             "adapt_crop": args.adapt_crop,
-            "guided": args.guided, "local_match": inference.local_match, "inference_stages": args.inference_stages,
+            "guided": args.guided, "local_match": inference.local_match, "visibility_fill": inference.visibility_fill, "inference_stages": args.inference_stages,
             "pairs": results.iter().map(|(n, e, s, w, h, g)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e, "guard": g})).collect::<Vec<_>>(),
             "mean": mean,
         });

@@ -120,6 +120,8 @@ pub struct PipelineSettings {
     pub guided: bool,
     /// Local matching around the network's estimate (`model.local_match`).
     pub local_match: bool,
+    /// The covered runs of each estimate filled with the background (`model.visibility_fill`).
+    pub visibility_fill: bool,
     /// Coarse-to-fine stages run at inference, 0 = all (`model.inference_stages`).
     pub inference_stages: i64,
     /// 0: the preset's; otherwise it must match the weights'.
@@ -153,12 +155,13 @@ pub fn stages_of(inference_stages: i64) -> Option<usize> {
 
 impl PipelineSettings {
     /// Sets the inference options of `model` (`model.refinement`, `model.guided`,
-    /// `model.local_match`, `model.inference_stages`) as the node and `replay` run them.
+    /// `model.local_match`, `model.visibility_fill`, `model.inference_stages`) as the node and `replay` run them.
     pub fn configure_inference(&self, model: &mut Model) {
         model.set_inference_refinement(self.refinement);
         model
             .set_guidance(self.guided.then(|| Guidance { matcher: self.online.matcher.clone(), ..Default::default() }));
         model.set_local_match(self.local_match.then(LocalMatchConfig::default));
+        model.set_visibility_fill(self.visibility_fill);
         model.set_inference_stages(stages_of(self.inference_stages));
     }
 }
@@ -191,6 +194,7 @@ impl Default for PipelineSettings {
             refinement: true,
             guided: false,
             local_match: true,
+            visibility_fill: true,
             inference_stages: DEFAULT_INFERENCE_STAGES,
             max_disparity: 0,
             device: "auto".into(),
