@@ -3,7 +3,8 @@
 
     sgbm.py bench                      time SGBM at 1242x375 (KITTI size), 741x500 and 450x375 on Motorcycle
     sgbm.py eval DIR.. [--scale S]     bad-0.5/1/2/3, EPE over non-occluded pixels (Middlebury
-                                       convention), JSON on stdout; disparity PNGs with --out
+                                       convention; under "all", over every pixel with ground truth),
+                                       JSON on stdout; disparity PNGs with --out
     sgbm.py labels DIR.. [--scale S]   SGBM's own confident pixels (its left-right check, uniqueness
                                        and speckle filter, no hole filling): density over the
                                        non-occluded pixels and bad-0.5/1 on the kept ones
@@ -148,6 +149,8 @@ def main():
         ms = 1e3 * (time.perf_counter() - t)
         mask = noc_mask(gl, gr) if gr is not None else np.ones_like(gl, bool)
         m = label_metrics(d, gl, mask) if a.cmd == 'labels' else metrics(d, gl, mask)
+        if a.cmd == 'eval':
+            m['all'] = metrics(d, gl, np.ones_like(gl, bool))  # every pixel with ground truth
         m.update(name=name, ms=ms)
         rows.append(m)
         if a.out:
