@@ -14,9 +14,12 @@ use crate::image_io::DisparityMap;
 /// pixels are neither covered nor a fill's source. Returns the number of pixels filled.
 pub fn fill_covered(disparity: &mut DisparityMap) -> usize {
     let width = disparity.width;
+    if width == 0 {
+        return 0;
+    }
     let mut covered = vec![false; width];
     let mut filled = 0;
-    for row in disparity.data.chunks_exact_mut(width.max(1)) {
+    for row in disparity.data.chunks_exact_mut(width) {
         mark_covered(row, &mut covered);
         filled += fill_runs(row, &covered);
     }
@@ -130,6 +133,10 @@ mod tests {
         for (w, h) in [(1, 1), (1, 5), (5, 1), (0, 0)] {
             let mut d = DisparityMap { width: w, height: h, data: vec![1.0; w * h] };
             assert_eq!(fill_covered(&mut d), 0);
+            assert_eq!(covered(&d).len(), w * h);
         }
+        // A map whose width disagrees with its data (never made by `from_tensor`).
+        let mut d = DisparityMap { width: 0, height: 3, data: vec![1.0; 3] };
+        assert_eq!(fill_covered(&mut d), 0);
     }
 }
