@@ -314,7 +314,7 @@ impl Model {
     }
 
     /// Whether `predict_images` fills the covered runs of its estimate with the background beside
-    /// them (`visibility::fill_covered`), after local matching.
+    /// them (`visibility::fill_covered`), after local matching, at confidence 0.
     pub fn set_visibility_fill(&mut self, on: bool) {
         self.visibility_fill = on;
     }
@@ -442,9 +442,14 @@ impl Model {
             let threads = tch::get_num_threads().max(1) as usize;
             local::refine(left, right, &mut disparity, &LocalMatchConfig { threads, ..*cfg })?;
         }
+        let mut confidence = DisparityMap::from_tensor(&p.confidence)?;
         if self.visibility_fill {
-            visibility::fill_covered(&mut disparity);
+            // A filled pixel's disparity is its background's, not a match: nothing to be sure of.
+            let filled = visibility::fill_covered(&mut disparity);
+            for (c, _) in confidence.data.iter_mut().zip(filled).filter(|(_, f)| *f) {
+                *c = 0.0;
+            }
         }
-        Ok((disparity, DisparityMap::from_tensor(&p.confidence)?))
+        Ok((disparity, confidence))
     }
 }

@@ -11,17 +11,17 @@ use crate::image_io::DisparityMap;
 
 /// Fills every covered run of `disparity`'s rows with the smaller finite disparity beside it
 /// (the one beside it, at the image's edge; the run stays as it is without either). Non-finite
-/// pixels are neither covered nor a fill's source. Returns the number of pixels filled.
-pub fn fill_covered(disparity: &mut DisparityMap) -> usize {
+/// pixels are neither covered nor a fill's source. Returns which pixels were filled (row-major).
+pub fn fill_covered(disparity: &mut DisparityMap) -> Vec<bool> {
     let width = disparity.width;
+    let mut filled = vec![false; disparity.data.len()];
     if width == 0 {
-        return 0;
+        return filled;
     }
     let mut covered = vec![false; width];
-    let mut filled = 0;
-    for row in disparity.data.chunks_exact_mut(width) {
+    for (row, f) in disparity.data.chunks_exact_mut(width).zip(filled.chunks_exact_mut(width)) {
         mark_covered(row, &mut covered);
-        filled += fill_runs(row, &covered);
+        fill_runs(row, &covered, f);
     }
     filled
 }
@@ -49,8 +49,8 @@ fn mark_covered(row: &[f32], covered: &mut [bool]) {
     }
 }
 
-fn fill_runs(row: &mut [f32], covered: &[bool]) -> usize {
-    let (width, mut filled, mut x) = (row.len(), 0, 0);
+fn fill_runs(row: &mut [f32], covered: &[bool], filled: &mut [bool]) {
+    let (width, mut x) = (row.len(), 0);
     while x < width {
         if !covered[x] {
             x += 1;
@@ -67,15 +67,18 @@ fn fill_runs(row: &mut [f32], covered: &[bool]) -> usize {
         };
         if let Some(v) = value {
             row[start..x].fill(v);
-            filled += x - start;
+            filled[start..x].fill(true);
         }
     }
-    filled
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn count(filled: Vec<bool>) -> usize {
+        filled.iter().filter(|f| **f).count()
+    }
 
     fn map(rows: &[&[f32]]) -> DisparityMap {
         DisparityMap { width: rows[0].len(), height: rows.len(), data: rows.concat() }
@@ -88,7 +91,7 @@ mod tests {
         let mut d =
             map(&[&[3.0; 8], &[1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5], &[5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]]);
         let before = d.data.clone();
-        assert_eq!(fill_covered(&mut d), 0);
+        assert_eq!(count(fill_covered(&mut d)), 0);
         assert_eq!(d.data, before);
     }
 
@@ -101,7 +104,7 @@ mod tests {
         mark_covered(&d.data, &mut covered);
         assert_eq!(covered, [false, false, false, false, true, true, true, false, false, false]);
         let before = d.data.clone();
-        assert_eq!(fill_covered(&mut d), 3);
+        assert_eq!(count(fill_covered(&mut d)), 3);
         assert_eq!(d.data, before);
     }
 
@@ -112,11 +115,12 @@ mod tests {
         // x = 3..4 gets the background beside it; x = 6 gets x = 5's 3, the smaller beside it,
         // which it had.
         let mut d = map(&[&[1.0, 1.0, 1.0, 1.0, 1.5, 3.0, 3.0, 4.0, 4.0, 4.0]]);
-        assert_eq!(fill_covered(&mut d), 3);
+        let filled = fill_covered(&mut d);
+        assert_eq!(filled, [false, false, false, true, true, false, true, false, false, false]);
         assert_eq!(d.data, [1.0, 1.0, 1.0, 1.0, 1.0, 3.0, 3.0, 4.0, 4.0, 4.0]);
         // At the image's edge, the one beside it.
         let mut d = map(&[&[3.0, 1.0, 5.0, 5.0]]);
-        assert_eq!(fill_covered(&mut d), 2);
+        assert_eq!(count(fill_covered(&mut d)), 2);
         assert_eq!(d.data, [5.0, 5.0, 5.0, 5.0]);
     }
 
@@ -132,11 +136,11 @@ mod tests {
     fn degenerate_sizes_do_not_panic() {
         for (w, h) in [(1, 1), (1, 5), (5, 1), (0, 0)] {
             let mut d = DisparityMap { width: w, height: h, data: vec![1.0; w * h] };
-            assert_eq!(fill_covered(&mut d), 0);
+            assert_eq!(fill_covered(&mut d), vec![false; w * h]);
             assert_eq!(covered(&d).len(), w * h);
         }
         // A map whose width disagrees with its data (never made by `from_tensor`).
         let mut d = DisparityMap { width: 0, height: 3, data: vec![1.0; 3] };
-        assert_eq!(fill_covered(&mut d), 0);
+        assert_eq!(fill_covered(&mut d), vec![false; 3]);
     }
 }

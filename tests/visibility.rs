@@ -45,15 +45,20 @@ fn the_fill_lowers_the_error_of_the_shipped_weights_over_all_pixels() {
     model.set_local_match(Some(LocalMatchConfig::default()));
     let s = middlebury("Wood1");
     let gt = s.gt_left.as_ref().unwrap();
-    let (d, _) = model.predict_images(&s.left, &s.right).unwrap();
+    let (d, confidence) = model.predict_images(&s.left, &s.right).unwrap();
     let before = evaluate(&d, gt, None).bad_1;
     let mut filled = d.clone();
-    let n = fill_covered(&mut filled);
+    let which = fill_covered(&mut filled);
+    let n = which.iter().filter(|f| **f).count();
     let after = evaluate(&filled, gt, None).bad_1;
-    // Through the model, as the node runs it.
-    model.set_visibility_fill(true);
-    assert_eq!(model.predict_images(&s.left, &s.right).unwrap().0.data, filled.data);
     assert!(n > 0 && after < before - MIN_GAIN_BAD1, "bad-1 {before:.2} % -> {after:.2} % ({n} pixels filled)");
+    // Through the model, as the node runs it: the same disparities, and confidence 0 where filled.
+    model.set_visibility_fill(true);
+    let (d_node, c_node) = model.predict_images(&s.left, &s.right).unwrap();
+    assert_eq!(d_node.data, filled.data);
+    for ((c, c_before), f) in c_node.data.iter().zip(&confidence.data).zip(&which) {
+        assert_eq!(*c, if *f { 0.0 } else { *c_before });
+    }
 }
 
 const MIN_PRECISION: f64 = 0.95;

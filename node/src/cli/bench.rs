@@ -208,7 +208,7 @@ pub fn run(args: Args) -> Result<()> {
     for _ in 0..args.local_match_runs {
         let mut d = estimate.clone();
         let t = Instant::now();
-        fill_filled = visibility::fill_covered(&mut d);
+        fill_filled = visibility::fill_covered(&mut d).iter().filter(|f| **f).count();
         fill_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
     // What the node does with a pair, as its parameters default: images in, the network, local
