@@ -13,21 +13,19 @@ use crate::image_io::DisparityMap;
 /// (the one beside it, at the image's edge; the run stays as it is without either). Non-finite
 /// pixels are neither covered nor a fill's source. Returns which pixels were filled (row-major).
 pub fn fill_covered(disparity: &mut DisparityMap) -> Vec<bool> {
-    let width = disparity.width;
-    let mut filled = vec![false; disparity.data.len()];
-    if width == 0 {
-        return filled;
-    }
-    let mut covered = vec![false; width];
-    for (row, f) in disparity.data.chunks_exact_mut(width).zip(filled.chunks_exact_mut(width)) {
-        mark_covered(row, &mut covered);
-        fill_runs(row, &covered, f);
+    let covered = covered(disparity);
+    let mut filled = vec![false; covered.len()];
+    let width = disparity.width.max(1);
+    let rows = disparity.data.chunks_exact_mut(width).zip(covered.chunks_exact(width));
+    for ((row, c), f) in rows.zip(filled.chunks_exact_mut(width)) {
+        fill_runs(row, c, f);
     }
     filled
 }
 
 /// Per pixel (row-major), whether the visibility constraint says no right-view pixel sees it.
 pub fn covered(disparity: &DisparityMap) -> Vec<bool> {
+    // A width of 0 with data (never made by `from_tensor`): each pixel its own row, none covered.
     let width = disparity.width.max(1);
     let mut out = vec![false; disparity.data.len()];
     for (row, c) in disparity.data.chunks_exact(width).zip(out.chunks_exact_mut(width)) {
@@ -100,9 +98,7 @@ mod tests {
         // Background at 1, foreground at 4 from x = 7: the right view sees the foreground's x = 7..9
         // where the left view's x = 4..6 would match (m = 3, 4, 5), so those are the occlusion.
         let mut d = map(&[&[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0]]);
-        let mut covered = vec![false; 10];
-        mark_covered(&d.data, &mut covered);
-        assert_eq!(covered, [false, false, false, false, true, true, true, false, false, false]);
+        assert_eq!(covered(&d), [false, false, false, false, true, true, true, false, false, false]);
         let before = d.data.clone();
         assert_eq!(count(fill_covered(&mut d)), 3);
         assert_eq!(d.data, before);
