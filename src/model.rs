@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::features::FeatureExtractor;
 use crate::guidance::{self, Guidance, GuidanceConfig};
 use crate::image_io::{DisparityMap, RgbImage};
+use crate::matcher::census;
 use crate::matcher::local::{self, LocalMatchConfig};
 use crate::profile::Laps;
 use crate::proxy::{labeller_for, ProxyLabels};
@@ -313,8 +314,9 @@ impl Model {
         self.local_match = local_match;
     }
 
-    /// Whether `predict_images` fills the covered runs of its estimate with the background beside
-    /// them (`visibility::fill_covered`), after local matching, at confidence 0.
+    /// Whether `predict_images` fills the runs of its estimate that lose their right-view match
+    /// (`visibility::fill_conflicts`, by the census cost) with the background beside them, after
+    /// local matching, at confidence 0.
     pub fn set_visibility_fill(&mut self, on: bool) {
         self.visibility_fill = on;
     }
@@ -437,15 +439,19 @@ impl Model {
             None => self.predict(&l, &r)?,
         };
         let mut disparity = DisparityMap::from_tensor(&p.disparity)?;
-        if let Some(cfg) = &self.local_match {
-            // As many threads as the network's pass had (the node's `inference_threads`).
-            let threads = tch::get_num_threads().max(1) as usize;
-            local::refine(left, right, &mut disparity, &LocalMatchConfig { threads, ..*cfg })?;
+        // As many threads as the network's pass had (the node's `inference_threads`).
+        let threads = tch::get_num_threads().max(1) as usize;
+        // The pair's census strings, once for local matching and the visibility fill's costs.
+        let census =
+            (self.local_match.is_some() || self.visibility_fill).then(|| census::Pair::of(left, right, threads));
+        if let (Some(cfg), Some(census)) = (&self.local_match, &census) {
+            local::refine_with(census, &mut disparity, &LocalMatchConfig { threads, ..*cfg })?;
         }
         let mut confidence = DisparityMap::from_tensor(&p.confidence)?;
-        if self.visibility_fill {
+        if let (true, Some(census)) = (self.visibility_fill, &census) {
+            let cost = census.cost_at(&disparity.data, visibility::COST_WINDOW_HALF);
             // A filled pixel's disparity is its background's, not a match: nothing to be sure of.
-            let filled = visibility::fill_covered(&mut disparity);
+            let filled = visibility::fill_conflicts(&mut disparity, &cost)?;
             for (c, _) in confidence.data.iter_mut().zip(filled).filter(|(_, f)| *f) {
                 *c = 0.0;
             }

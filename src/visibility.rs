@@ -1,61 +1,87 @@
-//! The visibility constraint on a left-view disparity map, and the fill it allows (not in the
+//! The uniqueness constraint on a left-view disparity map, and the fill it allows (not in the
 //! paper; classical stereo's occlusion handling). Left pixel x with disparity d(x) matches right
-//! pixel m(x) = x - d(x). Where a pixel x' > x matches at or left of that, m(x') <= m(x), the
-//! right camera sees x' there and x is hidden from it: x is *covered*. A visible surface keeps
-//! m increasing along the row, so a covered run is either an occlusion or an estimate that folds
-//! over itself, and in both the estimate there has no match to stand on. Each run gets the
-//! smaller of the disparities beside it (the background's: a left-view occlusion lies left of
-//! the surface in front that hides it). Measured on the dev scenes in BENCHMARKS.md.
+//! pixel m(x) = round(x - d(x)), and a right pixel shows one surface point: where several left
+//! pixels of a row claim the same one, the one that matches there best (the lowest matching
+//! `cost`; on a tie the larger disparity, the nearer surface) keeps it and the others *lose* it.
+//! - At an occlusion the hidden background pixels lose to the foreground the right view sees.
+//! - Where the foreground's estimate has bled over the occlusion, as window-based matching's
+//!   does, the bled pixels (background texture looked up at the foreground's disparity) lose to
+//!   the background pixels beside the occlusion, which match.
+//!
+//! A losing run gets the smaller disparity beside it: the background's, since a left-view
+//! occlusion lies left of the surface that hides it. Measured on the dev scenes in
+//! BENCHMARKS.md ("The visibility fill").
 
+use crate::error::{Error, Result};
 use crate::image_io::DisparityMap;
 
-/// Fills every covered run of `disparity`'s rows with the smaller finite disparity beside it
-/// (the one beside it, at the image's edge; the run stays as it is without either). Non-finite
-/// pixels are neither covered nor a fill's source. Returns which pixels were filled (row-major).
-pub fn fill_covered(disparity: &mut DisparityMap) -> Vec<bool> {
-    let covered = covered(disparity);
-    let mut filled = vec![false; covered.len()];
-    let width = disparity.width.max(1);
-    let rows = disparity.data.chunks_exact_mut(width).zip(covered.chunks_exact(width));
-    for ((row, c), f) in rows.zip(filled.chunks_exact_mut(width)) {
-        fill_runs(row, c, f);
-    }
-    filled
-}
+/// Half-size of the window over which the census cost that settles a claim is averaged
+/// (`census::Pair::cost_at`): 5x5 (dev scenes, BENCHMARKS.md).
+pub const COST_WINDOW_HALF: usize = 2;
 
-/// Per pixel (row-major), whether the visibility constraint says no right-view pixel sees it.
-pub fn covered(disparity: &DisparityMap) -> Vec<bool> {
-    // A width of 0 with data (never made by `from_tensor`): each pixel its own row, none covered.
-    let width = disparity.width.max(1);
-    let mut out = vec![false; disparity.data.len()];
-    for (row, c) in disparity.data.chunks_exact(width).zip(out.chunks_exact_mut(width)) {
-        mark_covered(row, c);
+/// Per pixel (row-major), whether it loses the right-view pixel it matches to another pixel of
+/// its row with a lower `cost` (one per pixel, row-major). Non-finite pixels and lookups outside
+/// the right image claim nothing.
+pub fn conflicts(disparity: &DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
+    if cost.len() != disparity.data.len() {
+        return Err(Error::Input(format!(
+            "visibility: {} costs for a map of {} pixels",
+            cost.len(),
+            disparity.data.len()
+        )));
     }
-    out
-}
-
-/// covered[x]: some x' > x matches at or left of x's match (m(x') <= m(x)).
-fn mark_covered(row: &[f32], covered: &mut [bool]) {
-    // The leftmost match of the pixels to the right of x, scanning from the row's right end.
-    let mut leftmost = f32::INFINITY;
-    for (x, (&d, c)) in row.iter().zip(covered.iter_mut()).enumerate().rev() {
-        let m = x as f32 - d;
-        *c = d.is_finite() && leftmost <= m;
-        if d.is_finite() {
-            leftmost = leftmost.min(m);
+    // A width of 0 with data (never made by `from_tensor`): each pixel its own row.
+    let width = disparity.width.max(1);
+    let mut lost = vec![false; disparity.data.len()];
+    let mut owner = vec![usize::MAX; width];
+    let rows = disparity.data.chunks_exact(width).zip(cost.chunks_exact(width));
+    for ((row, cost), lost) in rows.zip(lost.chunks_exact_mut(width)) {
+        owner.fill(usize::MAX);
+        for (x, &d) in row.iter().enumerate() {
+            let m = (x as f32 - d).round();
+            if !(d.is_finite() && m >= 0.0 && m < width as f32) {
+                continue;
+            }
+            let claimed = &mut owner[m as usize];
+            if *claimed == usize::MAX {
+                *claimed = x;
+                continue;
+            }
+            let held = *claimed;
+            if cost[x] < cost[held] || (cost[x] == cost[held] && d > row[held]) {
+                lost[held] = true;
+                *claimed = x;
+            } else {
+                lost[x] = true;
+            }
         }
     }
+    Ok(lost)
 }
 
-fn fill_runs(row: &mut [f32], covered: &[bool], filled: &mut [bool]) {
+/// Fills every run of pixels that lose their match (`conflicts`) with the smaller finite
+/// disparity beside it (the one beside it, at the image's edge; the run stays as it is without
+/// either). Returns which pixels were filled (row-major).
+pub fn fill_conflicts(disparity: &mut DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
+    let lost = conflicts(disparity, cost)?;
+    let mut filled = vec![false; lost.len()];
+    let width = disparity.width.max(1);
+    let rows = disparity.data.chunks_exact_mut(width).zip(lost.chunks_exact(width));
+    for ((row, l), f) in rows.zip(filled.chunks_exact_mut(width)) {
+        fill_runs(row, l, f);
+    }
+    Ok(filled)
+}
+
+fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
     let (width, mut x) = (row.len(), 0);
     while x < width {
-        if !covered[x] {
+        if !lost[x] {
             x += 1;
             continue;
         }
         let start = x;
-        while x < width && covered[x] {
+        while x < width && lost[x] {
             x += 1;
         }
         let beside = |i: Option<usize>| i.map(|i| row[i]).filter(|d| d.is_finite());
@@ -74,7 +100,7 @@ fn fill_runs(row: &mut [f32], covered: &[bool], filled: &mut [bool]) {
 mod tests {
     use super::*;
 
-    fn count(filled: Vec<bool>) -> usize {
+    fn count(filled: &[bool]) -> usize {
         filled.iter().filter(|f| **f).count()
     }
 
@@ -84,59 +110,84 @@ mod tests {
 
     #[test]
     fn a_visible_surface_is_left_alone() {
-        // Fronto-parallel, slanted (m still increasing), and a step down (a disocclusion in the
-        // right view, not an occlusion in the left).
+        // Fronto-parallel, slanted away (m grows by 1.5 a pixel), and a step down (a disocclusion
+        // in the right view, not an occlusion in the left).
         let mut d =
-            map(&[&[3.0; 8], &[1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5], &[5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]]);
+            map(&[&[3.0; 8], &[4.5, 4.0, 3.5, 3.0, 2.5, 2.0, 1.5, 1.0], &[5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]]);
         let before = d.data.clone();
-        assert_eq!(count(fill_covered(&mut d)), 0);
+        assert_eq!(count(&fill_conflicts(&mut d, &[1.0; 24]).unwrap()), 0);
         assert_eq!(d.data, before);
     }
 
     #[test]
-    fn an_occlusion_is_covered_and_keeps_the_background() {
+    fn a_surface_the_right_view_sees_shrunk_keeps_one_pixel_of_each_right_pixel() {
+        // m grows by 0.5 a pixel: two left pixels to each right pixel. The worse match of each
+        // pair takes its smaller neighbour, within half a pixel of its own.
+        let row = [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5];
+        let mut d = map(&[&row]);
+        let cost = [1.0, 3.0, 1.0, 3.0, 1.0, 3.0, 1.0, 3.0];
+        let filled = fill_conflicts(&mut d, &cost).unwrap();
+        // m = 0, 1, 1, 2, 2, 3, 3, 4 (halves round away from 0).
+        assert_eq!(filled, [false, true, false, true, false, true, false, false]);
+        assert!(d.data.iter().zip(&row).all(|(a, b)| (a - b).abs() <= 0.5));
+    }
+
+    #[test]
+    fn at_an_occlusion_the_hidden_pixels_lose_to_the_foreground() {
         // Background at 1, foreground at 4 from x = 7: the right view sees the foreground's x = 7..9
-        // where the left view's x = 4..6 would match (m = 3, 4, 5), so those are the occlusion.
-        let mut d = map(&[&[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0]]);
-        assert_eq!(covered(&d), [false, false, false, false, true, true, true, false, false, false]);
-        let before = d.data.clone();
-        assert_eq!(count(fill_covered(&mut d)), 3);
-        assert_eq!(d.data, before);
+        // where the left view's x = 4..6 would match (m = 3, 4, 5). The hidden pixels match worse
+        // (cost 20), and on equal costs the nearer surface keeps the match as well.
+        let d = map(&[&[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0]]);
+        let hidden = [false, false, false, false, true, true, true, false, false, false];
+        let cost = [2.0, 2.0, 2.0, 2.0, 20.0, 20.0, 20.0, 2.0, 2.0, 2.0];
+        assert_eq!(conflicts(&d, &cost).unwrap(), hidden);
+        assert_eq!(conflicts(&d, &[2.0; 10]).unwrap(), hidden);
+        let mut filled = d.clone();
+        assert_eq!(fill_conflicts(&mut filled, &cost).unwrap(), hidden);
+        assert_eq!(filled.data, d.data, "the hidden pixels had the background's disparity already");
     }
 
     #[test]
-    fn a_covered_run_gets_the_smaller_disparity_beside_it() {
-        // The same occlusion estimated between the two surfaces, x = 4..6 at 1.5, 3, 3 (m = 2.5,
-        // 2, 3): x = 5 lands left of x = 3 and 4 (m = 2, 2.5), x = 7 (m = 3) on x = 6. The run
-        // x = 3..4 gets the background beside it; x = 6 gets x = 5's 3, the smaller beside it,
-        // which it had.
-        let mut d = map(&[&[1.0, 1.0, 1.0, 1.0, 1.5, 3.0, 3.0, 4.0, 4.0, 4.0]]);
-        let filled = fill_covered(&mut d);
-        assert_eq!(filled, [false, false, false, true, true, false, true, false, false, false]);
-        assert_eq!(d.data, [1.0, 1.0, 1.0, 1.0, 1.0, 3.0, 3.0, 4.0, 4.0, 4.0]);
-        // At the image's edge, the one beside it.
-        let mut d = map(&[&[3.0, 1.0, 5.0, 5.0]]);
-        assert_eq!(count(fill_covered(&mut d)), 2);
-        assert_eq!(d.data, [5.0, 5.0, 5.0, 5.0]);
+    fn a_foreground_bled_over_the_occlusion_loses_to_the_background_that_matches() {
+        // The same scene, the foreground's 4 bled over the occlusion x = 4..6, as window matching
+        // does: x = 4..6 (m = 0, 1, 2) claim the right pixels of the background's x = 1..3,
+        // which match there (cost 2) where the bled pixels do not (cost 20). They get the
+        // background's disparity; x = 1..3 keep theirs.
+        let mut d = map(&[&[1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]]);
+        let cost = [2.0, 2.0, 2.0, 2.0, 20.0, 20.0, 20.0, 2.0, 2.0, 2.0];
+        let filled = fill_conflicts(&mut d, &cost).unwrap();
+        assert_eq!(filled, [false, false, false, false, true, true, true, false, false, false]);
+        assert_eq!(d.data, [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0]);
+        // The z-buffer alone (equal costs) would have kept the bled foreground and lost x = 1..3.
+        let mut z = map(&[&[1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]]);
+        let lost = fill_conflicts(&mut z, &[2.0; 10]).unwrap();
+        assert_eq!(lost, [false, true, true, true, false, false, false, false, false, false]);
+        // At the image's edge, a losing run gets the one disparity beside it.
+        // (All three claim m = 0; the last matches best.)
+        let mut d = map(&[&[0.0, 1.0, 2.0, 2.0]]);
+        assert_eq!(fill_conflicts(&mut d, &[9.0, 9.0, 1.0, 1.0]).unwrap(), [true, true, false, false]);
+        assert_eq!(d.data, [2.0, 2.0, 2.0, 2.0]);
     }
 
     #[test]
-    fn non_finite_pixels_are_kept_and_not_used() {
+    fn non_finite_pixels_and_costs_are_kept_and_not_used() {
         let mut d = map(&[&[2.0, f32::NAN, 2.0, 5.0, 5.0], &[f32::INFINITY; 5]]);
-        fill_covered(&mut d);
+        let mut cost = vec![1.0; 10];
+        cost[3] = f32::NAN;
+        fill_conflicts(&mut d, &cost).unwrap();
         assert!(d.data[1].is_nan());
         assert!(d.data[5..].iter().all(|v| *v == f32::INFINITY));
     }
 
     #[test]
-    fn degenerate_sizes_do_not_panic() {
+    fn degenerate_sizes_and_a_wrong_cost_length_do_not_panic() {
         for (w, h) in [(1, 1), (1, 5), (5, 1), (0, 0)] {
             let mut d = DisparityMap { width: w, height: h, data: vec![1.0; w * h] };
-            assert_eq!(fill_covered(&mut d), vec![false; w * h]);
-            assert_eq!(covered(&d).len(), w * h);
+            assert_eq!(fill_conflicts(&mut d, &vec![0.0; w * h]).unwrap(), vec![false; w * h]);
         }
         // A map whose width disagrees with its data (never made by `from_tensor`).
         let mut d = DisparityMap { width: 0, height: 3, data: vec![1.0; 3] };
-        assert_eq!(fill_covered(&mut d), vec![false; 3]);
+        assert_eq!(fill_conflicts(&mut d, &[0.0; 3]).unwrap(), vec![false; 3]);
+        assert!(conflicts(&d, &[0.0; 2]).is_err());
     }
 }

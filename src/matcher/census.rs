@@ -125,6 +125,71 @@ fn transform_row_best(rows: &[f32], pw: usize, out: &mut [u64]) {
     transform_row(rows, pw, out)
 }
 
+/// The census strings of a rectified pair, computed once for the matchers that share them
+/// (`local::refine_with`, then the cost that settles the visibility constraint's conflicts).
+pub struct Pair {
+    pub left: Vec<u64>,
+    pub right: Vec<u64>,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Pair {
+    /// The two views' strings; the views must have one size (the callers check).
+    pub fn of(left: &RgbImage, right: &RgbImage, threads: usize) -> Self {
+        Self { left: of_image(left, threads), right: of_image(right, threads), width: left.width, height: left.height }
+    }
+
+    /// Per pixel (row-major), the cost Hamming(census_L(u, v), census_R(u - round(d), v)) of the
+    /// disparity map `disparity` (the pair's size), averaged over the (2 `half` + 1)^2 window
+    /// around the pixel (clamped at the borders). `MAX_COST` where d is not finite or looks
+    /// outside the right image: no match to stand on.
+    pub fn cost_at(&self, disparity: &[f32], half: usize) -> Vec<f32> {
+        let (w, h) = (self.width, self.height);
+        assert_eq!(disparity.len(), w * h, "cost_at: the map and the pair differ in size");
+        let cost: Vec<f32> = disparity
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| {
+                let (u, v) = (i % w, i / w);
+                let m = u as f32 - d.round();
+                if d.is_finite() && m >= 0.0 && m < w as f32 {
+                    (self.left[i] ^ self.right[v * w + m as usize]).count_ones() as f32
+                } else {
+                    f32::from(MAX_COST)
+                }
+            })
+            .collect();
+        box_mean(&cost, w, h, half)
+    }
+}
+
+/// Mean over the (2 `half` + 1)^2 window of each pixel of a `w` x `h` plane, the window clamped
+/// to the plane (fewer pixels at the borders, not repeated ones).
+fn box_mean(plane: &[f32], w: usize, h: usize, half: usize) -> Vec<f32> {
+    // Column sums over the window's rows, then sums of those along the row.
+    let mut columns = vec![0.0f32; w * h];
+    for v in 0..h {
+        let (lo, hi) = (v.saturating_sub(half), (v + half).min(h - 1));
+        let out = &mut columns[v * w..(v + 1) * w];
+        for r in lo..=hi {
+            for (o, &p) in out.iter_mut().zip(&plane[r * w..(r + 1) * w]) {
+                *o += p;
+            }
+        }
+    }
+    let mut out = vec![0.0f32; w * h];
+    for v in 0..h {
+        let rows = ((v + half).min(h - 1) - v.saturating_sub(half) + 1) as f32;
+        let col = &columns[v * w..(v + 1) * w];
+        for (u, o) in out[v * w..(v + 1) * w].iter_mut().enumerate() {
+            let (lo, hi) = (u.saturating_sub(half), (u + half).min(w - 1));
+            *o = col[lo..=hi].iter().sum::<f32>() / (rows * (hi - lo + 1) as f32);
+        }
+    }
+    out
+}
+
 /// Matching cost C(u, v, d) = Hamming(census_L(u, v), census_R(u - d, v)) for d in 0..`levels`, laid
 /// out [v][u][d]. Where u - d falls outside the right image the cost is `MAX_COST`, so no
 /// disparity there is preferred over a real match.
@@ -194,6 +259,32 @@ mod tests {
         assert_eq!(at(shift), 0);
         assert!((0..8).filter(|&d| d != shift).all(|d| at(d) > 0));
         assert_eq!(cost[(v * w + 1) * 8 + 5], MAX_COST, "u - d < 0 has no match");
+    }
+
+    #[test]
+    fn a_maps_cost_is_the_window_mean_of_the_cost_at_its_disparities() {
+        let (w, h, shift) = (40, 10, 3);
+        let left: Vec<f32> = (0..w * h).map(|i| ((i * 104_729) % 251) as f32).collect();
+        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + shift).min(w - 1)]).collect();
+        let (cl, cr) = (transform(&left, w, h, 1), transform(&right, w, h, 2));
+        let pair = Pair { left: cl.clone(), right: cr.clone(), width: w, height: h };
+        let volume = cost_volume(&cl, &cr, w, h, 8, 1);
+        // The true shift (rounded from 3.4) costs 0 away from the image's edges; 1 is not a match.
+        let true_shift = pair.cost_at(&vec![3.4; w * h], 0);
+        assert_eq!(true_shift[5 * w + 20], 0.0);
+        let wrong = pair.cost_at(&vec![1.0; w * h], 0);
+        assert_eq!(wrong[5 * w + 20], f32::from(volume[(5 * w + 20) * 8 + 1]));
+        // Outside the right image, or no disparity: the largest cost.
+        let mut d = vec![1.0; w * h];
+        d[5 * w + 20] = f32::NAN;
+        assert_eq!(pair.cost_at(&d, 0)[5 * w + 20], f32::from(MAX_COST));
+        assert_eq!(pair.cost_at(&vec![6.0; w * h], 0)[5 * w + 2], f32::from(MAX_COST));
+        // The window's mean, clamped at the corner (a 2x2 window there for half 1).
+        let smoothed = pair.cost_at(&vec![1.0; w * h], 1);
+        let expected: f32 = (0..9).map(|k| wrong[(4 + k / 3) * w + 19 + k % 3]).sum::<f32>() / 9.0;
+        assert!((smoothed[5 * w + 20] - expected).abs() < 1e-4);
+        let corner = (wrong[0] + wrong[1] + wrong[w] + wrong[w + 1]) / 4.0;
+        assert!((smoothed[0] - corner).abs() < 1e-4);
     }
 
     #[test]

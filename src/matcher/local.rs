@@ -80,19 +80,35 @@ pub fn refine(
     disparity: &mut DisparityMap,
     cfg: &LocalMatchConfig,
 ) -> Result<LocalMatchStats> {
-    cfg.validate()?;
     let (w, h) = (left.width, left.height);
-    if (right.width, right.height) != (w, h) || (disparity.width, disparity.height) != (w, h) {
+    if (right.width, right.height) != (w, h) {
         return Err(Error::Input(format!(
-            "local matching: left {}x{}, right {}x{} and disparity {}x{} differ",
-            w, h, right.width, right.height, disparity.width, disparity.height
+            "local matching: left {}x{} and right {}x{} differ",
+            w, h, right.width, right.height
+        )));
+    }
+    refine_with(&census::Pair::of(left, right, cfg.threads.max(1)), disparity, cfg)
+}
+
+/// `refine` on the pair's census strings, computed once by a caller that needs them again.
+pub fn refine_with(
+    pair: &census::Pair,
+    disparity: &mut DisparityMap,
+    cfg: &LocalMatchConfig,
+) -> Result<LocalMatchStats> {
+    cfg.validate()?;
+    let (w, h) = (pair.width, pair.height);
+    if (disparity.width, disparity.height) != (w, h) {
+        return Err(Error::Input(format!(
+            "local matching: the pair is {}x{} but the disparity {}x{}",
+            w, h, disparity.width, disparity.height
         )));
     }
     if w * h == 0 {
         return Ok(LocalMatchStats::default());
     }
     let threads = cfg.threads.max(1);
-    let (cl, cr) = (census::of_image(left, threads), census::of_image(right, threads));
+    let (cl, cr) = (&pair.left, &pair.right);
     let r = cfg.radius as i64;
     // An equal share of rows per thread, matched in strips (the last of each share may be shorter).
     let rows_per = h.div_ceil(threads);
@@ -103,7 +119,7 @@ pub fn refine(
             *start = band_start(d, r, w).map_or(NO_BAND, |s| s as i32);
         }
     });
-    let (cl, cr, starts) = (&cl, &cr, &starts);
+    let starts = &starts;
     let replaced: usize = map_chunks(&mut disparity.data, rows_per * w, |chunk, out| {
         let mut scratch = Scratch::default();
         out.chunks_mut(STRIP * w)

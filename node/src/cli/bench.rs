@@ -10,7 +10,7 @@ use serde_json::json;
 use sssmnet::config::Optimizer;
 use sssmnet::guidance::GuidanceConfig;
 use sssmnet::image_io::{load_rgb, DisparityMap, RgbImage};
-use sssmnet::matcher::{self, local, local::LocalMatchConfig};
+use sssmnet::matcher::{self, census, local, local::LocalMatchConfig};
 use sssmnet::model::Views;
 use sssmnet::modular::{blocks_of, freeze_blocks, frozen_blocks};
 use sssmnet::profile::Laps;
@@ -203,12 +203,15 @@ pub fn run(args: Args) -> Result<()> {
         local_replaced = local::refine(&cpu_left, &cpu_right, &mut d, &local_cfg)?.replaced;
         local_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    // The visibility fill of that estimate (`model.visibility_fill`).
+    // The visibility fill of that estimate (`model.visibility_fill`): its census costs and the
+    // fill, on the census strings local matching computed.
     let (mut fill_ms, mut fill_filled) = (Vec::new(), 0);
+    let census = census::Pair::of(&cpu_left, &cpu_right, local_cfg.threads);
     for _ in 0..args.local_match_runs {
         let mut d = estimate.clone();
         let t = Instant::now();
-        fill_filled = visibility::fill_covered(&mut d).iter().filter(|f| **f).count();
+        let cost = census.cost_at(&d.data, visibility::COST_WINDOW_HALF);
+        fill_filled = visibility::fill_conflicts(&mut d, &cost)?.iter().filter(|f| **f).count();
         fill_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
     // What the node does with a pair, as its parameters default: images in, the network, local
@@ -296,7 +299,7 @@ pub fn run(args: Args) -> Result<()> {
                         "radius": local_cfg.radius, "window": local_cfg.window, "threads": local_cfg.threads,
                         "note": "model.local_match (on in the node by default): its time comes on top of inference's (end_to_end has both)"},
         "visibility_fill": {"median_ms": common::median(&mut fill_ms), "runs": fill_ms.len(), "filled": fill_filled,
-                            "note": "model.visibility_fill, after local matching when both are on (end_to_end has it when it is on by default)"},
+                            "note": "model.visibility_fill: the census costs of the estimate and the fill, after local matching when both are on, on its census strings (end_to_end has it when it is on by default)"},
         "guided_network": {"median_ms": common::median(&mut guided_ms), "runs": guided_ms.len(),
                            "note": "guided inference without the matcher's time (add matcher.median_ms)"},
         "decode": decode,

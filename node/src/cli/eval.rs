@@ -87,8 +87,8 @@ pub struct Args {
     /// on by default as in the node).
     #[arg(long)]
     no_local_match: bool,
-    /// Fill the covered runs of each estimate with the background (`model.visibility_fill`;
-    /// default the node's).
+    /// Fill the runs of each estimate that lose their match with the background
+    /// (`model.visibility_fill`; default the node's).
     #[arg(long, default_value_t = PipelineSettings::default().visibility_fill, action = clap::ArgAction::Set)]
     visibility_fill: bool,
     /// Coarse-to-fine stages run at inference (`model.inference_stages`; 0 = all; default the

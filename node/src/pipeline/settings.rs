@@ -120,7 +120,8 @@ pub struct PipelineSettings {
     pub guided: bool,
     /// Local matching around the network's estimate (`model.local_match`).
     pub local_match: bool,
-    /// The covered runs of each estimate filled with the background (`model.visibility_fill`).
+    /// The runs of each estimate that lose their match filled with the background
+    /// (`model.visibility_fill`).
     pub visibility_fill: bool,
     /// Coarse-to-fine stages run at inference, 0 = all (`model.inference_stages`).
     pub inference_stages: i64,
