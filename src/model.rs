@@ -449,7 +449,7 @@ impl Model {
         }
         let mut confidence = DisparityMap::from_tensor(&p.confidence)?;
         if let (true, Some(census)) = (self.visibility_fill, &census) {
-            let cost = census.cost_at(&disparity.data, visibility::COST_WINDOW_HALF);
+            let cost = census.cost_at(&disparity.data, visibility::COST_WINDOW_HALF)?;
             // A filled pixel's disparity is its background's, not a match: nothing to be sure of.
             let filled = visibility::fill_conflicts(&mut disparity, &cost)?;
             for (c, _) in confidence.data.iter_mut().zip(filled).filter(|(_, f)| *f) {

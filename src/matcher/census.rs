@@ -4,6 +4,7 @@
 //! an exposure or gain difference between the cameras changes nothing.
 
 use super::row_chunks::map_chunks;
+use crate::error::{Error, Result};
 use crate::image_io::RgbImage;
 
 /// Window of the transform: 9 wide, 7 high; 62 neighbours fit one `u64`.
@@ -144,9 +145,11 @@ impl Pair {
     /// disparity map `disparity` (the pair's size), averaged over the (2 `half` + 1)^2 window
     /// around the pixel (clamped at the borders). `MAX_COST` where d is not finite or looks
     /// outside the right image: no match to stand on.
-    pub fn cost_at(&self, disparity: &[f32], half: usize) -> Vec<f32> {
+    pub fn cost_at(&self, disparity: &[f32], half: usize) -> Result<Vec<f32>> {
         let (w, h) = (self.width, self.height);
-        assert_eq!(disparity.len(), w * h, "cost_at: the map and the pair differ in size");
+        if disparity.len() != w * h {
+            return Err(Error::Input(format!("census cost: {} disparities for a {w}x{h} pair", disparity.len())));
+        }
         let cost: Vec<f32> = disparity
             .iter()
             .enumerate()
@@ -160,7 +163,7 @@ impl Pair {
                 }
             })
             .collect();
-        box_mean(&cost, w, h, half)
+        Ok(box_mean(&cost, w, h, half))
     }
 }
 
@@ -270,17 +273,18 @@ mod tests {
         let pair = Pair { left: cl.clone(), right: cr.clone(), width: w, height: h };
         let volume = cost_volume(&cl, &cr, w, h, 8, 1);
         // The true shift (rounded from 3.4) costs 0 away from the image's edges; 1 is not a match.
-        let true_shift = pair.cost_at(&vec![3.4; w * h], 0);
+        let true_shift = pair.cost_at(&vec![3.4; w * h], 0).unwrap();
         assert_eq!(true_shift[5 * w + 20], 0.0);
-        let wrong = pair.cost_at(&vec![1.0; w * h], 0);
+        let wrong = pair.cost_at(&vec![1.0; w * h], 0).unwrap();
         assert_eq!(wrong[5 * w + 20], f32::from(volume[(5 * w + 20) * 8 + 1]));
         // Outside the right image, or no disparity: the largest cost.
         let mut d = vec![1.0; w * h];
         d[5 * w + 20] = f32::NAN;
-        assert_eq!(pair.cost_at(&d, 0)[5 * w + 20], f32::from(MAX_COST));
-        assert_eq!(pair.cost_at(&vec![6.0; w * h], 0)[5 * w + 2], f32::from(MAX_COST));
+        assert_eq!(pair.cost_at(&d, 0).unwrap()[5 * w + 20], f32::from(MAX_COST));
+        assert_eq!(pair.cost_at(&vec![6.0; w * h], 0).unwrap()[5 * w + 2], f32::from(MAX_COST));
+        assert!(pair.cost_at(&d[1..], 0).is_err(), "a map of another size");
         // The window's mean, clamped at the corner (a 2x2 window there for half 1).
-        let smoothed = pair.cost_at(&vec![1.0; w * h], 1);
+        let smoothed = pair.cost_at(&vec![1.0; w * h], 1).unwrap();
         let expected: f32 = (0..9).map(|k| wrong[(4 + k / 3) * w + 19 + k % 3]).sum::<f32>() / 9.0;
         assert!((smoothed[5 * w + 20] - expected).abs() < 1e-4);
         let corner = (wrong[0] + wrong[1] + wrong[w] + wrong[w + 1]) / 4.0;

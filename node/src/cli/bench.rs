@@ -210,7 +210,7 @@ pub fn run(args: Args) -> Result<()> {
     for _ in 0..args.local_match_runs {
         let mut d = estimate.clone();
         let t = Instant::now();
-        let cost = census.cost_at(&d.data, visibility::COST_WINDOW_HALF);
+        let cost = census.cost_at(&d.data, visibility::COST_WINDOW_HALF)?;
         fill_filled = visibility::fill_conflicts(&mut d, &cost)?.iter().filter(|f| **f).count();
         fill_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
