@@ -15,6 +15,15 @@ pub struct RgbImage {
     pub data: Vec<f32>,
 }
 
+/// The right-view column that left-view column `u` with disparity `d` looks up, u - d rounded to
+/// the nearest (halves up); None for a non-finite d or outside a row of `width`.
+#[inline]
+pub fn matched_column(u: usize, d: f32, width: usize) -> Option<usize> {
+    // Truncation is the floor of a non-negative number (`round` is a libm call without SSE4.1).
+    let m = u as f32 - d + 0.5;
+    (d.is_finite() && m >= 0.0 && m < width as f32).then_some(m as usize)
+}
+
 /// A disparity map in pixels, row-major; NaN where unknown.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DisparityMap {

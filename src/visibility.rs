@@ -1,6 +1,6 @@
 //! The uniqueness constraint on a left-view disparity map, and the fill it allows (not in the
 //! paper; classical stereo's occlusion handling). Left pixel x with disparity d(x) matches right
-//! pixel m(x) = round(x - d(x)), and a right pixel shows one surface point: where several left
+//! pixel m(x), x - d(x) rounded (`image_io::matched_column`), and a right pixel shows one surface point: where several left
 //! pixels of a row claim the same one, the one that matches there best (the lowest matching
 //! `cost`; on a tie the larger disparity, the nearer surface) keeps it and the others *lose* it.
 //! - At an occlusion the hidden background pixels lose to the foreground the right view sees.
@@ -13,7 +13,7 @@
 //! BENCHMARKS.md ("The visibility fill").
 
 use crate::error::{Error, Result};
-use crate::image_io::DisparityMap;
+use crate::image_io::{matched_column, DisparityMap};
 
 /// Half-size of the window over which the census cost that settles a claim is averaged
 /// (`census::Pair::cost_at`): 5x5 (dev scenes, BENCHMARKS.md).
@@ -38,11 +38,8 @@ pub fn conflicts(disparity: &DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
     for ((row, cost), lost) in rows.zip(lost.chunks_exact_mut(width)) {
         owner.fill(usize::MAX);
         for (x, &d) in row.iter().enumerate() {
-            let m = (x as f32 - d).round();
-            if !(d.is_finite() && m >= 0.0 && m < width as f32) {
-                continue;
-            }
-            let claimed = &mut owner[m as usize];
+            let Some(m) = matched_column(x, d, width) else { continue };
+            let claimed = &mut owner[m];
             if *claimed == usize::MAX {
                 *claimed = x;
                 continue;
@@ -127,7 +124,7 @@ mod tests {
         let mut d = map(&[&row]);
         let cost = [1.0, 3.0, 1.0, 3.0, 1.0, 3.0, 1.0, 3.0];
         let filled = fill_conflicts(&mut d, &cost).unwrap();
-        // m = 0, 1, 1, 2, 2, 3, 3, 4 (halves round away from 0).
+        // m = 0, 1, 1, 2, 2, 3, 3, 4 (halves round up).
         assert_eq!(filled, [false, true, false, true, false, true, false, false]);
         assert!(d.data.iter().zip(&row).all(|(a, b)| (a - b).abs() <= 0.5));
     }

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use sssmnet::dataset::StereoSample;
-use sssmnet::image_io::DisparityMap;
+use sssmnet::image_io::{matched_column, DisparityMap};
 use sssmnet::matcher::census;
 use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::metrics::{evaluate, non_occluded};
@@ -23,16 +23,13 @@ fn nearer_claimant(d: &DisparityMap) -> Vec<bool> {
     let mut out = vec![false; d.data.len()];
     for (row, o) in d.data.chunks_exact(d.width).zip(out.chunks_exact_mut(d.width)) {
         let mut nearest = vec![f32::NEG_INFINITY; d.width];
-        let bin = |x: usize, v: f32| {
-            Some((x as f32 - v).round()).filter(|m| v.is_finite() && *m >= 0.0 && *m < d.width as f32)
-        };
         for (x, &v) in row.iter().enumerate() {
-            if let Some(m) = bin(x, v) {
-                nearest[m as usize] = nearest[m as usize].max(v);
+            if let Some(m) = matched_column(x, v, d.width) {
+                nearest[m] = nearest[m].max(v);
             }
         }
         for (x, (&v, o)) in row.iter().zip(o.iter_mut()).enumerate() {
-            *o = bin(x, v).is_some_and(|m| nearest[m as usize] > v + 1.0);
+            *o = matched_column(x, v, d.width).is_some_and(|m| nearest[m] > v + 1.0);
         }
     }
     out

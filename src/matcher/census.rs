@@ -5,7 +5,7 @@
 
 use super::row_chunks::map_chunks;
 use crate::error::{Error, Result};
-use crate::image_io::RgbImage;
+use crate::image_io::{matched_column, RgbImage};
 
 /// Window of the transform: 9 wide, 7 high; 62 neighbours fit one `u64`.
 pub const WINDOW: (usize, usize) = (9, 7);
@@ -141,7 +141,8 @@ impl Pair {
         Self { left: of_image(left, threads), right: of_image(right, threads), width: left.width, height: left.height }
     }
 
-    /// Per pixel (row-major), the cost Hamming(census_L(u, v), census_R(u - round(d), v)) of the
+    /// Per pixel (row-major), the cost Hamming(census_L(u, v), census_R(m, v)) at the column m
+    /// that its disparity looks up (`image_io::matched_column`) of the
     /// disparity map `disparity` (the pair's size), averaged over the (2 `half` + 1)^2 window
     /// around the pixel (clamped at the borders). `MAX_COST` where d is not finite or looks
     /// outside the right image: no match to stand on.
@@ -150,47 +151,79 @@ impl Pair {
         if disparity.len() != w * h {
             return Err(Error::Input(format!("census cost: {} disparities for a {w}x{h} pair", disparity.len())));
         }
-        let cost: Vec<f32> = disparity
-            .iter()
-            .enumerate()
-            .map(|(i, &d)| {
-                let (u, v) = (i % w, i / w);
-                let m = u as f32 - d.round();
-                if d.is_finite() && m >= 0.0 && m < w as f32 {
-                    (self.left[i] ^ self.right[v * w + m as usize]).count_ones() as f32
-                } else {
-                    f32::from(MAX_COST)
-                }
-            })
-            .collect();
-        Ok(box_mean(&cost, w, h, half))
+        if w * h == 0 {
+            return Ok(Vec::new());
+        }
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("popcnt") {
+            // SAFETY: the CPU has POPCNT (checked just above); the body is safe Rust.
+            return Ok(unsafe { self.window_cost_popcnt(disparity, half) });
+        }
+        Ok(self.window_cost(disparity, half))
     }
-}
 
-/// Mean over the (2 `half` + 1)^2 window of each pixel of a `w` x `h` plane, the window clamped
-/// to the plane (fewer pixels at the borders, not repeated ones).
-fn box_mean(plane: &[f32], w: usize, h: usize, half: usize) -> Vec<f32> {
-    // Column sums over the window's rows, then sums of those along the row.
-    let mut columns = vec![0.0f32; w * h];
-    for v in 0..h {
-        let (lo, hi) = (v.saturating_sub(half), (v + half).min(h - 1));
-        let out = &mut columns[v * w..(v + 1) * w];
-        for r in lo..=hi {
-            for (o, &p) in out.iter_mut().zip(&plane[r * w..(r + 1) * w]) {
-                *o += p;
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "popcnt")]
+    unsafe fn window_cost_popcnt(&self, disparity: &[f32], half: usize) -> Vec<f32> {
+        self.window_cost(disparity, half)
+    }
+
+    /// `cost_at` for a non-empty pair: each row's costs once, into column sums over the window's
+    /// rows that slide down the image (add the row entering, subtract the one leaving), then a
+    /// sum sliding along each row; in integers, exact.
+    #[inline(always)]
+    fn window_cost(&self, disparity: &[f32], half: usize) -> Vec<f32> {
+        let (w, h) = (self.width, self.height);
+        let row_cost = |v: usize, out: &mut [u8]| self.row_cost(v, &disparity[v * w..(v + 1) * w], out);
+        // The costs of the rows in the window, a ring indexed by row modulo its size.
+        let ring = 2 * half + 1;
+        let mut rows = vec![0u8; ring * w];
+        let mut columns = vec![0u32; w];
+        let add = |columns: &mut [u32], row: &[u8]| columns.iter_mut().zip(row).for_each(|(c, &p)| *c += u32::from(p));
+        for r in 0..=half.min(h - 1) {
+            let slot = &mut rows[(r % ring) * w..(r % ring + 1) * w];
+            row_cost(r, slot);
+            add(&mut columns, slot);
+        }
+        // 1 / (pixels of the window) along a row, clamped at its ends.
+        let span = |i: usize, n: usize| ((i + half).min(n - 1) - i.saturating_sub(half) + 1) as f32;
+        let inverse_columns: Vec<f32> = (0..w).map(|u| 1.0 / span(u, w)).collect();
+        let mut out = vec![0.0f32; w * h];
+        for v in 0..h {
+            if v > half {
+                let slot = &rows[((v - half - 1) % ring) * w..((v - half - 1) % ring + 1) * w];
+                columns.iter_mut().zip(slot).for_each(|(c, &p)| *c -= u32::from(p));
+            }
+            if v > 0 && v + half < h {
+                let r = v + half;
+                let slot = &mut rows[(r % ring) * w..(r % ring + 1) * w];
+                row_cost(r, slot);
+                add(&mut columns, slot);
+            }
+            let inverse_rows = 1.0 / span(v, h);
+            let mut sum: u32 = columns[..=half.min(w - 1)].iter().sum();
+            for (u, (o, inv)) in out[v * w..(v + 1) * w].iter_mut().zip(&inverse_columns).enumerate() {
+                if u > half {
+                    sum -= columns[u - half - 1];
+                }
+                if u > 0 && u + half < w {
+                    sum += columns[u + half];
+                }
+                *o = sum as f32 * inverse_rows * inv;
             }
         }
+        out
     }
-    let mut out = vec![0.0f32; w * h];
-    for v in 0..h {
-        let rows = ((v + half).min(h - 1) - v.saturating_sub(half) + 1) as f32;
-        let col = &columns[v * w..(v + 1) * w];
-        for (u, o) in out[v * w..(v + 1) * w].iter_mut().enumerate() {
-            let (lo, hi) = (u.saturating_sub(half), (u + half).min(w - 1));
-            *o = col[lo..=hi].iter().sum::<f32>() / (rows * (hi - lo + 1) as f32);
+
+    /// The cost of row `v`'s disparities `d` into `out` (inlined where the caller has POPCNT).
+    #[inline(always)]
+    fn row_cost(&self, v: usize, d: &[f32], out: &mut [u8]) {
+        let w = self.width;
+        let (left, right) = (&self.left[v * w..(v + 1) * w], &self.right[v * w..(v + 1) * w]);
+        for (u, (&d, c)) in d.iter().zip(out.iter_mut()).enumerate() {
+            *c = matched_column(u, d, w).map_or(MAX_COST, |m| (left[u] ^ right[m]).count_ones() as u8);
         }
     }
-    out
 }
 
 /// Matching cost C(u, v, d) = Hamming(census_L(u, v), census_R(u - d, v)) for d in 0..`levels`, laid
