@@ -442,8 +442,9 @@ impl Model {
         // As many threads as the network's pass had (the node's `inference_threads`).
         let threads = tch::get_num_threads().max(1) as usize;
         // The pair's census strings, once for local matching and the visibility fill's costs.
-        let census =
-            (self.local_match.is_some() || self.visibility_fill).then(|| census::Pair::of(left, right, threads));
+        let census = (self.local_match.is_some() || self.visibility_fill)
+            .then(|| census::Pair::of(left, right, threads))
+            .transpose()?;
         if let (Some(cfg), Some(census)) = (&self.local_match, &census) {
             local::refine_with(census, &mut disparity, &LocalMatchConfig { threads, ..*cfg })?;
         }

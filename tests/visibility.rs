@@ -41,7 +41,7 @@ fn where_the_ground_truth_loses_its_match_to_a_nearer_surface_the_right_view_doe
         let s = middlebury(scene);
         let (gl, gr) = (s.gt_left.as_ref().unwrap(), s.gt_right.as_ref().unwrap());
         let noc = non_occluded(gl, gr);
-        let cost = census::Pair::of(&s.left, &s.right, 1).cost_at(&gl.data, COST_WINDOW_HALF).unwrap();
+        let cost = census::Pair::of(&s.left, &s.right, 1).unwrap().cost_at(&gl.data, COST_WINDOW_HALF).unwrap();
         let lost = conflicts(gl, &cost).unwrap();
         let nearer = nearer_claimant(gl);
         // Pixels with ground truth that lose their match to a nearer surface, and whether the right
@@ -76,7 +76,7 @@ fn the_fill_lowers_the_error_of_the_shipped_weights_over_all_pixels() {
     let (d, confidence) = model.predict_images(&s.left, &s.right).unwrap();
     let before = evaluate(&d, gt, None).bad_1;
     let mut filled = d.clone();
-    let cost = census::Pair::of(&s.left, &s.right, 1).cost_at(&d.data, COST_WINDOW_HALF).unwrap();
+    let cost = census::Pair::of(&s.left, &s.right, 1).unwrap().cost_at(&d.data, COST_WINDOW_HALF).unwrap();
     let which = fill_conflicts(&mut filled, &cost).unwrap();
     let n = which.iter().filter(|f| **f).count();
     let after = evaluate(&filled, gt, None).bad_1;

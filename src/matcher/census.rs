@@ -129,16 +129,27 @@ fn transform_row_best(rows: &[f32], pw: usize, out: &mut [u64]) {
 /// The census strings of a rectified pair, computed once for the matchers that share them
 /// (`local::refine_with`, then the cost that settles the visibility constraint's conflicts).
 pub struct Pair {
-    pub left: Vec<u64>,
-    pub right: Vec<u64>,
-    pub width: usize,
-    pub height: usize,
+    pub(crate) left: Vec<u64>,
+    pub(crate) right: Vec<u64>,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
 }
 
 impl Pair {
-    /// The two views' strings; the views must have one size (the callers check).
-    pub fn of(left: &RgbImage, right: &RgbImage, threads: usize) -> Self {
-        Self { left: of_image(left, threads), right: of_image(right, threads), width: left.width, height: left.height }
+    /// The two views' strings.
+    pub fn of(left: &RgbImage, right: &RgbImage, threads: usize) -> Result<Self> {
+        if (left.width, left.height) != (right.width, right.height) {
+            return Err(Error::Input(format!(
+                "census: left {}x{} and right {}x{} differ",
+                left.width, left.height, right.width, right.height
+            )));
+        }
+        Ok(Self {
+            left: of_image(left, threads),
+            right: of_image(right, threads),
+            width: left.width,
+            height: left.height,
+        })
     }
 
     /// Per pixel (row-major), the cost Hamming(census_L(u, v), census_R(m, v)) at the column m
@@ -154,6 +165,8 @@ impl Pair {
         if w * h == 0 {
             return Ok(Vec::new());
         }
+        // A window wider than the image is the whole image.
+        let half = half.min(w.max(h));
         #[cfg(target_arch = "x86_64")]
         if is_x86_feature_detected!("popcnt") {
             // SAFETY: the CPU has POPCNT (checked just above); the body is safe Rust.
@@ -316,6 +329,9 @@ mod tests {
         assert_eq!(pair.cost_at(&d, 0).unwrap()[5 * w + 20], f32::from(MAX_COST));
         assert_eq!(pair.cost_at(&vec![6.0; w * h], 0).unwrap()[5 * w + 2], f32::from(MAX_COST));
         assert!(pair.cost_at(&d[1..], 0).is_err(), "a map of another size");
+        let whole = pair.cost_at(&vec![1.0; w * h], usize::MAX).unwrap();
+        let mean = wrong.iter().sum::<f32>() / (w * h) as f32;
+        assert!(whole.iter().all(|c| (c - mean).abs() < 1e-3), "a window past the image is all of it");
         // The window's mean, clamped at the corner (a 2x2 window there for half 1).
         let smoothed = pair.cost_at(&vec![1.0; w * h], 1).unwrap();
         let expected: f32 = (0..9).map(|k| wrong[(4 + k / 3) * w + 19 + k % 3]).sum::<f32>() / 9.0;

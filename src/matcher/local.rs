@@ -80,14 +80,7 @@ pub fn refine(
     disparity: &mut DisparityMap,
     cfg: &LocalMatchConfig,
 ) -> Result<LocalMatchStats> {
-    let (w, h) = (left.width, left.height);
-    if (right.width, right.height) != (w, h) {
-        return Err(Error::Input(format!(
-            "local matching: left {}x{} and right {}x{} differ",
-            w, h, right.width, right.height
-        )));
-    }
-    refine_with(&census::Pair::of(left, right, cfg.threads.max(1)), disparity, cfg)
+    refine_with(&census::Pair::of(left, right, cfg.threads.max(1))?, disparity, cfg)
 }
 
 /// `refine` on the pair's census strings, computed once by a caller that needs them again.

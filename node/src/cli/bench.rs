@@ -206,7 +206,7 @@ pub fn run(args: Args) -> Result<()> {
     // The visibility fill of that estimate (`model.visibility_fill`): its census costs and the
     // fill, on the census strings local matching computed.
     let (mut fill_ms, mut fill_filled) = (Vec::new(), 0);
-    let census = census::Pair::of(&cpu_left, &cpu_right, local_cfg.threads);
+    let census = census::Pair::of(&cpu_left, &cpu_right, local_cfg.threads)?;
     for _ in 0..args.local_match_runs {
         let mut d = estimate.clone();
         let t = Instant::now();
