@@ -1,16 +1,20 @@
 //! The uniqueness constraint on a left-view disparity map, and the fill it allows (not in the
 //! paper; classical stereo's occlusion handling). Left pixel x with disparity d(x) matches right
-//! pixel m(x), x - d(x) rounded (`image_io::matched_column`), and a right pixel shows one surface point: where several left
-//! pixels of a row claim the same one, the one that matches there best (the lowest matching
-//! `cost`; on a tie the larger disparity, the nearer surface) keeps it and the others *lose* it.
+//! pixel m(x), x - d(x) rounded (`image_io::matched_column`), and a right pixel shows one surface
+//! point: where several left pixels of a row claim the same one, the one that matches there best
+//! (the lowest matching `cost`; on a tie the larger disparity, the nearer surface) keeps it and
+//! the others *lose* it.
 //! - At an occlusion the hidden background pixels lose to the foreground the right view sees.
 //! - Where the foreground's estimate has bled over the occlusion, as window-based matching's
 //!   does, the bled pixels (background texture looked up at the foreground's disparity) lose to
 //!   the background pixels beside the occlusion, which match.
+//! - A pixel whose match lies outside the right image has none: the columns the frame's edge
+//!   hides from the right camera.
 //!
 //! A losing run gets the smaller disparity beside it: the background's, since a left-view
-//! occlusion lies left of the surface that hides it. Measured on the dev scenes in
-//! BENCHMARKS.md ("The visibility fill").
+//! occlusion lies left of the surface that hides it; at the image's edge, the one beside it, the
+//! first pixel of the row that the right camera sees. Measured on the dev scenes in BENCHMARKS.md
+//! ("The visibility fill").
 
 use crate::error::{Error, Result};
 use crate::image_io::{matched_column, DisparityMap};
@@ -20,8 +24,8 @@ use crate::image_io::{matched_column, DisparityMap};
 pub const COST_WINDOW_HALF: usize = 2;
 
 /// Per pixel (row-major), whether it loses the right-view pixel it matches to another pixel of
-/// its row with a lower `cost` (one per pixel, row-major). Non-finite pixels and lookups outside
-/// the right image claim nothing.
+/// its row with a lower `cost` (one per pixel, row-major), or looks outside the right image.
+/// Non-finite pixels claim nothing and lose nothing.
 pub fn conflicts(disparity: &DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
     if cost.len() != disparity.data.len() {
         return Err(Error::Input(format!(
@@ -38,7 +42,10 @@ pub fn conflicts(disparity: &DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
     for ((row, cost), lost) in rows.zip(lost.chunks_exact_mut(width)) {
         owner.fill(usize::MAX);
         for (x, &d) in row.iter().enumerate() {
-            let Some(m) = matched_column(x, d, width) else { continue };
+            let Some(m) = matched_column(x, d, width) else {
+                lost[x] = d.is_finite();
+                continue;
+            };
             let claimed = &mut owner[m];
             if *claimed == usize::MAX {
                 *claimed = x;
@@ -97,23 +104,24 @@ fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
 mod tests {
     use super::*;
 
-    fn count(filled: &[bool]) -> usize {
-        filled.iter().filter(|f| **f).count()
-    }
-
     fn map(rows: &[&[f32]]) -> DisparityMap {
         DisparityMap { width: rows[0].len(), height: rows.len(), data: rows.concat() }
     }
 
     #[test]
-    fn a_visible_surface_is_left_alone() {
+    fn a_visible_surface_is_left_alone_but_for_the_columns_the_frames_edge_hides() {
         // Fronto-parallel, slanted away (m grows by 1.5 a pixel), and a step down (a disocclusion
-        // in the right view, not an occlusion in the left).
+        // in the right view, not an occlusion in the left). The columns x < d - 0.5 look left of
+        // the right image: no right pixel sees them, and they take the first pixel that is seen.
         let mut d =
             map(&[&[3.0; 8], &[4.5, 4.0, 3.5, 3.0, 2.5, 2.0, 1.5, 1.0], &[5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]]);
-        let before = d.data.clone();
-        assert_eq!(count(&fill_conflicts(&mut d, &[1.0; 24]).unwrap()), 0);
-        assert_eq!(d.data, before);
+        let filled = fill_conflicts(&mut d, &[1.0; 24]).unwrap();
+        let hidden = |n: usize| (0..8).map(move |x| x < n);
+        assert_eq!(filled, hidden(3).chain(hidden(3)).chain(hidden(4)).collect::<Vec<_>>());
+        assert_eq!(d.data[..8], [3.0; 8]);
+        assert_eq!(d.data[8..16], [3.0, 3.0, 3.0, 3.0, 2.5, 2.0, 1.5, 1.0]);
+        // A foreground cut by the frame's edge, seen by no right pixel, gets what is seen beside it.
+        assert_eq!(d.data[16..], [1.0; 8]);
     }
 
     #[test]
@@ -131,10 +139,10 @@ mod tests {
 
     #[test]
     fn at_an_occlusion_the_hidden_pixels_lose_to_the_foreground() {
-        // Background at 1, foreground at 4 from x = 7: the right view sees the foreground's x = 7..9
+        // Background at 0, foreground at 3 from x = 7: the right view sees the foreground's x = 7..9
         // where the left view's x = 4..6 would match (m = 3, 4, 5). The hidden pixels match worse
         // (cost 20), and on equal costs the nearer surface keeps the match as well.
-        let d = map(&[&[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0]]);
+        let d = map(&[&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0]]);
         let hidden = [false, false, false, false, true, true, true, false, false, false];
         let cost = [2.0, 2.0, 2.0, 2.0, 20.0, 20.0, 20.0, 2.0, 2.0, 2.0];
         assert_eq!(conflicts(&d, &cost).unwrap(), hidden);
@@ -146,17 +154,17 @@ mod tests {
 
     #[test]
     fn a_foreground_bled_over_the_occlusion_loses_to_the_background_that_matches() {
-        // The same scene, the foreground's 4 bled over the occlusion x = 4..6, as window matching
+        // The same scene, the foreground's 3 bled over the occlusion x = 4..6, as window matching
         // does: x = 4..6 (m = 0, 1, 2) claim the right pixels of the background's x = 1..3,
         // which match there (cost 2) where the bled pixels do not (cost 20). They get the
         // background's disparity; x = 1..3 keep theirs.
-        let mut d = map(&[&[1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]]);
+        let mut d = map(&[&[0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]]);
         let cost = [2.0, 2.0, 2.0, 2.0, 20.0, 20.0, 20.0, 2.0, 2.0, 2.0];
         let filled = fill_conflicts(&mut d, &cost).unwrap();
         assert_eq!(filled, [false, false, false, false, true, true, true, false, false, false]);
-        assert_eq!(d.data, [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0]);
+        assert_eq!(d.data, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0]);
         // The z-buffer alone (equal costs) would have kept the bled foreground and lost x = 1..3.
-        let mut z = map(&[&[1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]]);
+        let mut z = map(&[&[0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]]);
         let lost = fill_conflicts(&mut z, &[2.0; 10]).unwrap();
         assert_eq!(lost, [false, true, true, true, false, false, false, false, false, false]);
         // At the image's edge, a losing run gets the one disparity beside it.
@@ -179,11 +187,13 @@ mod tests {
     #[test]
     fn degenerate_sizes_and_a_wrong_cost_length_do_not_panic() {
         for (w, h) in [(1, 1), (1, 5), (5, 1), (0, 0)] {
-            let mut d = DisparityMap { width: w, height: h, data: vec![1.0; w * h] };
+            let mut d = DisparityMap { width: w, height: h, data: vec![0.0; w * h] };
             assert_eq!(fill_conflicts(&mut d, &vec![0.0; w * h]).unwrap(), vec![false; w * h]);
         }
-        // A map whose width disagrees with its data (never made by `from_tensor`).
+        // A map whose width disagrees with its data (never made by `from_tensor`): each pixel its
+        // own row, looking outside it at 1 and with nothing beside it to take.
         let mut d = DisparityMap { width: 0, height: 3, data: vec![1.0; 3] };
+        assert_eq!(conflicts(&d, &[0.0; 3]).unwrap(), vec![true; 3]);
         assert_eq!(fill_conflicts(&mut d, &[0.0; 3]).unwrap(), vec![false; 3]);
         assert!(conflicts(&d, &[0.0; 2]).is_err());
     }
