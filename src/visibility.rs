@@ -12,12 +12,17 @@
 //!   hides from the right camera.
 //!
 //! A losing run gets the smaller disparity beside it: the background's, since a left-view
-//! occlusion lies left of the surface that hides it; at the image's edge, the one beside it, the
-//! first pixel of the row that the right camera sees. Measured on the dev scenes in BENCHMARKS.md
+//! occlusion lies left of the surface that hides it; at the row's start, the median of the first
+//! pixels after it (`EDGE_SAMPLES`); at its end, the one beside it. Measured on the dev scenes in BENCHMARKS.md
 //! ("The visibility fill").
 
 use crate::error::{Error, Result};
 use crate::image_io::{matched_column, DisparityMap};
+
+/// A run at the row's start (the columns the frame's edge hides, and any losing pixels from the
+/// first column on) takes the median of this many finite disparities after it: from one pixel's
+/// estimate it would spread one error over the whole band (dev scenes, BENCHMARKS.md).
+pub const EDGE_SAMPLES: usize = 15;
 
 /// Half-size of the window over which the census cost that settles a claim is averaged
 /// (`census::Pair::cost_at`): 5x5 (dev scenes, BENCHMARKS.md).
@@ -64,8 +69,9 @@ pub fn conflicts(disparity: &DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
 }
 
 /// Fills every run of pixels that lose their match (`conflicts`) with the smaller finite
-/// disparity beside it (the one beside it, at the image's edge; the run stays as it is without
-/// either). Returns which pixels were filled (row-major).
+/// disparity beside it; a run at the row's start with the median of the `EDGE_SAMPLES` finite
+/// disparities after it, and one at its end with the one before it. A run with nothing finite to
+/// take stays as it is. Returns which pixels were filled (row-major).
 pub fn fill_conflicts(disparity: &mut DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
     let lost = conflicts(disparity, cost)?;
     let mut filled = vec![false; lost.len()];
@@ -79,6 +85,7 @@ pub fn fill_conflicts(disparity: &mut DisparityMap, cost: &[f32]) -> Result<Vec<
 
 fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
     let (width, mut x) = (row.len(), 0);
+    let mut leading = None;
     while x < width {
         if !lost[x] {
             x += 1;
@@ -88,14 +95,28 @@ fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
         while x < width && lost[x] {
             x += 1;
         }
+        if start == 0 {
+            // The frame's edge: filled last, from what the row's other fills leave after it.
+            leading = Some(x);
+            continue;
+        }
         let beside = |i: Option<usize>| i.map(|i| row[i]).filter(|d| d.is_finite());
-        let value = match (beside(start.checked_sub(1)), beside((x < width).then_some(x))) {
+        let value = match (beside(Some(start - 1)), beside((x < width).then_some(x))) {
             (Some(l), Some(r)) => Some(l.min(r)),
             (l, r) => l.or(r),
         };
         if let Some(v) = value {
             row[start..x].fill(v);
             filled[start..x].fill(true);
+        }
+    }
+    if let Some(end) = leading {
+        let mut seen: Vec<f32> = row[end..].iter().copied().filter(|d| d.is_finite()).take(EDGE_SAMPLES).collect();
+        if !seen.is_empty() {
+            let mid = seen.len() / 2;
+            let (_, median, _) = seen.select_nth_unstable_by(mid, f32::total_cmp);
+            row[..end].fill(*median);
+            filled[..end].fill(true);
         }
     }
 }
@@ -112,14 +133,15 @@ mod tests {
     fn a_visible_surface_is_left_alone_but_for_the_columns_the_frames_edge_hides() {
         // Fronto-parallel, slanted away (m grows by 1.5 a pixel), and a step down (a disocclusion
         // in the right view, not an occlusion in the left). The columns x < d - 0.5 look left of
-        // the right image: no right pixel sees them, and they take the first pixel that is seen.
+        // the right image: no right pixel sees them, and they take the median of the pixels
+        // seen after them.
         let mut d =
             map(&[&[3.0; 8], &[4.5, 4.0, 3.5, 3.0, 2.5, 2.0, 1.5, 1.0], &[5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0]]);
         let filled = fill_conflicts(&mut d, &[1.0; 24]).unwrap();
         let hidden = |n: usize| (0..8).map(move |x| x < n);
         assert_eq!(filled, hidden(3).chain(hidden(3)).chain(hidden(4)).collect::<Vec<_>>());
         assert_eq!(d.data[..8], [3.0; 8]);
-        assert_eq!(d.data[8..16], [3.0, 3.0, 3.0, 3.0, 2.5, 2.0, 1.5, 1.0]);
+        assert_eq!(d.data[8..16], [2.0, 2.0, 2.0, 3.0, 2.5, 2.0, 1.5, 1.0]);
         // A foreground cut by the frame's edge, seen by no right pixel, gets what is seen beside it.
         assert_eq!(d.data[16..], [1.0; 8]);
     }
