@@ -92,6 +92,6 @@ fn the_fill_lowers_the_error_of_the_shipped_weights_over_all_pixels() {
 
 const MIN_PRECISION: f64 = 0.95;
 const MIN_LOSING: f64 = 0.9;
-/// Measured on Wood1: 17.21 % -> 12.22 % bad-1 over all pixels with ground truth (27818 pixels
+/// Measured on Wood1: 17.21 % -> 10.68 % bad-1 over all pixels with ground truth (27818 pixels
 /// filled).
-const MIN_GAIN_BAD1: f64 = 3.5;
+const MIN_GAIN_BAD1: f64 = 5.0;
