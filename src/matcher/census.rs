@@ -295,13 +295,18 @@ mod tests {
         assert_eq!(transform(&grey, w, h, 2), transform(&brighter, w, h, 1));
     }
 
+    /// The census strings of a textured `w` x `h` pair whose right view is the left one shifted:
+    /// right(u) = left(u + shift), so the left pixel u is seen at u - shift.
+    fn shifted_pair(w: usize, h: usize, shift: usize) -> (Vec<u64>, Vec<u64>) {
+        let left: Vec<f32> = (0..w * h).map(|i| ((i * 104_729) % 251) as f32).collect();
+        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + shift).min(w - 1)]).collect();
+        (transform(&left, w, h, 1), transform(&right, w, h, 2))
+    }
+
     #[test]
     fn cost_is_zero_at_the_true_shift() {
         let (w, h, shift) = (40, 10, 3);
-        let left: Vec<f32> = (0..w * h).map(|i| ((i * 104_729) % 251) as f32).collect();
-        // right(u) = left(u + shift): the left pixel u is seen at u - shift.
-        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + shift).min(w - 1)]).collect();
-        let (cl, cr) = (transform(&left, w, h, 1), transform(&right, w, h, 2));
+        let (cl, cr) = shifted_pair(w, h, shift);
         let cost = cost_volume(&cl, &cr, w, h, 8, 2);
         let (v, u) = (5, 20);
         let at = |d: usize| cost[(v * w + u) * 8 + d];
@@ -312,10 +317,8 @@ mod tests {
 
     #[test]
     fn a_maps_cost_is_the_window_mean_of_the_cost_at_its_disparities() {
-        let (w, h, shift) = (40, 10, 3);
-        let left: Vec<f32> = (0..w * h).map(|i| ((i * 104_729) % 251) as f32).collect();
-        let right: Vec<f32> = (0..w * h).map(|i| left[(i / w) * w + (i % w + shift).min(w - 1)]).collect();
-        let (cl, cr) = (transform(&left, w, h, 1), transform(&right, w, h, 2));
+        let (w, h) = (40, 10);
+        let (cl, cr) = shifted_pair(w, h, 3);
         let pair = Pair { left: cl.clone(), right: cr.clone(), width: w, height: h };
         let volume = cost_volume(&cl, &cr, w, h, 8, 1);
         // The true shift (rounded from 3.4) costs 0 away from the image's edges; 1 is not a match.
