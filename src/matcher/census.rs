@@ -190,13 +190,14 @@ impl Pair {
         let row_cost = |v: usize, out: &mut [u8]| self.row_cost(v, &disparity[v * w..(v + 1) * w], out);
         // The costs of the rows in the window, a ring indexed by row modulo its size.
         let ring = 2 * half + 1;
+        let slot = |r: usize| (r % ring) * w..(r % ring + 1) * w;
         let mut rows = vec![0u8; ring * w];
         let mut columns = vec![0u32; w];
         let add = |columns: &mut [u32], row: &[u8]| columns.iter_mut().zip(row).for_each(|(c, &p)| *c += u32::from(p));
         for r in 0..=half.min(h - 1) {
-            let slot = &mut rows[(r % ring) * w..(r % ring + 1) * w];
-            row_cost(r, slot);
-            add(&mut columns, slot);
+            let row = &mut rows[slot(r)];
+            row_cost(r, row);
+            add(&mut columns, row);
         }
         // 1 / (pixels of the window) along a row, clamped at its ends.
         let span = |i: usize, n: usize| ((i + half).min(n - 1) - i.saturating_sub(half) + 1) as f32;
@@ -204,14 +205,12 @@ impl Pair {
         let mut out = vec![0.0f32; w * h];
         for v in 0..h {
             if v > half {
-                let slot = &rows[((v - half - 1) % ring) * w..((v - half - 1) % ring + 1) * w];
-                columns.iter_mut().zip(slot).for_each(|(c, &p)| *c -= u32::from(p));
+                columns.iter_mut().zip(&rows[slot(v - half - 1)]).for_each(|(c, &p)| *c -= u32::from(p));
             }
             if v > 0 && v + half < h {
-                let r = v + half;
-                let slot = &mut rows[(r % ring) * w..(r % ring + 1) * w];
-                row_cost(r, slot);
-                add(&mut columns, slot);
+                let row = &mut rows[slot(v + half)];
+                row_cost(v + half, row);
+                add(&mut columns, row);
             }
             let inverse_rows = 1.0 / span(v, h);
             let mut sum: u32 = columns[..=half.min(w - 1)].iter().sum();
