@@ -274,8 +274,7 @@ pub struct Model {
     local_match: Option<LocalMatchConfig>,
     /// Coarse-to-fine stages that `predict` runs (None: all); training always runs all.
     inference_stages: Option<usize>,
-    /// `predict_images` fills the runs that the visibility constraint says no right pixel sees
-    /// (`visibility`).
+    /// `predict_images` fills the runs that lose their right-view match (`visibility`).
     visibility_fill: bool,
 }
 

@@ -13,8 +13,8 @@
 //!
 //! A losing run gets the smaller disparity beside it: the background's, since a left-view
 //! occlusion lies left of the surface that hides it; at the row's start, the median of the first
-//! pixels after it (`EDGE_SAMPLES`); at its end, the one beside it. Measured on the dev scenes in BENCHMARKS.md
-//! ("The visibility fill").
+//! pixels after it (`EDGE_SAMPLES`); at its end, the one beside it. Measured on the dev scenes in
+//! BENCHMARKS.md ("The visibility fill").
 
 use crate::error::{Error, Result};
 use crate::image_io::{matched_column, DisparityMap};
@@ -189,7 +189,7 @@ mod tests {
         let mut z = map(&[&[0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]]);
         let lost = fill_conflicts(&mut z, &[2.0; 10]).unwrap();
         assert_eq!(lost, [false, true, true, true, false, false, false, false, false, false]);
-        // At the image's edge, a losing run gets the one disparity beside it.
+        // At the row's start, a losing run gets the median of what follows it.
         // (All three claim m = 0; the last matches best.)
         let mut d = map(&[&[0.0, 1.0, 2.0, 2.0]]);
         assert_eq!(fill_conflicts(&mut d, &[9.0, 9.0, 1.0, 1.0]).unwrap(), [true, true, false, false]);

@@ -204,7 +204,7 @@ pub fn run(args: Args) -> Result<()> {
         local_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
     // The visibility fill of that estimate (`model.visibility_fill`): its census costs and the
-    // fill, on the census strings local matching computed.
+    // fill, on census strings computed beforehand, as `predict_images` shares local matching's.
     let (mut fill_ms, mut fill_filled) = (Vec::new(), 0);
     let census = census::Pair::of(&cpu_left, &cpu_right, local_cfg.threads)?;
     for _ in 0..args.local_match_runs {

@@ -156,7 +156,8 @@ pub fn stages_of(inference_stages: i64) -> Option<usize> {
 
 impl PipelineSettings {
     /// Sets the inference options of `model` (`model.refinement`, `model.guided`,
-    /// `model.local_match`, `model.visibility_fill`, `model.inference_stages`) as the node and `replay` run them.
+    /// `model.local_match`, `model.visibility_fill`, `model.inference_stages`) as the node and
+    /// `replay` run them.
     pub fn configure_inference(&self, model: &mut Model) {
         model.set_inference_refinement(self.refinement);
         model
