@@ -9,7 +9,9 @@
 //!   does, the bled pixels (background texture looked up at the foreground's disparity) lose to
 //!   the background pixels beside the occlusion, which match.
 //! - A pixel whose match lies outside the right image has none: the columns the frame's edge
-//!   hides from the right camera.
+//!   hides from the right camera. Where the network puts its first columns near 0 instead, they
+//!   keep right-view pixels no one else claims: a row's start that keeps its pixels but is
+//!   narrower than the losing run after it is taken as those columns too (`edge_band`).
 //!
 //! A losing run gets the smaller disparity beside it: the background's, since a left-view
 //! occlusion lies left of the surface that hides it; at the row's start, the median of the first
@@ -84,8 +86,9 @@ pub fn fill_conflicts(disparity: &mut DisparityMap, cost: &[f32]) -> Result<Vec<
 }
 
 fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
-    let (width, mut x) = (row.len(), 0);
-    let mut leading = None;
+    let width = row.len();
+    let edge = edge_band(lost);
+    let mut x = edge;
     while x < width {
         if !lost[x] {
             x += 1;
@@ -95,13 +98,8 @@ fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
         while x < width && lost[x] {
             x += 1;
         }
-        if start == 0 {
-            // The frame's edge: filled last, from what the row's other fills leave after it.
-            leading = Some(x);
-            continue;
-        }
         let beside = |i: Option<usize>| i.map(|i| row[i]).filter(|d| d.is_finite());
-        let value = match (beside(Some(start - 1)), beside((x < width).then_some(x))) {
+        let value = match (beside(start.checked_sub(1)), beside((x < width).then_some(x))) {
             (Some(l), Some(r)) => Some(l.min(r)),
             (l, r) => l.or(r),
         };
@@ -110,14 +108,31 @@ fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
             filled[start..x].fill(true);
         }
     }
-    if let Some(end) = leading {
-        let mut seen: Vec<f32> = row[end..].iter().copied().filter(|d| d.is_finite()).take(EDGE_SAMPLES).collect();
+    // The frame's edge: filled last, from what the row's other fills leave after it.
+    if edge > 0 {
+        let mut seen: Vec<f32> = row[edge..].iter().copied().filter(|d| d.is_finite()).take(EDGE_SAMPLES).collect();
         if !seen.is_empty() {
             let mid = seen.len() / 2;
             let (_, median, _) = seen.select_nth_unstable_by(mid, f32::total_cmp);
-            row[..end].fill(*median);
-            filled[..end].fill(true);
+            row[..edge].fill(*median);
+            filled[..edge].fill(true);
         }
+    }
+}
+
+/// The columns of a row the frame's edge hides, [0, end): a losing run from the first column on;
+/// or the row's first losing run and the pixels before it, where those are fewer than it. At
+/// column u the cost volume has no right-view feature beyond disparity u, so where the surface
+/// after the edge lies farther out the network's first columns come out near 0: they claim
+/// right-view pixels no one else claims and keep them, and without this the run after them
+/// would take their disparity (Books' pair 1-2 on the stream, BENCHMARKS.md).
+fn edge_band(lost: &[bool]) -> usize {
+    let first = lost.iter().position(|&l| l).unwrap_or(lost.len());
+    let end = first + lost[first..].iter().position(|&l| !l).unwrap_or(lost.len() - first);
+    if first == 0 || first < end - first {
+        end
+    } else {
+        0
     }
 }
 
@@ -185,15 +200,36 @@ mod tests {
         let filled = fill_conflicts(&mut d, &cost).unwrap();
         assert_eq!(filled, [false, false, false, false, true, true, true, false, false, false]);
         assert_eq!(d.data, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0]);
-        // The z-buffer alone (equal costs) would have kept the bled foreground and lost x = 1..3.
-        let mut z = map(&[&[0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]]);
-        let lost = fill_conflicts(&mut z, &[2.0; 10]).unwrap();
-        assert_eq!(lost, [false, true, true, true, false, false, false, false, false, false]);
+        // The z-buffer alone (equal costs) would keep the bled foreground and lose the background
+        // beside it: shown 3 px further from the frame's edge, where `edge_band` would take a
+        // background narrower than the run after it for the edge.
+        let mut z = map(&[&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0]]);
+        let lost = fill_conflicts(&mut z, &[2.0; 13]).unwrap();
+        assert_eq!(lost, [false, false, false, false, true, true, true, false, false, false, false, false, false]);
         // At the row's start, a losing run gets the median of what follows it.
         // (All three claim m = 0; the last matches best.)
         let mut d = map(&[&[0.0, 1.0, 2.0, 2.0]]);
         assert_eq!(fill_conflicts(&mut d, &[9.0, 9.0, 1.0, 1.0]).unwrap(), [true, true, false, false]);
         assert_eq!(d.data, [2.0, 2.0, 2.0, 2.0]);
+    }
+
+    #[test]
+    fn first_columns_near_0_before_a_hidden_run_are_the_frames_edge() {
+        // Row 80 of Books 1-2 at third size, the shipped weights (rounded): the surface after the
+        // edge lies at 6, so x = 0..5 are hidden from the right camera; the network gives its
+        // first columns about 0 (no right-view feature beyond u at column u), x = 2..6 lose to
+        // x = 8..12, x = 7 looks outside, and x = 0, 1 claim right pixels no one else does.
+        let row = [0.1, 0.15, 0.3, 0.3, 0.3, 0.3, 0.3, 10.0, 6.0, 6.0, 6.0, 6.0, 6.0, 6.0, 6.0, 6.0];
+        let cost = [25.0, 25.0, 25.0, 25.0, 25.0, 25.0, 25.0, 30.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0];
+        let mut d = map(&[&row]);
+        let filled = fill_conflicts(&mut d, &cost).unwrap();
+        assert_eq!(&filled[..9], [true, true, true, true, true, true, true, true, false]);
+        assert!(d.data.iter().all(|&v| v == 6.0), "{:?}", d.data);
+        // A background at the edge at least as wide as the occlusion after it is kept.
+        let mut d = map(&[&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]]);
+        let filled = fill_conflicts(&mut d, &[2.0; 12]).unwrap();
+        assert_eq!(filled, [false, false, false, false, true, true, false, false, false, false, false, false]);
+        assert_eq!(d.data[..6], [0.0; 6]);
     }
 
     #[test]

@@ -174,7 +174,7 @@ fn table() -> Vec<Decl> {
         d("model.local_match", Flag(|s| &mut s.local_match),
             "Refine each frame's disparity by census matching within a few pixels of the network's estimate (sub-pixel, where unambiguous): more accurate, and its time (BENCHMARKS.md) added to each frame's.").read_only(),
         d("model.visibility_fill", Flag(|s| &mut s.visibility_fill),
-            "Give the pixels of each estimate that lose their right-view pixel to another pixel of the row matching it better (by census cost; the uniqueness constraint: an occlusion, or a foreground bled over one), and those whose match lies outside the right image (the columns the frame's edge hides), the smaller disparity beside their run, the background's, at confidence 0 (so that confidence_threshold > 0 leaves them invalid).").read_only(),
+            "Give the pixels of each estimate that lose their right-view pixel to another pixel of the row matching it better (by census cost; the uniqueness constraint: an occlusion, or a foreground bled over one), the smaller disparity beside their run, the background's; and the columns the frame's edge hides from the right camera (a match outside the right image, or the row's first pixels where fewer than the losing run after them) the median of the pixels seen after them; all at confidence 0 (so that confidence_threshold > 0 leaves them invalid).").read_only(),
         d("device", Text(|s| &mut s.device), "Compute device; auto = CUDA if available, else CPU.")
             .read_only().choices(&["auto", "cpu", "cuda"]),
         d("online_learning.enabled", Flag(|s| &mut s.online_enabled),
