@@ -21,9 +21,9 @@
 use crate::error::{Error, Result};
 use crate::image_io::{matched_column, DisparityMap};
 
-/// A run at the row's start (the columns the frame's edge hides, and any losing pixels from the
-/// first column on) takes the median of this many finite disparities after it: from one pixel's
-/// estimate it would spread one error over the whole band (dev scenes, BENCHMARKS.md).
+/// The columns the frame's edge hides at the row's start (`edge_band`) take the median of this
+/// many finite disparities after them: from one pixel's estimate it would spread one error over
+/// the whole band (dev scenes, BENCHMARKS.md).
 pub const EDGE_SAMPLES: usize = 15;
 
 /// Half-size of the window over which the census cost that settles a claim is averaged
@@ -71,8 +71,8 @@ pub fn conflicts(disparity: &DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
 }
 
 /// Fills every run of pixels that lose their match (`conflicts`) with the smaller finite
-/// disparity beside it; a run at the row's start with the median of the `EDGE_SAMPLES` finite
-/// disparities after it, and one at its end with the one before it. A run with nothing finite to
+/// disparity beside it, one at the row's end with the one before it, and the columns the frame's
+/// edge hides (`edge_band`) with the median of the `EDGE_SAMPLES` finite disparities after them. A run with nothing finite to
 /// take stays as it is. Returns which pixels were filled (row-major).
 pub fn fill_conflicts(disparity: &mut DisparityMap, cost: &[f32]) -> Result<Vec<bool>> {
     let lost = conflicts(disparity, cost)?;
@@ -88,6 +88,7 @@ pub fn fill_conflicts(disparity: &mut DisparityMap, cost: &[f32]) -> Result<Vec<
 fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
     let width = row.len();
     let edge = edge_band(lost);
+    // A losing run from column 0 is in the edge band: every run below starts after column 0.
     let mut x = edge;
     while x < width {
         if !lost[x] {
@@ -99,7 +100,7 @@ fn fill_runs(row: &mut [f32], lost: &[bool], filled: &mut [bool]) {
             x += 1;
         }
         let beside = |i: Option<usize>| i.map(|i| row[i]).filter(|d| d.is_finite());
-        let value = match (beside(start.checked_sub(1)), beside((x < width).then_some(x))) {
+        let value = match (beside(Some(start - 1)), beside((x < width).then_some(x))) {
             (Some(l), Some(r)) => Some(l.min(r)),
             (l, r) => l.or(r),
         };
