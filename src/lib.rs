@@ -19,6 +19,7 @@ pub mod model;
 pub mod modular;
 pub mod online;
 pub mod optimizer;
+pub mod plane_fill;
 pub mod profile;
 pub mod proxy;
 pub mod refinement;

@@ -74,6 +74,11 @@ pub struct OnlineConfig {
     /// The matcher's labels filled along rows between two labels within this many pixels of each
     /// other ([`crate::proxy::fill_rows`]); 0 = the matcher's labels alone.
     pub label_fill: f64,
+    /// Share of a flat image segment's labels that must lie within 1 px of one constant or plane
+    /// for its unlabelled pixels to get that surface ([`crate::plane_fill::fill_segments`]); 0 =
+    /// no segment fill. Off by default: its labels are about as accurate as the matcher's, but
+    /// on the stream benchmark they cost second passes (BENCHMARKS.md, "2026-12-24, night").
+    pub label_segments: f64,
     /// Frames held back from training to validate weights before they are published (the drift
     /// guard, [`crate::validation`]); 0 = publish without validation.
     pub validation_frames: usize,
@@ -137,6 +142,7 @@ impl Default for OnlineConfig {
             loss: LossConfig { w_volume: 1.0, w_m: 0.0, w_proxy: 0.1, ..LossConfig::default() },
             matcher: SgmConfig::default(),
             label_fill: 1.0,
+            label_segments: 0.0,
             validation_frames: 3,
             validation_tolerance: 0.02,
             validation_margin: 0.0,
@@ -152,6 +158,11 @@ impl Default for OnlineConfig {
 }
 
 impl OnlineConfig {
+    /// How the matcher's labels are densified ([`crate::proxy::label_pair`]).
+    pub fn fill(&self) -> crate::proxy::Fill {
+        crate::proxy::Fill { rows: self.label_fill as f32, segments: self.label_segments as f32 }
+    }
+
     /// The held-back frames are judged on centre crops of half the training crop's height: a
     /// third of them cost about one training step.
     fn validation_crop(&self) -> (usize, usize) {
@@ -506,7 +517,7 @@ impl OnlineLearner {
         let want_labels = self.config.loss.w_proxy > 0.0;
         let want_anchor = self.config.loss.w_anchor > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.scene.trainer.model.config());
-        let fill = self.config.label_fill as f32;
+        let fill = self.config.fill();
         let (counters, initial, stages) = (&mut self.counters, &self.initial, self.config.stages);
         let admission = self.buffer.offer(frame, loss, |f| {
             if want_labels {

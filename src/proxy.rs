@@ -8,6 +8,23 @@ use crate::config::NetConfig;
 use crate::error::Result;
 use crate::image_io::{DisparityMap, RgbImage};
 use crate::matcher::{self, ProxyDisparity, SgmConfig};
+use crate::plane_fill::fill_segments;
+
+/// How the matcher's labels are densified before they train: along rows ([`fill_rows`]), then
+/// over flat image segments ([`fill_segments`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fill {
+    /// Labels within this many pixels of each other fill the run between them; 0 = none.
+    pub rows: f32,
+    /// Share of a flat segment's labels that must agree on one surface for the segment to get
+    /// it; 0 = none.
+    pub segments: f32,
+}
+
+impl Fill {
+    /// The matcher's labels alone.
+    pub const NONE: Fill = Fill { rows: 0.0, segments: 0.0 };
+}
 
 /// Left- and right-view labels, each [B, 1, H, W] (pixels; NaN where the matcher is not confident).
 #[derive(Debug)]
@@ -58,19 +75,19 @@ pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
 }
 
 /// The labels of a pair as the online learner makes them: the matcher's confident disparities of
-/// both views, their rows filled between labels within `fill` pixels of each other ([`fill_rows`];
-/// 0 = the matcher's alone).
-pub fn label_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: f32) -> Result<ProxyDisparity> {
+/// both views, densified by `fill` (along rows, then over each view's flat segments).
+pub fn label_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: Fill) -> Result<ProxyDisparity> {
     let mut p = matcher::match_pair(left, right, cfg)?;
-    fill_rows(&mut p.left, fill);
-    fill_rows(&mut p.right, fill);
+    fill_rows(&mut p.left, fill.rows);
+    fill_rows(&mut p.right, fill.rows);
+    fill_segments(&mut p.left, left, fill.segments);
+    fill_segments(&mut p.right, right, fill.segments);
     Ok(p)
 }
 
 impl ProxyLabels {
-    /// Labels a pair of [1, 3, H, W] images in [0, 1]; then, with `fill` > 0, the rows of both
-    /// views' labels are filled between labels within `fill` pixels of each other ([`fill_rows`]).
-    pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig, fill: f32) -> Result<Self> {
+    /// Labels a pair of [1, 3, H, W] images in [0, 1], densified by `fill` ([`label_pair`]).
+    pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig, fill: Fill) -> Result<Self> {
         let cpu = tch::Device::Cpu;
         let (l, r) = (RgbImage::from_tensor(&left.to_device(cpu))?, RgbImage::from_tensor(&right.to_device(cpu))?);
         Self::matched(&l, &r, cfg, fill)
@@ -78,10 +95,10 @@ impl ProxyLabels {
 
     /// The matcher's labels of a pair alone (no fill).
     pub fn from_images(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<Self> {
-        Self::matched(left, right, cfg, 0.0)
+        Self::matched(left, right, cfg, Fill::NONE)
     }
 
-    fn matched(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: f32) -> Result<Self> {
+    fn matched(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: Fill) -> Result<Self> {
         let p = label_pair(left, right, cfg, fill)?;
         Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }

@@ -1,13 +1,14 @@
 //! The semi-global matcher on real Middlebury data, scored against ground truth (which only
 //! scores here): its confident labels are accurate, its left-right check rejects occluded pixels,
-//! and a known constant shift is recovered.
+//! a known constant shift is recovered, and the row and segment fills label textureless walls.
 
 use std::path::Path;
 
 use sssmnet::dataset::StereoSample;
-use sssmnet::image_io::RgbImage;
+use sssmnet::image_io::{DisparityMap, RgbImage};
 use sssmnet::matcher::{match_pair, SgmConfig};
 use sssmnet::metrics::{label_quality, non_occluded};
+use sssmnet::plane_fill::fill_segments;
 use sssmnet::proxy::fill_rows;
 
 /// A Middlebury scene's pair 1-5 with ground truth at the evaluation size (third size).
@@ -106,4 +107,40 @@ fn filled_rows_label_the_walls_the_matcher_leaves_and_beat_the_network_there() {
     // Measured: 54.2 -> 60.2 %; the filled pixels 18.2 % bad-1, the network's 72.2 %.
     assert!(after.density > before.density + 3.0, "{before:?} -> {after:?}");
     assert!(q_fill.bad_1 < 30.0 && q_fill.bad_1 < 0.5 * q_net.bad_1, "filled {q_fill:?}, network {q_net:?}");
+}
+
+#[test]
+fn filled_segments_label_the_wall_the_rows_leave_and_beat_the_network_there() {
+    // Midd1's wall again: after the row fill most of it is still unlabelled (60 % of the
+    // non-occluded pixels labelled), but the few labels on it agree on one disparity. Measured:
+    // 60.2 -> 98.1 %, the filled pixels 2.0 % bad-1, the network's 92.5 %; the right view 39.7 % of
+    // its pixels filled, 0.9 % bad-1.
+    let s = middlebury("Midd1");
+    let (gl, gr) = (s.gt_left.as_ref().unwrap(), s.gt_right.as_ref().unwrap());
+    let mut p = match_pair(&s.left, &s.right, &SgmConfig::default()).unwrap();
+    fill_rows(&mut p.left, 1.0);
+    fill_rows(&mut p.right, 1.0);
+    let (mut left, mut right) = (p.left.clone(), p.right.clone());
+    fill_segments(&mut left, &s.left, 0.7);
+    fill_segments(&mut right, &s.right, 0.7);
+    let new = |before: &DisparityMap, after: &DisparityMap| -> Vec<bool> {
+        before.data.iter().zip(&after.data).map(|(a, b)| a.is_nan() && b.is_finite()).collect()
+    };
+    let (new_left, new_right) = (new(&p.left, &left), new(&p.right, &right));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = sssmnet::checkpoint::load(&root.join("weights/fast.safetensors"), tch::Device::Cpu).unwrap();
+    let (network, _) = model.predict_images(&s.left, &s.right).unwrap();
+    let (q_fill, q_net) = (label_quality(&left, gl, Some(&new_left)), label_quality(&network, gl, Some(&new_left)));
+    let q_right = label_quality(&right, gr, Some(&new_right));
+    let right_added = 100.0 * new_right.iter().filter(|&&n| n).count() as f64 / new_right.len() as f64;
+    let noc = non_occluded(gl, gr);
+    let (before, after) = (label_quality(&p.left, gl, Some(&noc)), label_quality(&left, gl, Some(&noc)));
+    eprintln!(
+        "density {:.1} -> {:.1} %; the filled pixels: bad-1 {:.1} %, the network's {:.1} %; \
+         right view: {:.1} % of its pixels filled, bad-1 {:.1} %",
+        before.density, after.density, q_fill.bad_1, q_net.bad_1, right_added, q_right.bad_1
+    );
+    assert!(after.density > before.density + 20.0, "{before:?} -> {after:?}");
+    assert!(q_fill.bad_1 < 5.0 && q_fill.bad_1 < 0.2 * q_net.bad_1, "filled {q_fill:?}, network {q_net:?}");
+    assert!(right_added > 20.0 && q_right.bad_1 < 5.0, "right view: {right_added:.1} % filled, {q_right:?}");
 }

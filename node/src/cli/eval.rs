@@ -114,6 +114,10 @@ pub struct Args {
     /// other during adaptation (`online_learning.label_fill`; 0 = the matcher's labels alone).
     #[arg(long, default_value_t = OnlineConfig::default().label_fill)]
     adapt_label_fill: f64,
+    /// Flat image segments whose labels agree, for at least this share of them, on one surface get
+    /// it during adaptation (`online_learning.label_segments`; 0 = no segment fill).
+    #[arg(long, default_value_t = OnlineConfig::default().label_segments)]
+    adapt_label_segments: f64,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -178,6 +182,7 @@ pub fn run(args: Args) -> Result<()> {
                 freeze_features: args.adapt_freeze_features,
                 weight_average: args.adapt_weight_average,
                 label_fill: args.adapt_label_fill,
+                label_segments: args.adapt_label_segments,
                 ..Default::default()
             };
             let (l, r) = (sample.left.to_tensor(), sample.right.to_tensor());

@@ -26,6 +26,10 @@ pub struct Args {
     /// 0: the matcher's labels alone).
     #[arg(long)]
     fill: Option<f64>,
+    /// Fill flat image segments whose labels agree, for at least this share of them, on one
+    /// surface (default: the node's `online_learning.label_segments`; 0: no segment fill).
+    #[arg(long)]
+    segments: Option<f64>,
     /// Write per-pair and mean figures as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -33,7 +37,11 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let cfg = sgm_config(&args.matcher)?;
-    let fill = args.fill.unwrap_or(sssmnet::online::OnlineConfig::default().label_fill) as f32;
+    let online = sssmnet::online::OnlineConfig::default();
+    let fill = sssmnet::proxy::Fill {
+        rows: args.fill.unwrap_or(online.label_fill) as f32,
+        segments: args.segments.unwrap_or(online.label_segments) as f32,
+    };
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
@@ -62,7 +70,7 @@ pub fn run(args: Args) -> Result<()> {
     println!("{:<28} {:>7.2}% {:>7.2} {:>7.2} {:>7} {:>8.1}", "MEAN", density, bad_0_5, bad_1, "", ms);
     if let Some(path) = &args.json {
         let out = json!({
-            "matcher": cfg, "fill": fill, "scale": args.scale,
+            "matcher": cfg, "fill": fill.rows, "segments": fill.segments, "scale": args.scale,
             "pairs": rows.iter().map(|(name, q, ms)| json!({"name": name, "labels": q, "ms": ms})).collect::<Vec<_>>(),
             "mean": {"density": density, "bad_0_5": bad_0_5, "bad_1": bad_1, "ms": ms},
         });

@@ -195,6 +195,8 @@ fn table() -> Vec<Decl> {
             "Weight of the proxy term: L1 distance to the confident disparities of the built-in semi-global matcher, computed once per frame admitted to the replay buffer (0 = the photometric loss alone).").float_range(0.0, 10.0),
         d("online_learning.label_fill", Real(|s| &mut s.online.label_fill),
             "The matcher's labels are filled along each row between two labels within this many pixels of each other, by their linear interpolation: textureless walls and planes, which no matcher labels and adaptation otherwise moves at will, get the surface around them (0 = the matcher's labels alone).").float_range(0.0, 16.0),
+        d("online_learning.label_segments", Real(|s| &mut s.online.label_segments),
+            "Flat, uniformly coloured image segments (a textureless wall) whose labels lie, for at least this share of them, within 1 px of one constant disparity or plane get that surface at their unlabelled pixels, in both views (0 = no segment fill; off by default: on the stream benchmark it lowered the mean error with a fast trainer and cost second passes with a slow one; 0.7 was measured).").float_range(0.0, 1.0),
         d("online_learning.anchor_weight", Real(|s| &mut s.online.loss.w_anchor),
             "Weight of the anchor term: L1 distance to the initial weights' own disparities at the pixels the matcher leaves unlabelled (occlusions, no texture), where adaptation has nothing to go by and otherwise drifts (0 = those pixels free).").float_range(0.0, 10.0),
         d("online_learning.max_depth_weight", Real(|s| &mut s.online.loss.w_m),
