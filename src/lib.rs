@@ -4,6 +4,7 @@
 
 pub mod anchor;
 pub mod checkpoint;
+pub mod components;
 pub mod config;
 pub mod cost_volume;
 pub mod dataset;

@@ -6,6 +6,7 @@
 //! photometric error leaves the rest free: adaptation then moves the wall at will (BENCHMARKS.md,
 //! "2026-12-24, night").
 
+use crate::components;
 use crate::image_io::{DisparityMap, RgbImage};
 
 /// Mean |horizontal grey gradient| over a pixel's 9x9 window below which the pixel is flat (grey
@@ -53,36 +54,17 @@ pub fn fill_segments(map: &mut DisparityMap, image: &RgbImage, agreement: f32) {
         return;
     }
     let flat = flat_pixels(image);
-    let mut seen = vec![false; w * h];
-    let mut stack = Vec::new();
-    let mut members = Vec::new();
-    for seed in 0..w * h {
-        if seen[seed] || !flat[seed] {
-            continue;
-        }
-        seen[seed] = true;
-        stack.push(seed);
-        members.clear();
-        while let Some(i) = stack.pop() {
-            members.push(i);
-            let (u, v) = (i % w, i / w);
-            let neighbours = [
-                (u > 0).then(|| i - 1),
-                (u + 1 < w).then(|| i + 1),
-                (v > 0).then(|| i - w),
-                (v + 1 < h).then(|| i + w),
-            ];
-            for n in neighbours.into_iter().flatten() {
-                if !seen[n] && flat[n] && same_colour(image, i, n) {
-                    seen[n] = true;
-                    stack.push(n);
-                }
+    components::for_each(
+        w,
+        h,
+        |i| flat[i],
+        |i, n| same_colour(image, i, n),
+        |members| {
+            if members.len() >= MIN_SEGMENT {
+                fill_one(map, members, agreement);
             }
-        }
-        if members.len() >= MIN_SEGMENT {
-            fill_one(map, &members, agreement);
-        }
-    }
+        },
+    );
 }
 
 fn same_colour(image: &RgbImage, i: usize, j: usize) -> bool {

@@ -8,40 +8,21 @@ pub fn filter(disparity: &mut [f32], width: usize, height: usize, max_size: usiz
     if max_size == 0 || width == 0 {
         return;
     }
-    let mut label = vec![0u32; width * height];
-    let mut stack = Vec::new();
-    let mut members = Vec::new();
-    let mut next = 0u32;
-    for seed in 0..width * height {
-        if label[seed] != 0 || !disparity[seed].is_finite() {
-            continue;
-        }
-        next += 1;
-        label[seed] = next;
-        stack.push(seed);
-        members.clear();
-        while let Some(i) = stack.pop() {
-            members.push(i);
-            let (u, v) = (i % width, i / width);
-            let d = disparity[i];
-            let neighbours = [
-                (u > 0).then(|| i - 1),
-                (u + 1 < width).then(|| i + 1),
-                (v > 0).then(|| i - width),
-                (v + 1 < height).then(|| i + width),
-            ];
-            for n in neighbours.into_iter().flatten() {
-                if label[n] == 0 && disparity[n].is_finite() && (disparity[n] - d).abs() <= max_diff {
-                    label[n] = next;
-                    stack.push(n);
-                }
+    let mut small = Vec::new();
+    let d = &*disparity;
+    crate::components::for_each(
+        width,
+        height,
+        |i| d[i].is_finite(),
+        |i, n| (d[n] - d[i]).abs() <= max_diff,
+        |blob| {
+            if blob.len() < max_size {
+                small.extend_from_slice(blob);
             }
-        }
-        if members.len() < max_size {
-            for &i in &members {
-                disparity[i] = f32::NAN;
-            }
-        }
+        },
+    );
+    for i in small {
+        disparity[i] = f32::NAN;
     }
 }
 
