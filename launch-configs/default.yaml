@@ -43,8 +43,10 @@
       proxy_weight: 0.1  # [0.0, 10.0]
       # The matcher's labels are filled along each row between two labels within this many pixels of each other, by their linear interpolation: textureless walls and planes, which no matcher labels and adaptation otherwise moves at will, get the surface around them (0 = the matcher's labels alone).
       label_fill: 1.0  # [0.0, 16.0]
-      # Flat, uniformly coloured image segments (a textureless wall) whose labels lie, for at least this share of them, within 1 px of one constant disparity or plane get that surface at their unlabelled pixels, in both views (0 = no segment fill; off by default: on the stream benchmark it lowered the mean error with a fast trainer and cost second passes with a slow one; 0.7 was measured).
-      label_segments: 0.0  # [0.0, 1.0]
+      # Labels whose match lies within this many pixels of the other view's edge are dropped, after the fills: there the network's cost volume is cut short, so it cannot fit them, and fitting them dragged the columns the frame's edge hides (0 = keep them).
+      label_edge_margin: 25.0  # [0.0, 256.0]
+      # Flat, uniformly coloured image segments (a textureless wall) whose labels lie, for at least this share of them, within 1 px of one constant disparity or plane get that surface at their unlabelled pixels near a label that agrees with it, in both views; the held-back frames the drift guard judges on keep the matcher's and the row fill's labels alone (0 = no segment fill).
+      label_segments: 0.7  # [0.0, 1.0]
       # Weight of the anchor term: L1 distance to the initial weights' own disparities at the pixels the matcher leaves unlabelled (occlusions, no texture), where adaptation has nothing to go by and otherwise drifts (0 = those pixels free).
       anchor_weight: 0.0  # [0.0, 10.0]
       # Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.

@@ -74,10 +74,13 @@ pub struct OnlineConfig {
     /// The matcher's labels filled along rows between two labels within this many pixels of each
     /// other ([`crate::proxy::fill_rows`]); 0 = the matcher's labels alone.
     pub label_fill: f64,
+    /// Labels whose match lies within this many pixels of the other view's edge are dropped
+    /// ([`crate::proxy::drop_near_edges`]); 0 = none.
+    pub label_edge_margin: f64,
     /// Share of a flat image segment's labels that must lie within 1 px of one constant or plane
     /// for its unlabelled pixels to get that surface ([`crate::plane_fill::fill_segments`]); 0 =
-    /// no segment fill. Off by default: its labels are about as accurate as the matcher's, but
-    /// on the stream benchmark they cost second passes (BENCHMARKS.md, "2026-12-24, night").
+    /// no segment fill. Off in the learning core, for the paper's protocol; the node's stream has it
+    /// on (BENCHMARKS.md, "2026-12-24, late night").
     pub label_segments: f64,
     /// Frames held back from training to validate weights before they are published (the drift
     /// guard, [`crate::validation`]); 0 = publish without validation.
@@ -142,6 +145,7 @@ impl Default for OnlineConfig {
             loss: LossConfig { w_volume: 1.0, w_m: 0.0, w_proxy: 0.1, ..LossConfig::default() },
             matcher: SgmConfig::default(),
             label_fill: 1.0,
+            label_edge_margin: 0.0,
             label_segments: 0.0,
             validation_frames: 3,
             validation_tolerance: 0.02,
@@ -158,9 +162,21 @@ impl Default for OnlineConfig {
 }
 
 impl OnlineConfig {
-    /// How the matcher's labels are densified ([`crate::proxy::label_pair`]).
-    pub fn fill(&self) -> crate::proxy::Fill {
-        crate::proxy::Fill { rows: self.label_fill as f32, segments: self.label_segments as f32 }
+    /// How the matcher's labels of a training frame are shaped ([`crate::proxy::label_pair`]).
+    pub fn shaping(&self) -> crate::proxy::Shaping {
+        crate::proxy::Shaping {
+            edge_margin: self.label_edge_margin as f32,
+            rows: self.label_fill as f32,
+            segments: self.label_segments as f32,
+        }
+    }
+
+    /// The labels of a held-back frame, which the drift guard judges on: without the segment
+    /// fill, whose surfaces are a guess the guard would take for the truth. Judged on them, the
+    /// guard discarded every set of weights of Plastic's first visit on the stream benchmark
+    /// (BENCHMARKS.md, "2026-12-24, night").
+    pub fn guard_shaping(&self) -> crate::proxy::Shaping {
+        crate::proxy::Shaping { segments: 0.0, ..self.shaping() }
     }
 
     /// The held-back frames are judged on centre crops of half the training crop's height: a
@@ -517,11 +533,12 @@ impl OnlineLearner {
         let want_labels = self.config.loss.w_proxy > 0.0;
         let want_anchor = self.config.loss.w_anchor > 0.0;
         let matcher = labeller_for(&self.config.matcher, self.scene.trainer.model.config());
-        let fill = self.config.fill();
+        let shaping =
+            if self.scene.held_out.would_claim_next() { self.config.guard_shaping() } else { self.config.shaping() };
         let (counters, initial, stages) = (&mut self.counters, &self.initial, self.config.stages);
         let admission = self.buffer.offer(frame, loss, |f| {
             if want_labels {
-                match ProxyLabels::compute(&f.left, &f.right, &matcher, fill) {
+                match ProxyLabels::compute(&f.left, &f.right, &matcher, shaping) {
                     Ok(p) => {
                         counters.last_label_density = p.density();
                         f.proxy = Some(p);

@@ -23,6 +23,11 @@ const MIN_SEGMENT: usize = 200;
 const MIN_LABELS: usize = 50;
 /// A label is an inlier of a surface within this many pixels of it.
 const INLIER: f32 = 1.0;
+/// A segment's unlabelled pixels get its surface only within this many pixels (along rows and
+/// columns) of a label that agrees with it: a plane fitted to labels in one corner of a wall
+/// extrapolates badly across the rest (Midd2 1-2's corner on the stream, BENCHMARKS.md,
+/// "2026-12-24, night"), and 20 px kept fewer gains than 40 there.
+const REACH: usize = 40;
 /// Iteratively reweighted least squares of the plane: iterations, and the residual below which a
 /// label's weight stops growing (an L1 fit, robust to the matcher's stray labels).
 const IRLS_ITERATIONS: usize = 8;
@@ -44,10 +49,11 @@ impl Surface {
 
 /// Fills the unlabelled (NaN) pixels of each flat segment of `image` whose labels in `map` lie, for
 /// at least `agreement` of them, within 1 px of one constant disparity (their median) or of one
-/// plane (a robust fit), whichever holds more of them. The constant is tried because a plane fitted
-/// to labels in one corner of a wall extrapolates badly across the rest of it. Segments with too
-/// few pixels or labels, filled values below 0, and `agreement` <= 0 or NaN leave pixels as they
-/// are; a map whose size differs from the image's is left alone.
+/// plane (a robust fit), whichever holds more of them, at the pixels within [`REACH`] of a label
+/// that agrees with it. The constant is tried because a plane fitted to labels in one corner of a
+/// wall extrapolates badly across the rest of it. Segments with too few pixels or labels, filled
+/// values below 0, and `agreement` <= 0 or NaN leave pixels as they are; a map whose size differs
+/// from the image's is left alone.
 pub fn fill_segments(map: &mut DisparityMap, image: &RgbImage, agreement: f32) {
     let (w, h) = (map.width, map.height);
     if agreement.is_nan() || agreement <= 0.0 || w == 0 || h == 0 || image.width != w || image.height != h {
@@ -121,13 +127,70 @@ fn fill_one(map: &mut DisparityMap, members: &[usize], agreement: f32) {
     if (n as f32) < agreement * labels.len() as f32 {
         return;
     }
+    let agreeing: Vec<(usize, usize)> =
+        labels.iter().filter(|&&(u, v, d)| (surface.at(u, v) - d).abs() <= INLIER).map(|&(u, v, _)| (u, v)).collect();
+    let reached = Reach::of(members, w, &agreeing);
     for &i in members {
-        if !map.data[i].is_finite() {
+        if !map.data[i].is_finite() && reached.covers(i % w, i / w) {
             let d = surface.at(i % w, i / w);
             if d.is_finite() && d >= 0.0 {
                 map.data[i] = d;
             }
         }
+    }
+}
+
+/// The pixels of a segment's bounding box within [`REACH`] (Chebyshev distance) of a point.
+struct Reach {
+    x0: usize,
+    y0: usize,
+    width: usize,
+    near: Vec<bool>,
+}
+
+impl Reach {
+    /// Over the bounding box of `members` (indices into rows of `w`), dilating `points` by REACH:
+    /// a box sum along rows, then along columns.
+    fn of(members: &[usize], w: usize, points: &[(usize, usize)]) -> Self {
+        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+        for &i in members {
+            let (u, v) = (i % w, i / w);
+            (x0, y0, x1, y1) = (x0.min(u), y0.min(v), x1.max(u), y1.max(v));
+        }
+        let (bw, bh) = ((x1 + 1).saturating_sub(x0), (y1 + 1).saturating_sub(y0));
+        let mut marks = vec![0u32; bw * bh];
+        for &(u, v) in points.iter().filter(|&&(u, v)| (x0..=x1).contains(&u) && (y0..=y1).contains(&v)) {
+            marks[(v - y0) * bw + (u - x0)] = 1;
+        }
+        let window = |line: &[u32], out: &mut Vec<u32>| {
+            let mut prefix = vec![0u32; line.len() + 1];
+            for (k, &m) in line.iter().enumerate() {
+                prefix[k + 1] = prefix[k] + m;
+            }
+            out.clear();
+            out.extend(
+                (0..line.len()).map(|k| prefix[(k + REACH + 1).min(line.len())] - prefix[k.saturating_sub(REACH)]),
+            );
+        };
+        let mut rows = vec![0u32; bw * bh];
+        let mut out = Vec::new();
+        for (line, dst) in marks.chunks_exact(bw.max(1)).zip(rows.chunks_exact_mut(bw.max(1))) {
+            window(line, &mut out);
+            dst.copy_from_slice(&out);
+        }
+        let mut near = vec![false; bw * bh];
+        let mut column = vec![0u32; bh];
+        for x in 0..bw {
+            column.iter_mut().enumerate().for_each(|(y, c)| *c = rows[y * bw + x]);
+            window(&column, &mut out);
+            out.iter().enumerate().for_each(|(y, &n)| near[y * bw + x] = n > 0);
+        }
+        Self { x0, y0, width: bw, near }
+    }
+
+    fn covers(&self, u: usize, v: usize) -> bool {
+        let inside = u >= self.x0 && v >= self.y0 && u - self.x0 < self.width;
+        inside && self.near.get((v - self.y0) * self.width + (u - self.x0)).copied().unwrap_or(false)
     }
 }
 
@@ -231,6 +294,21 @@ mod tests {
         let filled: Vec<usize> = (0..map.data.len()).filter(|&i| i != 1 && i != 8).collect();
         assert!(filled.iter().all(|&i| map.data[i] == 12.0));
         assert_eq!((map.data[1], map.data[8]), (40.0, 3.0), "labels are never changed");
+    }
+
+    #[test]
+    fn the_surface_reaches_only_so_far_from_its_agreeing_labels() {
+        // A wall 200 px wide whose labels all lie in its first 10 columns.
+        let (w, h) = (200, 30);
+        let image = two_tone(w, h, 0..0);
+        let mut map = sparse(w, h, 1, |_, _| 12.0);
+        for v in 0..h {
+            map.data[v * w + 10..(v + 1) * w].fill(N);
+        }
+        fill_segments(&mut map, &image, 0.7);
+        let last = 9 + REACH;
+        assert!((0..h).all(|v| map.data[v * w + last] == 12.0), "within reach");
+        assert!((0..h).all(|v| map.data[v * w + last + 1].is_nan()), "beyond reach");
     }
 
     #[test]

@@ -10,10 +10,14 @@ use crate::image_io::{DisparityMap, RgbImage};
 use crate::matcher::{self, ProxyDisparity, SgmConfig};
 use crate::plane_fill::fill_segments;
 
-/// How the matcher's labels are densified before they train: along rows ([`fill_rows`]), then
-/// over flat image segments ([`fill_segments`]).
+/// How the matcher's labels are shaped before they train: densified along rows ([`fill_rows`]) and
+/// over flat image segments ([`fill_segments`]), then thinned at the views' edges
+/// ([`drop_near_edges`]), where filled labels are as unfittable as the matcher's.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Fill {
+pub struct Shaping {
+    /// Labels whose match lies within this many pixels of the other view's edge are dropped; 0 =
+    /// none.
+    pub edge_margin: f32,
     /// Labels within this many pixels of each other fill the run between them; 0 = none.
     pub rows: f32,
     /// Share of a flat segment's labels that must agree on one surface for the segment to get
@@ -21,9 +25,9 @@ pub struct Fill {
     pub segments: f32,
 }
 
-impl Fill {
+impl Shaping {
     /// The matcher's labels alone.
-    pub const NONE: Fill = Fill { rows: 0.0, segments: 0.0 };
+    pub const NONE: Shaping = Shaping { edge_margin: 0.0, rows: 0.0, segments: 0.0 };
 }
 
 /// Left- and right-view labels, each [B, 1, H, W] (pixels; NaN where the matcher is not confident).
@@ -74,32 +78,56 @@ pub fn fill_rows(map: &mut DisparityMap, agree: f32) {
     }
 }
 
+/// Drops the labels whose match in the other view lies within `margin` pixels of its edge: x - d <
+/// margin in the left view, x + d > W - 1 - margin in the right. At column x the network's cost
+/// volume has no feature beyond disparity x, so it cannot fit a label there as it fits one
+/// elsewhere, and fitting it dragged its first columns (Books' pair 1-2 on the stream,
+/// BENCHMARKS.md, "2026-12-24, evening"). `margin` <= 0 or NaN drops nothing.
+pub fn drop_near_edges(p: &mut ProxyDisparity, margin: f32) {
+    if margin.is_nan() || margin <= 0.0 {
+        return;
+    }
+    let drop = |map: &mut DisparityMap, outside: &dyn Fn(f32, f32) -> bool| {
+        let w = map.width.max(1);
+        for (i, d) in map.data.iter_mut().enumerate() {
+            if outside((i % w) as f32, *d) {
+                *d = f32::NAN;
+            }
+        }
+    };
+    let last = (p.right.width.max(1) - 1) as f32;
+    drop(&mut p.left, &|x, d| x - d < margin);
+    drop(&mut p.right, &|x, d| x + d > last - margin);
+}
+
 /// The labels of a pair as the online learner makes them: the matcher's confident disparities of
-/// both views, densified by `fill` (along rows, then over each view's flat segments).
-pub fn label_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: Fill) -> Result<ProxyDisparity> {
+/// both views, shaped by `shaping` (densified along rows and over each view's flat segments, then
+/// thinned at the edges).
+pub fn label_pair(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, shaping: Shaping) -> Result<ProxyDisparity> {
     let mut p = matcher::match_pair(left, right, cfg)?;
-    fill_rows(&mut p.left, fill.rows);
-    fill_rows(&mut p.right, fill.rows);
-    fill_segments(&mut p.left, left, fill.segments);
-    fill_segments(&mut p.right, right, fill.segments);
+    fill_rows(&mut p.left, shaping.rows);
+    fill_rows(&mut p.right, shaping.rows);
+    fill_segments(&mut p.left, left, shaping.segments);
+    fill_segments(&mut p.right, right, shaping.segments);
+    drop_near_edges(&mut p, shaping.edge_margin);
     Ok(p)
 }
 
 impl ProxyLabels {
-    /// Labels a pair of [1, 3, H, W] images in [0, 1], densified by `fill` ([`label_pair`]).
-    pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig, fill: Fill) -> Result<Self> {
+    /// Labels a pair of [1, 3, H, W] images in [0, 1], shaped by `shaping` ([`label_pair`]).
+    pub fn compute(left: &Tensor, right: &Tensor, cfg: &SgmConfig, shaping: Shaping) -> Result<Self> {
         let cpu = tch::Device::Cpu;
         let (l, r) = (RgbImage::from_tensor(&left.to_device(cpu))?, RgbImage::from_tensor(&right.to_device(cpu))?);
-        Self::matched(&l, &r, cfg, fill)
+        Self::matched(&l, &r, cfg, shaping)
     }
 
     /// The matcher's labels of a pair alone (no fill).
     pub fn from_images(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig) -> Result<Self> {
-        Self::matched(left, right, cfg, Fill::NONE)
+        Self::matched(left, right, cfg, Shaping::NONE)
     }
 
-    fn matched(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, fill: Fill) -> Result<Self> {
-        let p = label_pair(left, right, cfg, fill)?;
+    fn matched(left: &RgbImage, right: &RgbImage, cfg: &SgmConfig, shaping: Shaping) -> Result<Self> {
+        let p = label_pair(left, right, cfg, shaping)?;
         Ok(Self { left: to_tensor(&p.left), right: to_tensor(&p.right) })
     }
 
@@ -158,6 +186,22 @@ mod tests {
         let labelled: Vec<bool> = m.data.iter().map(|v| v.is_finite()).collect();
         assert_eq!(labelled, vec![false, true, false, false, true, true, true, false]);
         assert_eq!(m.data[5], 20.25);
+    }
+
+    #[test]
+    fn labels_matched_within_the_margin_of_the_other_views_edge_are_dropped() {
+        // Left x - d: 0, NaN, 1.5, 3, 2, 4; right x + d: 0, 2, 4, 3.5, 4, NaN; the last column is 5.
+        let mut p =
+            ProxyDisparity { left: row(&[0.0, N, 0.5, 0.0, 2.0, 1.0]), right: row(&[0.0, 1.0, 2.0, 0.5, 0.0, N]) };
+        drop_near_edges(&mut p, 1.6);
+        let kept = |m: &DisparityMap| m.data.iter().map(|d| d.is_finite()).collect::<Vec<_>>();
+        assert_eq!(kept(&p.left), vec![false, false, false, true, true, true]);
+        assert_eq!(kept(&p.right), vec![true, true, false, false, false, false]);
+        for margin in [0.0, -3.0, f32::NAN] {
+            let mut q = ProxyDisparity { left: row(&[0.0, 1.0]), right: row(&[5.0, 0.0]) };
+            drop_near_edges(&mut q, margin);
+            assert!(q.left.data.iter().chain(&q.right.data).all(|d| d.is_finite()), "margin {margin}");
+        }
     }
 
     #[test]

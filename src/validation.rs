@@ -173,7 +173,17 @@ impl HeldOut {
     /// Counts an admission; true when this admitted frame is to be held back.
     pub fn claims_next(&mut self) -> bool {
         self.admitted += 1;
-        self.capacity > 0 && self.admitted >= 2 && (self.admitted - 2).is_multiple_of(HOLD_OUT_EVERY)
+        self.claims(self.admitted)
+    }
+
+    /// Whether the next frame admitted will be held back ([`HeldOut::claims_next`], without
+    /// counting it): its labels are made before the admission is known.
+    pub fn would_claim_next(&self) -> bool {
+        self.claims(self.admitted + 1)
+    }
+
+    fn claims(&self, admitted: u64) -> bool {
+        self.capacity > 0 && admitted >= 2 && (admitted - 2).is_multiple_of(HOLD_OUT_EVERY)
     }
 
     /// Holds `frame` back (its centre crop), judged from now on against `initial` and `accepted`.
@@ -323,5 +333,9 @@ mod tests {
         assert_eq!(at, vec![2, 6, 10]);
         let mut off = HeldOut::new(0, (64, 64), None);
         assert!((0..10).all(|_| !off.claims_next()));
+        let mut peek = HeldOut::new(3, (64, 64), None);
+        let foreseen: Vec<bool> =
+            (0..11).map(|_| (peek.would_claim_next(), peek.claims_next())).map(|(w, c)| w == c).collect();
+        assert!(foreseen.iter().all(|&same| same), "would_claim_next foresees claims_next");
     }
 }

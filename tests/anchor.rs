@@ -38,7 +38,7 @@ fn anchor_labels_are_the_initial_output_where_the_matcher_gives_none() {
     tch::set_num_threads(1);
     let (model, (l, r)) = (shipped(), wood2());
     let matcher = labeller_for(&OnlineConfig::default().matcher, model.config());
-    let proxy = ProxyLabels::compute(&l, &r, &matcher, OnlineConfig::default().fill()).unwrap();
+    let proxy = ProxyLabels::compute(&l, &r, &matcher, OnlineConfig::default().shaping()).unwrap();
     let anchor = anchor_labels(&model, &l, &r, Some(&proxy), STAGES).unwrap();
     let labelled = proxy.left.isfinite();
     let anchored = anchor.left.isfinite();
@@ -59,7 +59,7 @@ fn steps_with_the_anchor_term_move_the_unlabelled_pixels_less() {
     tch::set_num_threads(1);
     let (initial, (l, r)) = (shipped(), wood2());
     let matcher = labeller_for(&OnlineConfig::default().matcher, initial.config());
-    let fill = OnlineConfig::default().fill();
+    let fill = OnlineConfig::default().shaping();
     let unlabelled = ProxyLabels::compute(&l, &r, &matcher, fill).unwrap().left.isnan().to_kind(Kind::Float);
     let before = left_disparity(&initial, &l, &r);
     let drift = |w_anchor: f64| -> f64 {

@@ -237,7 +237,7 @@ pub fn run(args: Args) -> Result<()> {
     let crop = args.crop.as_deref().map_or(online.max_crop, |c| (c[0], c[1]));
     let (ch, cw) = (crop.0.min(height as usize) as i64, crop.1.min(width as usize) as i64);
     let (crop_left, crop_right) = (left.narrow(2, 0, ch).narrow(3, 0, cw), right.narrow(2, 0, ch).narrow(3, 0, cw));
-    let labels = ProxyLabels::compute(&crop_left, &crop_right, &labeller, online.fill())?;
+    let labels = ProxyLabels::compute(&crop_left, &crop_right, &labeller, online.shaping())?;
     let (mut train_ms, mut modular_ms) = (Vec::new(), Vec::new());
     let mut train_profile = json!(null);
     if args.train_runs > 0 {

@@ -118,6 +118,10 @@ pub struct Args {
     /// it during adaptation (`online_learning.label_segments`; 0 = no segment fill).
     #[arg(long, default_value_t = OnlineConfig::default().label_segments)]
     adapt_label_segments: f64,
+    /// Labels whose match lies within this many pixels of the other view's edge are dropped during
+    /// adaptation (`online_learning.label_edge_margin`; 0 = none).
+    #[arg(long, default_value_t = OnlineConfig::default().label_edge_margin)]
+    adapt_label_edge_margin: f64,
 }
 
 fn row(name: &str, e: &Evaluation) -> String {
@@ -183,6 +187,7 @@ pub fn run(args: Args) -> Result<()> {
                 weight_average: args.adapt_weight_average,
                 label_fill: args.adapt_label_fill,
                 label_segments: args.adapt_label_segments,
+                label_edge_margin: args.adapt_label_edge_margin,
                 ..Default::default()
             };
             let (l, r) = (sample.left.to_tensor(), sample.right.to_tensor());

@@ -30,6 +30,10 @@ pub struct Args {
     /// surface (default: the node's `online_learning.label_segments`; 0: no segment fill).
     #[arg(long)]
     segments: Option<f64>,
+    /// Drop the labels whose match lies within this many pixels of the other view's edge
+    /// (default: the node's `online_learning.label_edge_margin`; 0: none).
+    #[arg(long)]
+    edge_margin: Option<f64>,
     /// Write per-pair and mean figures as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -38,7 +42,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let cfg = sgm_config(&args.matcher)?;
     let online = sssmnet::online::OnlineConfig::default();
-    let fill = sssmnet::proxy::Fill {
+    let shaping = sssmnet::proxy::Shaping {
+        edge_margin: args.edge_margin.unwrap_or(online.label_edge_margin) as f32,
         rows: args.fill.unwrap_or(online.label_fill) as f32,
         segments: args.segments.unwrap_or(online.label_segments) as f32,
     };
@@ -53,7 +58,7 @@ pub fn run(args: Args) -> Result<()> {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
-        let proxy = sssmnet::proxy::label_pair(&sample.left, &sample.right, &cfg, fill)?;
+        let proxy = sssmnet::proxy::label_pair(&sample.left, &sample.right, &cfg, shaping)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let mask = sample.gt_right.as_ref().map(|r| metrics::non_occluded(gt, r));
         let q = metrics::label_quality(&proxy.left, gt, mask.as_deref());
@@ -70,7 +75,7 @@ pub fn run(args: Args) -> Result<()> {
     println!("{:<28} {:>7.2}% {:>7.2} {:>7.2} {:>7} {:>8.1}", "MEAN", density, bad_0_5, bad_1, "", ms);
     if let Some(path) = &args.json {
         let out = json!({
-            "matcher": cfg, "fill": fill.rows, "segments": fill.segments, "scale": args.scale,
+            "matcher": cfg, "fill": shaping.rows, "segments": shaping.segments, "edge_margin": shaping.edge_margin, "scale": args.scale,
             "pairs": rows.iter().map(|(name, q, ms)| json!({"name": name, "labels": q, "ms": ms})).collect::<Vec<_>>(),
             "mean": {"density": density, "bad_0_5": bad_0_5, "bad_1": bad_1, "ms": ms},
         });

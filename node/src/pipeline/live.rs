@@ -590,6 +590,7 @@ impl StereoBackend for LiveBackend {
             kv("anchor_weight", settings.online.loss.w_anchor.to_string()),
             kv("label_fill", settings.online.label_fill.to_string()),
             kv("label_segments", settings.online.label_segments.to_string()),
+            kv("label_edge_margin", settings.online.label_edge_margin.to_string()),
             kv("proxy_label_density", format!("{:.3}", st.proxy_label_density)),
             kv("proxy_label_errors", st.proxy_label_errors.to_string()),
             kv("last_checkpoint", st.last_checkpoint),

@@ -94,6 +94,15 @@ pub const STREAM_WEIGHT_AVERAGE: f64 = 0.8;
 /// "2026-12-23").
 pub const STREAM_WARMUP_STEPS: u64 = 3;
 
+/// The stream's segment fill of the labels (`online_learning.label_segments`) and their margin at
+/// the views' edges (`online_learning.label_edge_margin`), adopted together: on the virtual 5 Hz
+/// stream at four trainer speeds they left 50 first visits better of 52 against 44, 41 second
+/// passes no worse against 44, and a lower mean error at three speeds (BENCHMARKS.md, "Live
+/// adaptation", "2026-12-24, late night"). The learning core keeps both off, for the paper's
+/// protocol.
+pub const STREAM_LABEL_SEGMENTS: f64 = 0.7;
+pub const STREAM_LABEL_EDGE_MARGIN: f64 = 25.0;
+
 /// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
 /// with local matching is as accurate as `fast` on the Middlebury protocol at a quarter of its
 /// inference time (BENCHMARKS.md, "Local matching").
@@ -180,6 +189,8 @@ impl Default for PipelineSettings {
                 learning_rate: STREAM_LEARNING_RATE,
                 weight_average: STREAM_WEIGHT_AVERAGE,
                 warmup_steps: STREAM_WARMUP_STEPS,
+                label_segments: STREAM_LABEL_SEGMENTS,
+                label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
                 // Full steps, the learning core's default: on the stream benchmark modular steps
                 // drifted (BENCHMARKS.md, live adaptation).
                 ..OnlineConfig::default()
@@ -282,6 +293,8 @@ mod tests {
             learning_rate: STREAM_LEARNING_RATE,
             weight_average: STREAM_WEIGHT_AVERAGE,
             warmup_steps: STREAM_WARMUP_STEPS,
+            label_segments: STREAM_LABEL_SEGMENTS,
+            label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
             ..core
         };
         assert_eq!(s.online, stream);
