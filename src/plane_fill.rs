@@ -45,6 +45,11 @@ impl Surface {
     fn at(&self, u: usize, v: usize) -> f32 {
         (self.a * u as f64 + self.b * v as f64 + self.c) as f32
     }
+
+    /// Whether a label (u, v, d) is an inlier of the surface.
+    fn agrees(&self, &(u, v, d): &(usize, usize, f32)) -> bool {
+        (self.at(u, v) - d).abs() <= INLIER
+    }
 }
 
 /// Fills the unlabelled (NaN) pixels of each flat segment of `image` whose labels in `map` lie, for
@@ -83,28 +88,34 @@ fn same_colour(image: &RgbImage, i: usize, j: usize) -> bool {
 fn flat_pixels(image: &RgbImage) -> Vec<bool> {
     let (w, h) = (image.width, image.height);
     let grey: Vec<f32> = image.data.chunks_exact(3).map(|p| (p[0] + p[1] + p[2]) / 3.0).collect();
-    // Summed-area table of the gradient, one row and column of zeros in front.
+    let gradient: Vec<f64> =
+        (0..w * h).map(|i| if i % w + 1 < w { (grey[i + 1] - grey[i]).abs() as f64 } else { 0.0 }).collect();
+    // Non-finite images compare false: such pixels are never flat.
+    window_means(&gradient, w, h, FLAT_RADIUS).into_iter().map(|m| m < FLAT_GRADIENT as f64).collect()
+}
+
+/// The mean of `values` (rows of `w`, `h` of them) over each pixel's (2r + 1) x (2r + 1) window,
+/// clipped at the border, by a summed-area table.
+fn window_means(values: &[f64], w: usize, h: usize, r: usize) -> Vec<f64> {
+    // One row and column of zeros in front.
     let mut sat = vec![0f64; (w + 1) * (h + 1)];
     for v in 0..h {
         let mut row = 0f64;
         for u in 0..w {
-            let g = if u + 1 < w { (grey[v * w + u + 1] - grey[v * w + u]).abs() } else { 0.0 };
-            row += g as f64;
+            row += values[v * w + u];
             sat[(v + 1) * (w + 1) + u + 1] = sat[v * (w + 1) + u + 1] + row;
         }
     }
-    let mut flat = vec![false; w * h];
+    let mut means = vec![0f64; w * h];
     for v in 0..h {
-        let (y0, y1) = (v.saturating_sub(FLAT_RADIUS), (v + FLAT_RADIUS + 1).min(h));
+        let (y0, y1) = (v.saturating_sub(r), (v + r + 1).min(h));
         for u in 0..w {
-            let (x0, x1) = (u.saturating_sub(FLAT_RADIUS), (u + FLAT_RADIUS + 1).min(w));
+            let (x0, x1) = (u.saturating_sub(r), (u + r + 1).min(w));
             let sum = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0] + sat[y0 * (w + 1) + x0];
-            let n = ((y1 - y0) * (x1 - x0)) as f64;
-            // Non-finite images compare false: such pixels are never flat.
-            flat[v * w + u] = sum / n < FLAT_GRADIENT as f64;
+            means[v * w + u] = sum / ((y1 - y0) * (x1 - x0)) as f64;
         }
     }
-    flat
+    means
 }
 
 fn fill_one(map: &mut DisparityMap, members: &[usize], agreement: f32) {
@@ -114,7 +125,7 @@ fn fill_one(map: &mut DisparityMap, members: &[usize], agreement: f32) {
     if labels.len() < MIN_LABELS || labels.len() == members.len() {
         return;
     }
-    let inliers = |s: &Surface| labels.iter().filter(|&&(u, v, d)| (s.at(u, v) - d).abs() <= INLIER).count();
+    let inliers = |s: &Surface| labels.iter().filter(|l| s.agrees(l)).count();
     let constant = Surface { a: 0.0, b: 0.0, c: median(labels.iter().map(|l| l.2).collect()) as f64 };
     let mut best = (inliers(&constant), constant);
     if let Some(plane) = robust_plane(&labels) {
@@ -127,8 +138,7 @@ fn fill_one(map: &mut DisparityMap, members: &[usize], agreement: f32) {
     if (n as f32) < agreement * labels.len() as f32 {
         return;
     }
-    let agreeing: Vec<(usize, usize)> =
-        labels.iter().filter(|&&(u, v, d)| (surface.at(u, v) - d).abs() <= INLIER).map(|&(u, v, _)| (u, v)).collect();
+    let agreeing: Vec<(usize, usize)> = labels.iter().filter(|l| surface.agrees(l)).map(|&(u, v, _)| (u, v)).collect();
     let reached = Reach::of(members, w, &agreeing);
     for &i in members {
         if !map.data[i].is_finite() && reached.covers(i % w, i / w) {
@@ -149,8 +159,8 @@ struct Reach {
 }
 
 impl Reach {
-    /// Over the bounding box of `members` (indices into rows of `w`), dilating `points` by REACH:
-    /// a box sum along rows, then along columns.
+    /// Over the bounding box of `members` (indices into rows of `w`): the pixels whose window of
+    /// half-side REACH holds one of `points`.
     fn of(members: &[usize], w: usize, points: &[(usize, usize)]) -> Self {
         let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
         for &i in members {
@@ -158,33 +168,11 @@ impl Reach {
             (x0, y0, x1, y1) = (x0.min(u), y0.min(v), x1.max(u), y1.max(v));
         }
         let (bw, bh) = ((x1 + 1).saturating_sub(x0), (y1 + 1).saturating_sub(y0));
-        let mut marks = vec![0u32; bw * bh];
+        let mut marks = vec![0f64; bw * bh];
         for &(u, v) in points.iter().filter(|&&(u, v)| (x0..=x1).contains(&u) && (y0..=y1).contains(&v)) {
-            marks[(v - y0) * bw + (u - x0)] = 1;
+            marks[(v - y0) * bw + (u - x0)] = 1.0;
         }
-        let window = |line: &[u32], out: &mut Vec<u32>| {
-            let mut prefix = vec![0u32; line.len() + 1];
-            for (k, &m) in line.iter().enumerate() {
-                prefix[k + 1] = prefix[k] + m;
-            }
-            out.clear();
-            out.extend(
-                (0..line.len()).map(|k| prefix[(k + REACH + 1).min(line.len())] - prefix[k.saturating_sub(REACH)]),
-            );
-        };
-        let mut rows = vec![0u32; bw * bh];
-        let mut out = Vec::new();
-        for (line, dst) in marks.chunks_exact(bw.max(1)).zip(rows.chunks_exact_mut(bw.max(1))) {
-            window(line, &mut out);
-            dst.copy_from_slice(&out);
-        }
-        let mut near = vec![false; bw * bh];
-        let mut column = vec![0u32; bh];
-        for x in 0..bw {
-            column.iter_mut().enumerate().for_each(|(y, c)| *c = rows[y * bw + x]);
-            window(&column, &mut out);
-            out.iter().enumerate().for_each(|(y, &n)| near[y * bw + x] = n > 0);
-        }
+        let near = window_means(&marks, bw, bh, REACH).into_iter().map(|m| m > 0.0).collect();
         Self { x0, y0, width: bw, near }
     }
 
