@@ -109,6 +109,10 @@ pub struct OnlineConfig {
     /// Decay of the moving average of the trained weights that is judged and published
     /// ([`crate::weight_average`]); 0 = the trained weights themselves.
     pub weight_average: f64,
+    /// Ceiling of the average's decay as a scene's steps accumulate: the decay of its n-th step
+    /// is n / (n + 1), the running mean since the start, between `weight_average` and this; at
+    /// or below `weight_average`, `weight_average` throughout.
+    pub weight_average_max: f64,
     /// Steps over which the learning rate ramps up after the optimiser (re)starts ([`WARMUP_STEPS`]).
     pub warmup_steps: u64,
 }
@@ -156,6 +160,7 @@ impl Default for OnlineConfig {
             stages: None,
             freeze_features: false,
             weight_average: 0.0,
+            weight_average_max: 0.0,
             warmup_steps: WARMUP_STEPS,
         }
     }
@@ -279,7 +284,7 @@ impl SceneState {
             optimiser_steps: 0,
             average: None,
         };
-        state.configure_average(config.weight_average)?;
+        state.configure_average(config.weight_average, config.weight_average_max)?;
         Ok(state)
     }
 
@@ -287,17 +292,20 @@ impl SceneState {
         adapted(&self.trainer, &self.average)
     }
 
-    /// Averaging as `decay` says (0 = off): started at the published weights when switched on.
-    /// Any other decay goes through [`WeightAverage`]'s check, so one it refuses changes nothing.
-    fn configure_average(&mut self, decay: f64) -> Result<()> {
+    /// Averaging as `decay` says (0 = off), under the running mean's ceiling `max_decay`: started
+    /// at the published weights when switched on. Any other pair goes through [`WeightAverage`]'s
+    /// check, so one it refuses changes nothing.
+    fn configure_average(&mut self, decay: f64, max_decay: f64) -> Result<()> {
         match (&mut self.average, decay == 0.0) {
             (_, true) => {
                 self.average = None;
                 Ok(())
             }
-            (Some(a), false) => a.set_decay(decay),
+            (Some(a), false) => a.set_decay(decay, max_decay),
             (None, false) => {
-                self.average = Some(WeightAverage::new(&self.last_good, decay)?);
+                let mut average = WeightAverage::new(&self.last_good, decay)?;
+                average.set_decay(decay, max_decay)?;
+                self.average = Some(average);
                 Ok(())
             }
         }
@@ -374,7 +382,7 @@ impl OnlineLearner {
     /// A scene's knobs from `config` (a parked scene gets them when it comes back); the average
     /// first, the one knob that can be refused, so that a refused configuration changes nothing.
     fn configure_scene(scene: &mut SceneState, config: &OnlineConfig) -> Result<()> {
-        scene.configure_average(config.weight_average)?;
+        scene.configure_average(config.weight_average, config.weight_average_max)?;
         Self::configure_trainer(&mut scene.trainer, config);
         scene.held_out.reconfigure(config.validation_frames, config.validation_crop(), config.stages);
         Ok(())
@@ -602,7 +610,8 @@ impl OnlineLearner {
         }
         guard.update(loss);
         if let Some(average) = &mut scene.average {
-            average.follow(&scene.trainer.model)?;
+            // The scene's steps, over all its visits: a revisit goes on from its running mean.
+            average.follow(&scene.trainer.model, scene.trainer.step)?;
         }
         self.counters.steps += 1;
         self.counters.loss_mean = guard.mean;
@@ -911,6 +920,9 @@ mod tests {
         assert!(!changed_since(&snapshot(learner.model()), learner.adapted(), ""));
         // A decay that would not average is refused, the settings left as they were.
         assert!(learner.reconfigure(OnlineConfig { weight_average: 1.0, ..cfg.clone() }).is_err());
+        assert_eq!(learner.config().weight_average, 0.0);
+        let ceiling = OnlineConfig { weight_average: 0.5, weight_average_max: 1.0, ..cfg.clone() };
+        assert!(learner.reconfigure(ceiling).is_err(), "a ceiling that would never move the average");
         assert_eq!(learner.config().weight_average, 0.0);
         for bad in [-0.1, f64::NAN] {
             assert!(OnlineLearner::new(&model, OnlineConfig { weight_average: bad, ..cfg.clone() }).is_err(), "{bad}");

@@ -110,6 +110,10 @@ pub struct Args {
     /// weights).
     #[arg(long, default_value_t = OnlineConfig::default().weight_average)]
     adapt_weight_average: f64,
+    /// Ceiling of that average's decay as the steps accumulate (`online_learning.weight_average_max`;
+    /// at or below the decay, none).
+    #[arg(long, default_value_t = OnlineConfig::default().weight_average_max)]
+    adapt_weight_average_max: f64,
     /// The matcher's labels filled along rows between labels within this many pixels of each
     /// other during adaptation (`online_learning.label_fill`; 0 = the matcher's labels alone).
     #[arg(long, default_value_t = OnlineConfig::default().label_fill)]
@@ -185,6 +189,7 @@ pub fn run(args: Args) -> Result<()> {
                 stages: inference.online_config().stages,
                 freeze_features: args.adapt_freeze_features,
                 weight_average: args.adapt_weight_average,
+                weight_average_max: args.adapt_weight_average_max,
                 label_fill: args.adapt_label_fill,
                 label_segments: args.adapt_label_segments,
                 label_edge_margin: args.adapt_label_edge_margin,

@@ -235,6 +235,8 @@ fn table() -> Vec<Decl> {
             "The drift guard publishes weights only when their mean error on the held-back frames is below (1 - this) x the best published weights'; between that and the tolerance they go on training unpublished (trainer_validation_withheld); 0 = publish whatever the tolerance admits.").float_range(0.0, 0.5),
         d("online_learning.weight_average", Real(|s| &mut s.online.weight_average),
             "Decay of the moving average of the trained weights that the drift guard judges and inference gets: each step moves the average by (1 - this) toward the weights just trained, so that what one crop pulled one way and the next another cancels out; 0 = the trained weights themselves.").float_range(0.0, 0.99),
+        d("online_learning.weight_average_max", Real(|s| &mut s.online.weight_average_max),
+            "Ceiling of the average's decay as a scene's steps accumulate: at a scene's n-th step (over all its visits) the decay is n / (n + 1), the running mean of its weights since its start, kept between online_learning.weight_average and this, so that a scene trained long moves its published weights less per step; at or below online_learning.weight_average, that decay throughout.").float_range(0.0, 0.99),
         d("online_learning.warmup_steps", Count64(|s| &mut s.online.warmup_steps),
             "Steps over which the learning rate ramps up to online_learning.learning_rate after the optimiser starts (a new scene, a rollback): Adam's first updates move every weight by about the learning rate, whatever its gradient.").int_range(1, 1000),
         d("online_learning.recent_share", Real(|s| &mut s.online.recent_share),

@@ -86,6 +86,13 @@ pub const STREAM_SCENE_MEMORY: usize = 32;
 /// at the same mean error (BENCHMARKS.md, "Live adaptation", "2026-12-22").
 pub const STREAM_WEIGHT_AVERAGE: f64 = 0.8;
 
+/// The ceiling of the average's decay as a scene's steps accumulate
+/// (`online_learning.weight_average_max`): the running mean since the scene's start from its
+/// fifth step to its ninth, then a tenth of each step. On the virtual 5 Hz stream at five
+/// trainer speeds it left more scenes no worse on their second pass, and 0.95 a higher mean
+/// error and the main job's (BENCHMARKS.md, "Live adaptation", "2026-12-24, last").
+pub const STREAM_WEIGHT_AVERAGE_MAX: f64 = 0.9;
+
 /// The stream's learning-rate ramp after an optimiser starts (`online_learning.warmup_steps`): a
 /// scene's visit at 5 Hz gets few steps on two cores, and the core's ramp of
 /// [`WARMUP_STEPS`](sssmnet::online::WARMUP_STEPS) spends most of them below the full rate. At 3 the virtual 5
@@ -188,6 +195,7 @@ impl Default for PipelineSettings {
                 scene_memory: STREAM_SCENE_MEMORY,
                 learning_rate: STREAM_LEARNING_RATE,
                 weight_average: STREAM_WEIGHT_AVERAGE,
+                weight_average_max: STREAM_WEIGHT_AVERAGE_MAX,
                 warmup_steps: STREAM_WARMUP_STEPS,
                 label_segments: STREAM_LABEL_SEGMENTS,
                 label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
@@ -292,6 +300,7 @@ mod tests {
             scene_memory: STREAM_SCENE_MEMORY,
             learning_rate: STREAM_LEARNING_RATE,
             weight_average: STREAM_WEIGHT_AVERAGE,
+            weight_average_max: STREAM_WEIGHT_AVERAGE_MAX,
             warmup_steps: STREAM_WARMUP_STEPS,
             label_segments: STREAM_LABEL_SEGMENTS,
             label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
