@@ -303,9 +303,7 @@ impl SceneState {
             }
             (Some(a), false) => a.set_decay(decay, max_decay),
             (None, false) => {
-                let mut average = WeightAverage::new(&self.last_good, decay)?;
-                average.set_decay(decay, max_decay)?;
-                self.average = Some(average);
+                self.average = Some(WeightAverage::new(&self.last_good, decay, max_decay)?);
                 Ok(())
             }
         }

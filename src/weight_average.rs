@@ -23,10 +23,11 @@ pub struct WeightAverage {
 }
 
 impl WeightAverage {
-    /// An average that starts at `start`'s weights; `decay` in [0, 1).
-    pub fn new(start: &Model, decay: f64) -> Result<Self> {
+    /// An average that starts at `start`'s weights; `decay` and its ceiling `max_decay` (0:
+    /// none) in [0, 1).
+    pub fn new(start: &Model, decay: f64, max_decay: f64) -> Result<Self> {
         let mut average = Self { model: start.duplicate()?, decay: 0.0, max_decay: 0.0 };
-        average.set_decay(decay, 0.0)?;
+        average.set_decay(decay, max_decay)?;
         Ok(average)
     }
 
@@ -99,7 +100,7 @@ mod tests {
 
     #[test]
     fn each_step_moves_the_average_by_one_minus_the_decay_toward_the_trained_weights() {
-        let mut average = WeightAverage::new(&filled(0.0), 0.75).unwrap();
+        let mut average = WeightAverage::new(&filled(0.0), 0.75, 0.0).unwrap();
         let trained = filled(1.0);
         average.follow(&trained, 1).unwrap();
         assert!(value_of(average.model()).iter().all(|v| (v - 0.25).abs() < 1e-6));
@@ -116,7 +117,7 @@ mod tests {
 
     #[test]
     fn steps_that_pull_each_way_cancel_out_in_the_average() {
-        let mut average = WeightAverage::new(&filled(0.0), 0.9).unwrap();
+        let mut average = WeightAverage::new(&filled(0.0), 0.9, 0.0).unwrap();
         for i in 0..40 {
             average.follow(&filled(if i % 2 == 0 { 1.0 } else { -1.0 }), i + 1).unwrap();
         }
@@ -126,8 +127,7 @@ mod tests {
 
     #[test]
     fn under_a_ceiling_the_average_is_the_running_mean_of_all_the_weights_since_the_start() {
-        let mut average = WeightAverage::new(&filled(0.0), 0.5).unwrap();
-        average.set_decay(0.5, 0.9).unwrap();
+        let mut average = WeightAverage::new(&filled(0.0), 0.5, 0.9).unwrap();
         // The decay of the n-th step is n / (n + 1) between 0.5 and 0.9.
         let decays: Vec<f64> = [1, 2, 3, 9, 10, 1000].map(|n| average.decay_at(n)).to_vec();
         assert_eq!(decays, [0.5, 2.0 / 3.0, 0.75, 0.9, 0.9, 0.9]);
@@ -147,8 +147,9 @@ mod tests {
     fn a_decay_outside_zero_to_one_is_refused() {
         let m = filled(0.0);
         for bad in [1.0, -0.1, f64::NAN, f64::INFINITY] {
-            assert!(WeightAverage::new(&m, bad).is_err(), "{bad}");
-            let mut average = WeightAverage::new(&m, 0.5).unwrap();
+            assert!(WeightAverage::new(&m, bad, 0.0).is_err(), "{bad}");
+            assert!(WeightAverage::new(&m, 0.5, bad).is_err(), "{bad}");
+            let mut average = WeightAverage::new(&m, 0.5, 0.0).unwrap();
             assert!(average.set_decay(0.5, bad).is_err(), "{bad}");
             assert_eq!(average.decay_at(1000), 0.5, "a refused ceiling changes nothing");
         }
