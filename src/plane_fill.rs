@@ -125,20 +125,22 @@ fn fill_one(map: &mut DisparityMap, members: &[usize], agreement: f32) {
     if labels.len() < MIN_LABELS || labels.len() == members.len() {
         return;
     }
-    let inliers = |s: &Surface| labels.iter().filter(|l| s.agrees(l)).count();
+    // A surface's inliers, where its fill reaches from.
+    let inliers = |s: &Surface| -> Vec<(usize, usize)> {
+        labels.iter().filter(|l| s.agrees(l)).map(|&(u, v, _)| (u, v)).collect()
+    };
     let constant = Surface { a: 0.0, b: 0.0, c: median(labels.iter().map(|l| l.2).collect()) as f64 };
     let mut best = (inliers(&constant), constant);
     if let Some(plane) = robust_plane(&labels) {
-        let n = inliers(&plane);
-        if n > best.0 {
-            best = (n, plane);
+        let agree = inliers(&plane);
+        if agree.len() > best.0.len() {
+            best = (agree, plane);
         }
     }
-    let (n, surface) = best;
-    if (n as f32) < agreement * labels.len() as f32 {
+    let (agreeing, surface) = best;
+    if (agreeing.len() as f32) < agreement * labels.len() as f32 {
         return;
     }
-    let agreeing: Vec<(usize, usize)> = labels.iter().filter(|l| surface.agrees(l)).map(|&(u, v, _)| (u, v)).collect();
     let reached = Reach::of(members, w, &agreeing);
     for &i in members {
         if !map.data[i].is_finite() && reached.covers(i % w, i / w) {

@@ -59,8 +59,8 @@ fn steps_with_the_anchor_term_move_the_unlabelled_pixels_less() {
     tch::set_num_threads(1);
     let (initial, (l, r)) = (shipped(), wood2());
     let matcher = labeller_for(&OnlineConfig::default().matcher, initial.config());
-    let fill = OnlineConfig::default().shaping();
-    let unlabelled = ProxyLabels::compute(&l, &r, &matcher, fill).unwrap().left.isnan().to_kind(Kind::Float);
+    let shaping = OnlineConfig::default().shaping();
+    let unlabelled = ProxyLabels::compute(&l, &r, &matcher, shaping).unwrap().left.isnan().to_kind(Kind::Float);
     let before = left_disparity(&initial, &l, &r);
     let drift = |w_anchor: f64| -> f64 {
         let config = OnlineConfig {

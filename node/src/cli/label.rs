@@ -22,16 +22,18 @@ pub struct Args {
     #[arg(long, default_value = "{}")]
     matcher: String,
     /// Fill the labels' rows between labels within this many pixels of each other, as the online
-    /// learner does (`sssmnet::proxy::label_pair`; default: the node's `online_learning.label_fill`;
-    /// 0: the matcher's labels alone).
+    /// learner does (`sssmnet::proxy::label_pair`; default: the learning core's `label_fill`, which
+    /// the node's stream keeps; 0: the matcher's labels alone).
     #[arg(long)]
     fill: Option<f64>,
     /// Fill flat image segments whose labels agree, for at least this share of them, on one
-    /// surface (default: the node's `online_learning.label_segments`; 0: no segment fill).
+    /// surface (default: the learning core's `label_segments`, off; the node's stream sets its
+    /// own, `online_learning.label_segments`; 0: no segment fill).
     #[arg(long)]
     segments: Option<f64>,
     /// Drop the labels whose match lies within this many pixels of the other view's edge
-    /// (default: the node's `online_learning.label_edge_margin`; 0: none).
+    /// (default: the learning core's `label_edge_margin`, none; the node's stream sets its own,
+    /// `online_learning.label_edge_margin`; 0: none).
     #[arg(long)]
     edge_margin: Option<f64>,
     /// Write per-pair and mean figures as JSON here.
@@ -41,12 +43,14 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let cfg = sgm_config(&args.matcher)?;
-    let online = sssmnet::online::OnlineConfig::default();
-    let shaping = sssmnet::proxy::Shaping {
-        edge_margin: args.edge_margin.unwrap_or(online.label_edge_margin) as f32,
-        rows: args.fill.unwrap_or(online.label_fill) as f32,
-        segments: args.segments.unwrap_or(online.label_segments) as f32,
-    };
+    let core = sssmnet::online::OnlineConfig::default();
+    let shaping = sssmnet::online::OnlineConfig {
+        label_fill: args.fill.unwrap_or(core.label_fill),
+        label_segments: args.segments.unwrap_or(core.label_segments),
+        label_edge_margin: args.edge_margin.unwrap_or(core.label_edge_margin),
+        ..core
+    }
+    .shaping();
     let mut pairs = Vec::new();
     for d in &args.data {
         pairs.extend(dataset::with_ground_truth(dataset::discover(d)?));
