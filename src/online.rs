@@ -13,7 +13,7 @@ use crate::matcher::SgmConfig;
 use crate::model::Model;
 use crate::modular::{blocks_of, freeze_blocks, frozen_blocks, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
-use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, RunningStats};
+use crate::replay_buffer::{Admission, ParkedFrames, ReplayBuffer, ReplayFrame, RunningStats};
 use crate::scene_checkpoint::{SavedScene, SceneEntry};
 use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
 use crate::trainer::{Rng, StepReport, Trainer};
@@ -100,6 +100,11 @@ pub struct OnlineConfig {
     pub scene_memory: usize,
     /// Hellinger distance of appearance beyond which a frame is of another scene.
     pub scene_threshold: f64,
+    /// Bytes of replay frames kept for the remembered scenes not in view: a scene left parks its
+    /// replay buffer with its weights, and a revisit trains on it from its first step; beyond
+    /// this, the scene parking the most frames forgets its oldest first. 0 = a scene's frames are
+    /// forgotten when it is left.
+    pub scene_replay_bytes: usize,
     /// Coarse-to-fine stages the steps train and the drift guard judges (None: all). Inference
     /// that runs fewer stages gains nothing from training the others, and steps through only its
     /// own are cheaper.
@@ -157,6 +162,7 @@ impl Default for OnlineConfig {
             recent_share: 0.0,
             scene_memory: 0,
             scene_threshold: crate::scene_memory::DEFAULT_THRESHOLD,
+            scene_replay_bytes: 0,
             stages: None,
             freeze_features: false,
             weight_average: 0.0,
@@ -270,6 +276,8 @@ struct SceneState {
     optimiser_steps: u64,
     /// The average of the trained weights (`weight_average` > 0), started at the published ones.
     average: Option<WeightAverage>,
+    /// The scene's replay frames while it is not in view (`scene_replay_bytes` > 0).
+    replay: Option<ParkedFrames>,
 }
 
 impl SceneState {
@@ -283,6 +291,7 @@ impl SceneState {
             sampler: BlockSampler::new(blocks),
             optimiser_steps: 0,
             average: None,
+            replay: None,
         };
         state.configure_average(config.weight_average, config.weight_average_max)?;
         Ok(state)
@@ -374,7 +383,31 @@ impl OnlineLearner {
         self.buffer.set_novelty_gate(config.novelty_gate);
         self.memory.set_limits(config.scene_memory, config.scene_threshold);
         self.config = config;
+        self.trim_parked_replay();
         Ok(())
+    }
+
+    /// Keeps the replay frames parked with the scenes not in view within `scene_replay_bytes`:
+    /// the scene parking the most frames forgets its oldest first (of equals, the least recently
+    /// seen), so that every remembered scene keeps some. Forgetting the least recently seen
+    /// scenes' first would empty, in a stream that cycles through more scenes than fit, each
+    /// scene just before it comes back.
+    fn trim_parked_replay(&mut self) {
+        let mut parked: Vec<&mut ParkedFrames> =
+            self.memory.parked_mut().into_iter().filter_map(|s| s.replay.as_mut()).collect();
+        let mut bytes: usize = parked.iter().map(|p| p.bytes()).sum();
+        while bytes > self.config.scene_replay_bytes {
+            let Some(most) = parked.iter_mut().rev().max_by_key(|p| p.len()) else { break };
+            let Some(freed) = most.drop_oldest() else { break };
+            bytes -= freed;
+        }
+    }
+
+    /// Replay frames parked with the remembered scenes not in view: (frames, bytes).
+    pub fn parked_replay(&self) -> (usize, usize) {
+        (self.memory.scenes().into_iter())
+            .filter_map(|(_, _, parked, _)| parked?.replay.as_ref())
+            .fold((0, 0), |(n, b), p| (n + p.len(), b + p.bytes()))
     }
 
     /// A scene's knobs from `config` (a parked scene gets them when it comes back); the average
@@ -467,10 +500,11 @@ impl OnlineLearner {
 
     /// Brings the adaptation of the scene of a frame of appearance `descriptor` into view: the
     /// scene in view goes on, a remembered one comes back, or a new one starts from the initial
-    /// weights. The replay buffer and held-back frames are the scene's: they are emptied at a
-    /// change. [`OnlineLearner::observe`] does this first; the node calls it alone, with the
-    /// descriptor inference computed, to hand a new scene's weights to inference before the
-    /// frame's admission.
+    /// weights. The replay buffer and held-back frames are the scene's: at a change the buffer is
+    /// parked with the scene left (within `scene_replay_bytes`; else emptied) and the recalled
+    /// scene's frames come back. [`OnlineLearner::observe`] does this first; the node calls it
+    /// alone, with the descriptor inference computed, to hand a new scene's weights to inference
+    /// before the frame's admission.
     pub fn recognise_scene(&mut self, descriptor: &SceneDescriptor) -> Result<()> {
         if self.config.scene_memory == 0 {
             return Ok(());
@@ -485,13 +519,20 @@ impl OnlineLearner {
             // running) is its own.
             self.memory.enter(recognition, descriptor, None);
         } else {
+            if self.config.scene_replay_bytes > 0 {
+                self.scene.replay = Some(self.buffer.park());
+            }
+            self.buffer.clear();
             let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
                 Self::configure_scene(&mut state, &self.config)?;
+                if let Some(frames) = state.replay.take() {
+                    self.buffer.unpark(frames);
+                }
                 self.scene = state;
             }
-            self.buffer.clear();
+            self.trim_parked_replay();
             self.scene_changed = true;
         }
         self.counters.scenes = self.memory.counters;

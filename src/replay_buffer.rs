@@ -88,6 +88,37 @@ pub struct BufferCounters {
     pub too_small: u64,
 }
 
+/// A scene's frames and the gate's statistics on them, kept aside while another scene is in view
+/// ([`ReplayBuffer::park`]), so that a revisit trains on what the scene showed before instead of
+/// on its first few new frames alone.
+#[derive(Debug)]
+pub struct ParkedFrames {
+    frames: VecDeque<ReplayFrame>,
+    bytes: usize,
+    stats: RunningStats,
+}
+
+impl ParkedFrames {
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    pub fn bytes(&self) -> usize {
+        self.bytes
+    }
+
+    /// Forgets the oldest frame; its bytes, or None when there is none.
+    pub fn drop_oldest(&mut self) -> Option<usize> {
+        let f = self.frames.pop_front()?;
+        self.bytes -= f.bytes();
+        Some(f.bytes())
+    }
+}
+
 #[derive(Debug)]
 pub struct ReplayBuffer {
     capacity_frames: usize,
@@ -210,6 +241,23 @@ impl ReplayBuffer {
         self.frames.len() < self.min_fill
     }
 
+    /// Takes the frames and the gate's statistics out, leaving the buffer empty (the counters
+    /// stay: they count the buffer's whole life).
+    pub fn park(&mut self) -> ParkedFrames {
+        let parked = ParkedFrames { frames: std::mem::take(&mut self.frames), bytes: self.bytes, stats: self.stats };
+        self.clear();
+        parked
+    }
+
+    /// Puts parked frames and their statistics in place of the buffer's, within its bounds (the
+    /// oldest evicted as [`ReplayBuffer::offer`] would).
+    pub fn unpark(&mut self, parked: ParkedFrames) {
+        self.frames = parked.frames;
+        self.bytes = parked.bytes;
+        self.stats = parked.stats;
+        self.evict();
+    }
+
     pub fn clear(&mut self) {
         self.frames.clear();
         self.bytes = 0;
@@ -287,6 +335,36 @@ mod tests {
         b.clear();
         assert!(!b.gate_applies(), "an emptied buffer admits its first frames ungated");
         assert!(b.filling());
+    }
+
+    #[test]
+    fn a_parked_buffer_comes_back_whole_within_the_bounds_in_force_then() {
+        let mut b = ReplayBuffer::new(8, 1 << 20, true);
+        for i in 0..3 {
+            b.offer(frame(4, 4, i), None, |_| {});
+        }
+        let (bytes, admitted) = (b.bytes(), b.counters.admitted);
+        let mut parked = b.park();
+        assert!(b.is_empty() && b.filling() && b.bytes() == 0, "parking leaves the buffer empty");
+        assert_eq!((parked.len(), parked.bytes()), (3, bytes));
+        b.offer(frame(4, 4, 10), None, |_| {});
+        b.unpark(parked);
+        assert_eq!(
+            (b.len(), b.bytes(), b.counters.admitted),
+            (3, bytes, admitted + 1),
+            "the parked frames replace the buffer's"
+        );
+        assert!(b.gate_applies(), "the parked frames fill the buffer past the gate's minimum");
+        assert_eq!(b.newest().map(|f| f.stamp_ns), Some(2));
+        // Bounds lowered meanwhile: the oldest parked frames are evicted.
+        parked = b.park();
+        assert_eq!(parked.drop_oldest(), Some(bytes / 3));
+        b.set_capacity(1, 1 << 20);
+        b.unpark(parked);
+        assert_eq!((b.len(), b.newest().map(|f| f.stamp_ns)), (1, Some(2)));
+        let mut empty = b.park();
+        empty.drop_oldest();
+        assert_eq!((empty.drop_oldest(), empty.is_empty()), (None, true));
     }
 
     #[test]

@@ -284,6 +284,15 @@ impl<S> SceneMemory<S> {
             .collect()
     }
 
+    /// The parked states, least recently seen first (the order in which to trim them when they
+    /// outgrow a budget).
+    pub fn parked_mut(&mut self) -> Vec<&mut S> {
+        let mut parked: Vec<(u64, &mut S)> =
+            self.slots.iter_mut().filter_map(|s| Some((s.seen_at, s.parked.as_mut()?))).collect();
+        parked.sort_by_key(|(seen_at, _)| *seen_at);
+        parked.into_iter().map(|(_, s)| s).collect()
+    }
+
     /// Remembers a scene of an earlier run (a checkpoint), parked, as seen after the ones
     /// remembered so far; its number is kept, and new scenes are numbered after it. A scene of
     /// that number already remembered is replaced; the least recently seen is forgotten when full.
@@ -357,6 +366,17 @@ mod tests {
         let t = Tensor::rand([1, 3, 5, 7], (Kind::Float, Device::Cpu));
         let rgb = RgbImage::from_tensor(&t).unwrap();
         assert_eq!(SceneDescriptor::of_rgb(&rgb), SceneDescriptor::of(&t).unwrap());
+    }
+
+    #[test]
+    fn the_parked_states_are_listed_least_recently_seen_first() {
+        let mut m: SceneMemory<&'static str> = SceneMemory::new(4, DEFAULT_THRESHOLD);
+        let (a, b, c) = (grey(0.05), grey(0.5), grey(0.95));
+        m.enter(Recognition::New, &a, None);
+        m.enter(Recognition::New, &b, Some("a"));
+        m.enter(Recognition::New, &c, Some("b"));
+        m.enter(m.recognise(&a), &a, Some("c"));
+        assert_eq!(m.parked_mut().into_iter().map(|s| *s).collect::<Vec<_>>(), ["b", "c"], "a is in view");
     }
 
     #[test]

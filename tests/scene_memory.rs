@@ -208,3 +208,54 @@ fn a_restored_learner_recalls_the_scenes_of_the_checkpoint_and_starts_new_ones_a
     assert_eq!(restored.counters.scenes_remembered, 3);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// With `scene_replay_bytes`, a scene left keeps its replay frames and a revisit trains on them
+/// from its first step; beyond the budget the scene parking the most frames loses its oldest
+/// first, and with none a revisit starts from its new frame alone.
+#[test]
+fn a_revisited_scene_trains_on_the_frames_it_showed_before_within_the_budget() {
+    let (shipped, config) = shipped_and_config(0);
+    let config = OnlineConfig { scene_replay_bytes: 1 << 30, ..config };
+    let mut learner = OnlineLearner::new(&shipped, config.clone()).unwrap();
+    let (art, art_other, books, bowling) =
+        (pair("Art", 1, 5), pair("Art", 2, 6), pair("Books", 1, 5), pair("Bowling1", 1, 5));
+
+    learner.observe(&art.0, &art.1, 0).unwrap();
+    learner.observe(&art_other.0, &art_other.1, 1).unwrap();
+    assert_eq!(learner.buffer.len(), 2);
+    let art_bytes = learner.buffer.bytes();
+    learner.step().unwrap();
+
+    learner.observe(&books.0, &books.1, 2).unwrap();
+    assert!(learner.take_scene_change());
+    assert_eq!(learner.buffer.len(), 1, "Books' buffer holds Art's frames");
+    assert_eq!(learner.parked_replay(), (2, art_bytes), "Art's frames were not kept");
+    let books_bytes = learner.buffer.bytes();
+
+    learner.observe(&art.0, &art.1, 3).unwrap();
+    assert!(learner.take_scene_change());
+    assert_eq!(learner.buffer.len(), 3, "Art's two frames did not come back beside its new one");
+    assert_eq!(learner.parked_replay(), (1, books_bytes));
+    assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { .. }));
+
+    // A budget of Art's three frames and Books' one, less a byte: leaving Art for Bowling1, Art
+    // (three frames parked) loses its oldest, and Books (one) keeps its frame.
+    let art3_bytes = learner.buffer.bytes();
+    let budget = art3_bytes + books_bytes - 1;
+    learner.reconfigure(OnlineConfig { scene_replay_bytes: budget, ..config.clone() }).unwrap();
+    assert_eq!(learner.parked_replay(), (1, books_bytes), "the budget holds Books' frame until Art is parked");
+    learner.observe(&bowling.0, &bowling.1, 4).unwrap();
+    assert!(learner.take_scene_change());
+    let (frames, bytes) = learner.parked_replay();
+    assert_eq!(frames, 3, "not just Art's oldest frame was forgotten");
+    assert!(bytes <= budget);
+    learner.observe(&books.0, &books.1, 5).unwrap();
+    assert_eq!(learner.buffer.len(), 2, "Books lost its one frame to Art's three");
+
+    // Without the budget the parked frames go at once, and a revisit starts from its new frame.
+    learner.reconfigure(OnlineConfig { scene_replay_bytes: 0, ..config }).unwrap();
+    assert_eq!(learner.parked_replay(), (0, 0));
+    learner.observe(&art.0, &art.1, 6).unwrap();
+    assert!(learner.take_scene_change());
+    assert_eq!(learner.buffer.len(), 1, "Art's frames outlived a budget of 0");
+}

@@ -56,7 +56,7 @@ impl Slot {
             (Slot::Int(f), ParamValue::Integer(v)) => *f(settings) = *v,
             (Slot::Count(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(0) as usize,
             (Slot::Count64(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as u64,
-            (Slot::MiB(f), ParamValue::Integer(v)) => *f(settings) = ((*v).max(1) as usize) << 20,
+            (Slot::MiB(f), ParamValue::Integer(v)) => *f(settings) = ((*v).max(0) as usize) << 20,
             (Slot::Mode(f), ParamValue::String(v)) => match AdaptMode::parse(v) {
                 Some(m) => *f(settings) = m,
                 None => return false,
@@ -245,6 +245,8 @@ fn table() -> Vec<Decl> {
             "Scenes whose adapted weights are kept: a frame whose colour histograms are farther than online_learning.scene_threshold from the scene in view switches to the nearest remembered scene's weights, or starts a new scene from the initial weights (the least recently seen one forgotten when full); 0 = one set of weights adapted across all scenes.").int_range(0, 256),
         d("online_learning.scene_threshold", Real(|s| &mut s.online.scene_threshold),
             "Hellinger distance between the colour histograms of the left view beyond which a frame shows another scene (0 = identical, 1 = nothing in common).").float_range(0.0, 1.0),
+        d("online_learning.scene_replay_mb", MiB(|s| &mut s.online.scene_replay_bytes),
+            "MiB of replay frames kept for the remembered scenes not in view: a scene left keeps its replay buffer with its weights, and a revisit trains on those frames from its first step instead of on its first few new ones alone; beyond this, the scene keeping the most frames forgets its oldest first (0 = a scene's frames are forgotten when it is left); scene_replay_frames and scene_replay_mib in /diagnostics say what is kept.").int_range(0, 1_048_576),
         d("inference_threads", Int(|s| &mut s.inference_threads),
             "Intra-op threads of inference; 0 = one per core.").int_range(0, 256),
         d("approximate_sync", Flag(|s| &mut s.approximate_sync),

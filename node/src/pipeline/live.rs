@@ -109,6 +109,9 @@ pub(super) struct Stats {
     pub(super) scene: u64,
     pub(super) scenes: MemoryCounters,
     pub(super) scenes_remembered: usize,
+    /// Replay frames kept for the remembered scenes not in view, and their bytes.
+    pub(super) parked_frames: usize,
+    pub(super) parked_bytes: usize,
     /// Scenes a checkpoint brought back at start.
     pub(super) scenes_resumed: usize,
     /// Scene changes inference made before the trainer's handover (super::scene_weights).
@@ -563,6 +566,8 @@ impl StereoBackend for LiveBackend {
             kv("train_frames_non_finite", st.train_frames_non_finite.to_string()),
             kv("replay_buffer_frames", st.buffer_frames.to_string()),
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
+            kv("scene_replay_frames", st.parked_frames.to_string()),
+            kv("scene_replay_mib", format!("{:.1}", st.parked_bytes as f64 / (1 << 20) as f64)),
             kv("train_frames_too_small", st.train_frames_too_small.to_string()),
             kv("online_learning_mode", settings.online.mode.as_str().to_string()),
             kv("online_learning_freeze_features", settings.online.freeze_features.to_string()),

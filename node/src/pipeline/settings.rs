@@ -80,6 +80,14 @@ pub const STREAM_LEARNING_RATE: f64 = 1e-3;
 /// before it comes back (8 on the benchmark's 13 scenes: no scene recalled, row U), hence 32.
 pub const STREAM_SCENE_MEMORY: usize = 32;
 
+/// MiB of replay frames the stream keeps for the remembered scenes not in view
+/// (`online_learning.scene_replay_mb`): a revisit trained its first steps on its first one or two
+/// new frames alone; with the frames the scene showed before, fewer scenes ended their second
+/// pass worse, and by less, on the virtual 5 Hz stream (BENCHMARKS.md,
+/// "Live adaptation", "2026-12-24, closing"). A frame of 640x480 with its labels is
+/// about 10 MiB, so this keeps about 50.
+pub const STREAM_SCENE_REPLAY_MB: usize = 512;
+
 /// The stream's moving average of the trained weights (`online_learning.weight_average`): the
 /// drift guard judges it and inference gets it. On the stream benchmark the guard discarded it
 /// less often than the trained weights, and it left more scenes no worse on their second pass
@@ -193,6 +201,7 @@ impl Default for PipelineSettings {
                 max_crop: STREAM_CROP,
                 steps_per_swap: STREAM_STEPS_PER_SWAP,
                 scene_memory: STREAM_SCENE_MEMORY,
+                scene_replay_bytes: STREAM_SCENE_REPLAY_MB << 20,
                 learning_rate: STREAM_LEARNING_RATE,
                 weight_average: STREAM_WEIGHT_AVERAGE,
                 weight_average_max: STREAM_WEIGHT_AVERAGE_MAX,
@@ -284,6 +293,9 @@ mod tests {
         // A count whose range starts at 0 takes 0 (the drift guard off), not the 1 it once became.
         assert!(s.apply("online_learning.validation_frames", &ParamValue::Integer(0)));
         assert_eq!(s.online.validation_frames, 0);
+        // So does a budget in MiB (the scenes' parked frames off).
+        assert!(s.apply("online_learning.scene_replay_mb", &ParamValue::Integer(0)));
+        assert_eq!(s.online.scene_replay_bytes, 0);
         assert!(!s.apply("qos.publisher.depth", &ParamValue::Integer(2)));
         assert!(!s.apply("nope", &ParamValue::Integer(2)));
         assert_eq!(PipelineSettings::from_params(&ParamStore::new()).unwrap(), PipelineSettings::default());
@@ -298,6 +310,7 @@ mod tests {
             max_crop: STREAM_CROP,
             steps_per_swap: STREAM_STEPS_PER_SWAP,
             scene_memory: STREAM_SCENE_MEMORY,
+            scene_replay_bytes: STREAM_SCENE_REPLAY_MB << 20,
             learning_rate: STREAM_LEARNING_RATE,
             weight_average: STREAM_WEIGHT_AVERAGE,
             weight_average_max: STREAM_WEIGHT_AVERAGE_MAX,

@@ -188,6 +188,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.scene = c.scene;
         st.scenes = c.scenes;
         st.scenes_remembered = c.scenes_remembered;
+        (st.parked_frames, st.parked_bytes) = learner.parked_replay();
         st.budget.record(busy, c.steps);
         let effective_share = priority.share(share, st.drops.get(DropReason::Superseded), inference_first);
         st.train_share_effective = effective_share;

@@ -239,6 +239,7 @@ impl VirtualTrainer {
     /// What the trainer did, under the names `/diagnostics` gives them.
     pub fn summary(&self) -> serde_json::Value {
         let c = &self.learner.counters;
+        let (parked_frames, parked_bytes) = self.learner.parked_replay();
         serde_json::json!({
             "trainer_steps": c.steps,
             "weight_swaps": c.swaps,
@@ -246,6 +247,8 @@ impl VirtualTrainer {
             "trainer_rollbacks": c.rollbacks,
             "scene_changes": c.scenes.switches,
             "scene_recalls": c.scenes.recalls,
+            "scene_replay_frames": parked_frames,
+            "scene_replay_mib": parked_bytes as f64 / (1 << 20) as f64,
             "train_frames_dropped": self.frames_passed_over,
             "frames_taken": self.taken.iter().map(|(stamp, a)| serde_json::json!([stamp, a])).collect::<Vec<_>>(),
             // [stamp, scene, verdict, ratio]: ratio null before any frame is held back.
