@@ -185,7 +185,11 @@ fn loss_spikes_roll_back_and_inference_goes_on() {
     }
     let steps = b.trainer_steps();
     assert!(steps >= 10, "rolled back before the guard had 10 steps: {:?}", b.diagnostics());
-    assert_eq!(diag(&b, "trainer_rollbacks"), b.rollbacks().to_string());
+    // The guard is still at 1.0 and may roll back again between two reads: the count reported
+    // lies between the counts read before and after it.
+    let before = b.rollbacks();
+    let reported: u64 = diag(&b, "trainer_rollbacks").parse().unwrap();
+    assert!((before..=b.rollbacks()).contains(&reported), "{reported} rollbacks reported, {before} before");
     assert_eq!(diag(&b, "trainer_panics"), "0");
     assert!(diag(&b, "trainer_loss_mean").parse::<f64>().unwrap().is_finite(), "{:?}", b.diagnostics());
     // Back to the default factor: the trainer keeps stepping.
