@@ -93,7 +93,7 @@
       scene_memory: 32  # [0, 256]
       # Hellinger distance between the colour histograms of the left view beyond which a frame shows another scene (0 = identical, 1 = nothing in common).
       scene_threshold: 0.18  # [0.0, 1.0]
-      # MiB of replay frames kept for the remembered scenes not in view: a scene left keeps its replay buffer with its weights, and a revisit trains on those frames from its first step instead of on its first few new ones alone; beyond this, the scene keeping the most frames forgets its oldest first (0 = a scene's frames are forgotten when it is left); scene_replay_frames and scene_replay_mib in /diagnostics say what is kept.
+      # MiB of replay frames kept for the remembered scenes not in view: a scene left keeps its replay buffer with its weights, and a revisit trains on those frames from its first step instead of on its first few new ones alone; beyond this, the scene keeping the most frames forgets its oldest first (0 = a scene's frames are forgotten when it is left); scene_replay_frames, scene_replay_mib and scene_replay_forgotten in /diagnostics say what is kept and what was forgotten.
       scene_replay_mb: 512  # [0, 1048576]
     # Intra-op threads of inference; 0 = one per core.
     inference_threads: 1  # [0, 256]

@@ -4,6 +4,8 @@
 //! published to the inference side every `steps_per_swap` steps, and one adapted set of weights
 //! per scene ([`crate::scene_memory`]), so that what one scene taught does not spoil the next.
 
+use std::cmp::Reverse;
+
 use tch::Tensor;
 
 use crate::anchor::anchor_labels;
@@ -258,6 +260,8 @@ pub struct OnlineCounters {
     /// The number of the scene in view (0 before the first frame, or without scene memory).
     pub scene: u64,
     pub scenes_remembered: usize,
+    /// Replay frames of scenes not in view forgotten to keep within `scene_replay_bytes`.
+    pub scene_replay_forgotten: u64,
 }
 
 /// What the learner adapts for one scene: the weights being trained and their optimiser, the
@@ -389,25 +393,25 @@ impl OnlineLearner {
 
     /// Keeps the replay frames parked with the scenes not in view within `scene_replay_bytes`:
     /// the scene parking the most frames forgets its oldest first (of equals, the least recently
-    /// seen), so that every remembered scene keeps some. Forgetting the least recently seen
-    /// scenes' first would empty, in a stream that cycles through more scenes than fit, each
-    /// scene just before it comes back.
+    /// seen), so that while the budget holds a frame per scene every remembered scene keeps some.
+    /// Forgetting the least recently seen scenes' first would empty, in a stream that cycles
+    /// through more scenes than fit, each scene just before it comes back.
     fn trim_parked_replay(&mut self) {
         let mut parked: Vec<&mut ParkedFrames> =
             self.memory.parked_mut().into_iter().filter_map(|s| s.replay.as_mut()).collect();
         let mut bytes: usize = parked.iter().map(|p| p.bytes()).sum();
         while bytes > self.config.scene_replay_bytes {
-            let Some(most) = parked.iter_mut().rev().max_by_key(|p| p.len()) else { break };
+            // The first of the largest: `parked` runs from the least recently seen.
+            let Some(most) = parked.iter_mut().min_by_key(|p| Reverse(p.len())) else { break };
             let Some(freed) = most.drop_oldest() else { break };
             bytes -= freed;
+            self.counters.scene_replay_forgotten += 1;
         }
     }
 
     /// Replay frames parked with the remembered scenes not in view: (frames, bytes).
     pub fn parked_replay(&self) -> (usize, usize) {
-        (self.memory.scenes().into_iter())
-            .filter_map(|(_, _, parked, _)| parked?.replay.as_ref())
-            .fold((0, 0), |(n, b), p| (n + p.len(), b + p.bytes()))
+        (self.memory.parked().filter_map(|s| s.replay.as_ref())).fold((0, 0), |(n, b), p| (n + p.len(), b + p.bytes()))
     }
 
     /// A scene's knobs from `config` (a parked scene gets them when it comes back); the average
@@ -519,11 +523,12 @@ impl OnlineLearner {
             // running) is its own.
             self.memory.enter(recognition, descriptor, None);
         } else {
+            let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             if self.config.scene_replay_bytes > 0 {
                 self.scene.replay = Some(self.buffer.park());
+            } else {
+                self.buffer.clear();
             }
-            self.buffer.clear();
-            let fresh = SceneState::fresh(&self.initial, &self.config, self.blocks.len())?;
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
                 Self::configure_scene(&mut state, &self.config)?;
@@ -570,7 +575,7 @@ impl OnlineLearner {
         };
         // The gate's loss on the centre crop of the training crop's size: a full frame's forward
         // pass would cost more than a step, for every frame offered. None while the buffer is too
-        // empty for the gate (after every scene change): the frame is admitted whatever it is.
+        // empty for the gate (after a change to a new scene): the frame is admitted whatever it is.
         let loss = if self.buffer.gate_applies() {
             let (l, r) = centre_crop(left, right, self.config.max_crop);
             Some(self.scene.trainer.evaluate_loss(&l, &r)?.total)

@@ -228,15 +228,14 @@ impl ReplayBuffer {
         }
     }
 
-    /// Forgets every frame and the loss statistics of the gate (they were another model's).
     /// Whether the novelty gate judges the next frame offered (a loss given with it is used); below
     /// its minimum fill every frame is admitted, so the caller need not compute the loss.
     pub fn gate_applies(&self) -> bool {
         self.novelty_gate && !self.filling()
     }
 
-    /// Fewer frames than the gate's minimum fill (after every scene change): each frame offered is
-    /// admitted, and cheaply (no gate loss to compute).
+    /// Fewer frames than the gate's minimum fill (after a change to a new scene, or to one that
+    /// parked fewer frames): each frame offered is admitted, and cheaply (no gate loss to compute).
     pub fn filling(&self) -> bool {
         self.frames.len() < self.min_fill
     }
@@ -250,14 +249,20 @@ impl ReplayBuffer {
     }
 
     /// Puts parked frames and their statistics in place of the buffer's, within its bounds (the
-    /// oldest evicted as [`ReplayBuffer::offer`] would).
+    /// oldest evicted as [`ReplayBuffer::offer`] would). Parked frames all forgotten (a budget)
+    /// leave the buffer empty, statistics included: those were of the frames forgotten.
     pub fn unpark(&mut self, parked: ParkedFrames) {
+        if parked.is_empty() {
+            self.clear();
+            return;
+        }
         self.frames = parked.frames;
         self.bytes = parked.bytes;
         self.stats = parked.stats;
         self.evict();
     }
 
+    /// Forgets every frame and the loss statistics of the gate (they were another model's).
     pub fn clear(&mut self) {
         self.frames.clear();
         self.bytes = 0;
@@ -340,12 +345,15 @@ mod tests {
     #[test]
     fn a_parked_buffer_comes_back_whole_within_the_bounds_in_force_then() {
         let mut b = ReplayBuffer::new(8, 1 << 20, true);
+        // Two frames while filling (their losses enter the gate's statistics), one without a loss.
         for i in 0..3 {
-            b.offer(frame(4, 4, i), None, |_| {});
+            b.offer(frame(4, 4, i), (i < 2).then_some(0.2 + 0.1 * i as f64), |_| {});
         }
-        let (bytes, admitted) = (b.bytes(), b.counters.admitted);
+        let (bytes, admitted, stats) = (b.bytes(), b.counters.admitted, b.stats);
+        assert_eq!((b.len(), stats.count), (3, 2));
         let mut parked = b.park();
         assert!(b.is_empty() && b.filling() && b.bytes() == 0, "parking leaves the buffer empty");
+        assert_eq!(b.stats.count, 0, "parking leaves the gate's statistics behind");
         assert_eq!((parked.len(), parked.bytes()), (3, bytes));
         b.offer(frame(4, 4, 10), None, |_| {});
         b.unpark(parked);
@@ -355,6 +363,7 @@ mod tests {
             "the parked frames replace the buffer's"
         );
         assert!(b.gate_applies(), "the parked frames fill the buffer past the gate's minimum");
+        assert_eq!((b.stats.count, b.stats.mean), (stats.count, stats.mean), "the gate's statistics did not come back");
         assert_eq!(b.newest().map(|f| f.stamp_ns), Some(2));
         // Bounds lowered meanwhile: the oldest parked frames are evicted.
         parked = b.park();
@@ -365,6 +374,10 @@ mod tests {
         let mut empty = b.park();
         empty.drop_oldest();
         assert_eq!((empty.drop_oldest(), empty.is_empty()), (None, true));
+        // A park whose frames were all forgotten brings no statistics back either.
+        b.offer(frame(4, 4, 20), Some(0.5), |_| {});
+        b.unpark(empty);
+        assert!(b.is_empty() && b.stats.count == 0);
     }
 
     #[test]

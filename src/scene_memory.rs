@@ -284,6 +284,11 @@ impl<S> SceneMemory<S> {
             .collect()
     }
 
+    /// The parked states, in no particular order.
+    pub fn parked(&self) -> impl Iterator<Item = &S> {
+        self.slots.iter().filter_map(|s| s.parked.as_ref())
+    }
+
     /// The parked states, least recently seen first (the order in which to trim them when they
     /// outgrow a budget).
     pub fn parked_mut(&mut self) -> Vec<&mut S> {

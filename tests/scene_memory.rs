@@ -247,15 +247,51 @@ fn a_revisited_scene_trains_on_the_frames_it_showed_before_within_the_budget() {
     learner.observe(&bowling.0, &bowling.1, 4).unwrap();
     assert!(learner.take_scene_change());
     let (frames, bytes) = learner.parked_replay();
-    assert_eq!(frames, 3, "not just Art's oldest frame was forgotten");
+    assert_eq!(frames, 3, "not one frame alone was forgotten");
     assert!(bytes <= budget);
+    assert_eq!(learner.counters.scene_replay_forgotten, 1);
     learner.observe(&books.0, &books.1, 5).unwrap();
     assert_eq!(learner.buffer.len(), 2, "Books lost its one frame to Art's three");
+    // Art kept its newer two (stamps 1 and 3) beside the new one.
+    learner.observe(&art.0, &art.1, 6).unwrap();
+    let stamps: Vec<i64> = std::iter::from_fn(|| learner.buffer.take_newest().map(|f| f.stamp_ns)).collect();
+    assert_eq!(stamps, [6, 3, 1], "Art did not lose its oldest frame");
 
     // Without the budget the parked frames go at once, and a revisit starts from its new frame.
     learner.reconfigure(OnlineConfig { scene_replay_bytes: 0, ..config }).unwrap();
     assert_eq!(learner.parked_replay(), (0, 0));
-    learner.observe(&art.0, &art.1, 6).unwrap();
+    learner.observe(&books.0, &books.1, 7).unwrap();
     assert!(learner.take_scene_change());
-    assert_eq!(learner.buffer.len(), 1, "Art's frames outlived a budget of 0");
+    assert_eq!(learner.buffer.len(), 1, "Books' frames outlived a budget of 0");
+}
+
+/// With the node's novelty gate and held-back frames, a revisit's new frames go through the gate
+/// against the statistics of the frames it parked, as frames of a scene in view do, and its
+/// held-back frames stay out of the parked ones.
+#[test]
+fn a_revisit_with_parked_frames_gates_its_new_frames_as_the_scene_in_view_did() {
+    let (shipped, config) = shipped_and_config(2);
+    let config = OnlineConfig { novelty_gate: true, scene_replay_bytes: 1 << 30, ..config };
+    let mut learner = OnlineLearner::new(&shipped, config).unwrap();
+    let art_pairs = [(1, 5), (2, 6), (0, 4), (1, 3)].map(|(i, j)| pair("Art", i, j));
+    let books = pair("Books", 1, 5);
+    let mut stamp = 0;
+    let mut offer = |learner: &mut OnlineLearner, p: &(Tensor, Tensor)| {
+        stamp += 1;
+        learner.observe(&p.0, &p.1, stamp).unwrap()
+    };
+    let admissions: Vec<Admission> = art_pairs.iter().map(|p| offer(&mut learner, p)).collect();
+    assert_eq!(admissions[1], Admission::HeldOut, "the second admission is held back");
+    let (kept, held) = (learner.buffer.len(), learner.validation_frames());
+    assert!(kept >= 2 && held == 1, "{admissions:?}");
+    offer(&mut learner, &books);
+    assert_eq!(learner.parked_replay().0, kept, "the held-back frame was parked with the training frames");
+    let (left, right) = &art_pairs[0];
+    learner.recognise_scene(&SceneDescriptor::of(left).unwrap()).unwrap();
+    assert!(learner.take_scene_change());
+    assert_eq!((learner.buffer.len(), learner.validation_frames()), (kept, held));
+    assert!(learner.buffer.gate_applies(), "the revisit's first new frame skips the gate");
+    let admission = learner.admit(left, right, 99).unwrap();
+    assert!(matches!(admission, Admission::Admitted | Admission::Rejected), "{admission:?}");
+    assert_eq!(learner.buffer.len(), kept + usize::from(admission == Admission::Admitted));
 }

@@ -22,7 +22,8 @@ pub enum Slot {
     /// which the store checks before writing).
     Count(fn(&mut PipelineSettings) -> &mut usize),
     Count64(fn(&mut PipelineSettings) -> &mut u64),
-    /// An integer parameter in MiB held in bytes.
+    /// An integer parameter in MiB held in bytes (its declared range sets the minimum, which the
+    /// store checks before writing).
     MiB(fn(&mut PipelineSettings) -> &mut usize),
     /// A string parameter naming the online learner's mode.
     Mode(fn(&mut PipelineSettings) -> &mut AdaptMode),
@@ -246,7 +247,7 @@ fn table() -> Vec<Decl> {
         d("online_learning.scene_threshold", Real(|s| &mut s.online.scene_threshold),
             "Hellinger distance between the colour histograms of the left view beyond which a frame shows another scene (0 = identical, 1 = nothing in common).").float_range(0.0, 1.0),
         d("online_learning.scene_replay_mb", MiB(|s| &mut s.online.scene_replay_bytes),
-            "MiB of replay frames kept for the remembered scenes not in view: a scene left keeps its replay buffer with its weights, and a revisit trains on those frames from its first step instead of on its first few new ones alone; beyond this, the scene keeping the most frames forgets its oldest first (0 = a scene's frames are forgotten when it is left); scene_replay_frames and scene_replay_mib in /diagnostics say what is kept.").int_range(0, 1_048_576),
+            "MiB of replay frames kept for the remembered scenes not in view: a scene left keeps its replay buffer with its weights, and a revisit trains on those frames from its first step instead of on its first few new ones alone; beyond this, the scene keeping the most frames forgets its oldest first (0 = a scene's frames are forgotten when it is left); scene_replay_frames, scene_replay_mib and scene_replay_forgotten in /diagnostics say what is kept and what was forgotten.").int_range(0, 1_048_576),
         d("inference_threads", Int(|s| &mut s.inference_threads),
             "Intra-op threads of inference; 0 = one per core.").int_range(0, 256),
         d("approximate_sync", Flag(|s| &mut s.approximate_sync),

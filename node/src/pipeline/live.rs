@@ -112,6 +112,8 @@ pub(super) struct Stats {
     /// Replay frames kept for the remembered scenes not in view, and their bytes.
     pub(super) parked_frames: usize,
     pub(super) parked_bytes: usize,
+    /// Of those, forgotten to keep within `online_learning.scene_replay_mb`.
+    pub(super) parked_forgotten: u64,
     /// Scenes a checkpoint brought back at start.
     pub(super) scenes_resumed: usize,
     /// Scene changes inference made before the trainer's handover (super::scene_weights).
@@ -568,6 +570,7 @@ impl StereoBackend for LiveBackend {
             kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
             kv("scene_replay_frames", st.parked_frames.to_string()),
             kv("scene_replay_mib", format!("{:.1}", st.parked_bytes as f64 / (1 << 20) as f64)),
+            kv("scene_replay_forgotten", st.parked_forgotten.to_string()),
             kv("train_frames_too_small", st.train_frames_too_small.to_string()),
             kv("online_learning_mode", settings.online.mode.as_str().to_string()),
             kv("online_learning_freeze_features", settings.online.freeze_features.to_string()),

@@ -189,6 +189,7 @@ pub(super) fn trainer_loop(shared: &Shared, mut learner: OnlineLearner) {
         st.scenes = c.scenes;
         st.scenes_remembered = c.scenes_remembered;
         (st.parked_frames, st.parked_bytes) = learner.parked_replay();
+        st.parked_forgotten = c.scene_replay_forgotten;
         st.budget.record(busy, c.steps);
         let effective_share = priority.share(share, st.drops.get(DropReason::Superseded), inference_first);
         st.train_share_effective = effective_share;

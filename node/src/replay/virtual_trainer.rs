@@ -249,6 +249,7 @@ impl VirtualTrainer {
             "scene_recalls": c.scenes.recalls,
             "scene_replay_frames": parked_frames,
             "scene_replay_mib": parked_bytes as f64 / (1 << 20) as f64,
+            "scene_replay_forgotten": c.scene_replay_forgotten,
             "train_frames_dropped": self.frames_passed_over,
             "frames_taken": self.taken.iter().map(|(stamp, a)| serde_json::json!([stamp, a])).collect::<Vec<_>>(),
             // [stamp, scene, verdict, ratio]: ratio null before any frame is held back.
