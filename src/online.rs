@@ -15,7 +15,7 @@ use crate::matcher::SgmConfig;
 use crate::model::Model;
 use crate::modular::{blocks_of, freeze_blocks, frozen_blocks, Block, BlockSampler};
 use crate::proxy::{labeller_for, ProxyLabels};
-use crate::replay_buffer::{Admission, ParkedFrames, ReplayBuffer, ReplayFrame, RunningStats};
+use crate::replay_buffer::{Admission, ReplayBuffer, ReplayFrame, ReplayFrames, RunningStats};
 use crate::scene_checkpoint::{SavedScene, SceneEntry};
 use crate::scene_memory::{Entered, MemoryCounters, Recognition, SceneDescriptor, SceneMemory};
 use crate::trainer::{Rng, StepReport, Trainer};
@@ -281,7 +281,7 @@ struct SceneState {
     /// The average of the trained weights (`weight_average` > 0), started at the published ones.
     average: Option<WeightAverage>,
     /// The scene's replay frames while it is not in view (`scene_replay_bytes` > 0).
-    replay: Option<ParkedFrames>,
+    replay: Option<ReplayFrames>,
 }
 
 impl SceneState {
@@ -397,7 +397,7 @@ impl OnlineLearner {
     /// Forgetting the least recently seen scenes' first would empty, in a stream that cycles
     /// through more scenes than fit, each scene just before it comes back.
     fn trim_parked_replay(&mut self) {
-        let mut parked: Vec<&mut ParkedFrames> =
+        let mut parked: Vec<&mut ReplayFrames> =
             self.memory.parked_mut().into_iter().filter_map(|s| s.replay.as_mut()).collect();
         let mut bytes: usize = parked.iter().map(|p| p.bytes()).sum();
         while bytes > self.config.scene_replay_bytes {

@@ -88,17 +88,21 @@ pub struct BufferCounters {
     pub too_small: u64,
 }
 
-/// A scene's frames and the gate's statistics on them, kept aside while another scene is in view
-/// ([`ReplayBuffer::park`]), so that a revisit trains on what the scene showed before instead of
-/// on its first few new frames alone.
+/// What a replay buffer holds: its frames, their bytes and the gate's statistics on them. A scene
+/// left takes them aside while another scene is in view ([`ReplayBuffer::park`]), so that a
+/// revisit trains on what the scene showed before instead of on its first few new frames alone.
 #[derive(Debug)]
-pub struct ParkedFrames {
+pub struct ReplayFrames {
     frames: VecDeque<ReplayFrame>,
     bytes: usize,
     stats: RunningStats,
 }
 
-impl ParkedFrames {
+impl ReplayFrames {
+    fn new() -> Self {
+        Self { frames: VecDeque::new(), bytes: 0, stats: RunningStats::new(GATE_RATE) }
+    }
+
     pub fn len(&self) -> usize {
         self.frames.len()
     }
@@ -117,7 +121,21 @@ impl ParkedFrames {
         self.bytes -= f.bytes();
         Some(f.bytes())
     }
+
+    fn push(&mut self, frame: ReplayFrame) {
+        self.bytes += frame.bytes();
+        self.frames.push_back(frame);
+    }
+
+    fn pop_newest(&mut self) -> Option<ReplayFrame> {
+        let f = self.frames.pop_back()?;
+        self.bytes -= f.bytes();
+        Some(f)
+    }
 }
+
+/// Rate of the novelty gate's running statistics of the loss.
+const GATE_RATE: f64 = 0.1;
 
 #[derive(Debug)]
 pub struct ReplayBuffer {
@@ -126,9 +144,7 @@ pub struct ReplayBuffer {
     /// Admit everything while the buffer holds fewer frames than this.
     min_fill: usize,
     novelty_gate: bool,
-    frames: VecDeque<ReplayFrame>,
-    bytes: usize,
-    stats: RunningStats,
+    contents: ReplayFrames,
     pub counters: BufferCounters,
 }
 
@@ -139,23 +155,21 @@ impl ReplayBuffer {
             capacity_bytes,
             min_fill: 2,
             novelty_gate,
-            frames: VecDeque::new(),
-            bytes: 0,
-            stats: RunningStats::new(0.1),
+            contents: ReplayFrames::new(),
             counters: BufferCounters::default(),
         }
     }
 
     pub fn len(&self) -> usize {
-        self.frames.len()
+        self.contents.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.frames.is_empty()
+        self.contents.is_empty()
     }
 
     pub fn bytes(&self) -> usize {
-        self.bytes
+        self.contents.bytes()
     }
 
     pub fn capacity_frames(&self) -> usize {
@@ -191,14 +205,14 @@ impl ReplayBuffer {
             return Admission::TooLarge;
         }
         let novel = match loss {
-            Some(l) if self.gate_applies() && self.stats.count > 0 => {
-                let d = l - self.stats.mean;
-                d * d > self.stats.var
+            Some(l) if self.gate_applies() && self.contents.stats.count > 0 => {
+                let d = l - self.contents.stats.mean;
+                d * d > self.contents.stats.var
             }
             _ => true,
         };
         if let Some(l) = loss.filter(|l| l.is_finite()) {
-            self.stats.update(l);
+            self.contents.stats.update(l);
         }
         if !novel {
             self.counters.rejected += 1;
@@ -209,22 +223,18 @@ impl ReplayBuffer {
             self.counters.too_large += 1;
             return Admission::TooLarge;
         }
-        self.bytes += frame.bytes();
-        self.frames.push_back(frame);
+        self.contents.push(frame);
         self.counters.admitted += 1;
         self.evict();
         Admission::Admitted
     }
 
     fn evict(&mut self) {
-        while self.frames.len() > self.capacity_frames || self.bytes > self.capacity_bytes {
-            match self.frames.pop_front() {
-                Some(f) => {
-                    self.bytes -= f.bytes();
-                    self.counters.evicted += 1;
-                }
-                None => break,
+        while self.contents.len() > self.capacity_frames || self.contents.bytes() > self.capacity_bytes {
+            if self.contents.drop_oldest().is_none() {
+                break;
             }
+            self.counters.evicted += 1;
         }
     }
 
@@ -237,57 +247,45 @@ impl ReplayBuffer {
     /// Fewer frames than the gate's minimum fill (after a change to a new scene, or to one that
     /// parked fewer frames): each frame offered is admitted, and cheaply (no gate loss to compute).
     pub fn filling(&self) -> bool {
-        self.frames.len() < self.min_fill
+        self.contents.len() < self.min_fill
     }
 
     /// Takes the frames and the gate's statistics out, leaving the buffer empty (the counters
     /// stay: they count the buffer's whole life).
-    pub fn park(&mut self) -> ParkedFrames {
-        let parked = ParkedFrames { frames: std::mem::take(&mut self.frames), bytes: self.bytes, stats: self.stats };
-        self.clear();
-        parked
+    pub fn park(&mut self) -> ReplayFrames {
+        std::mem::replace(&mut self.contents, ReplayFrames::new())
     }
 
     /// Puts parked frames and their statistics in place of the buffer's, within its bounds (the
     /// oldest evicted as [`ReplayBuffer::offer`] would). Parked frames all forgotten (a budget)
     /// leave the buffer empty, statistics included: those were of the frames forgotten.
-    pub fn unpark(&mut self, parked: ParkedFrames) {
-        if parked.is_empty() {
-            self.clear();
-            return;
-        }
-        self.frames = parked.frames;
-        self.bytes = parked.bytes;
-        self.stats = parked.stats;
+    pub fn unpark(&mut self, parked: ReplayFrames) {
+        self.contents = if parked.is_empty() { ReplayFrames::new() } else { parked };
         self.evict();
     }
 
     /// Forgets every frame and the loss statistics of the gate (they were another model's).
     pub fn clear(&mut self) {
-        self.frames.clear();
-        self.bytes = 0;
-        self.stats = RunningStats::new(self.stats.rate);
+        self.contents = ReplayFrames::new();
     }
 
     /// A uniformly drawn frame.
     pub fn sample(&self, rng: &mut Rng) -> Option<&ReplayFrame> {
-        if self.frames.is_empty() {
+        if self.contents.is_empty() {
             None
         } else {
-            self.frames.get(rng.below(self.frames.len()))
+            self.contents.frames.get(rng.below(self.contents.len()))
         }
     }
 
     /// The most recent frame.
     pub fn newest(&self) -> Option<&ReplayFrame> {
-        self.frames.back()
+        self.contents.frames.back()
     }
 
     /// Removes the most recent frame (to hold it back from training).
     pub fn take_newest(&mut self) -> Option<ReplayFrame> {
-        let f = self.frames.pop_back()?;
-        self.bytes -= f.bytes();
-        Some(f)
+        self.contents.pop_newest()
     }
 }
 
@@ -349,11 +347,11 @@ mod tests {
         for i in 0..3 {
             b.offer(frame(4, 4, i), (i < 2).then_some(0.2 + 0.1 * i as f64), |_| {});
         }
-        let (bytes, admitted, stats) = (b.bytes(), b.counters.admitted, b.stats);
+        let (bytes, admitted, stats) = (b.bytes(), b.counters.admitted, b.contents.stats);
         assert_eq!((b.len(), stats.count), (3, 2));
         let mut parked = b.park();
         assert!(b.is_empty() && b.filling() && b.bytes() == 0, "parking leaves the buffer empty");
-        assert_eq!(b.stats.count, 0, "parking leaves the gate's statistics behind");
+        assert_eq!(b.contents.stats.count, 0, "parking leaves the gate's statistics behind");
         assert_eq!((parked.len(), parked.bytes()), (3, bytes));
         b.offer(frame(4, 4, 10), None, |_| {});
         b.unpark(parked);
@@ -363,7 +361,11 @@ mod tests {
             "the parked frames replace the buffer's"
         );
         assert!(b.gate_applies(), "the parked frames fill the buffer past the gate's minimum");
-        assert_eq!((b.stats.count, b.stats.mean), (stats.count, stats.mean), "the gate's statistics did not come back");
+        assert_eq!(
+            (b.contents.stats.count, b.contents.stats.mean),
+            (stats.count, stats.mean),
+            "the gate's statistics did not come back"
+        );
         assert_eq!(b.newest().map(|f| f.stamp_ns), Some(2));
         // Bounds lowered meanwhile: the oldest parked frames are evicted.
         parked = b.park();
@@ -377,7 +379,7 @@ mod tests {
         // A park whose frames were all forgotten brings no statistics back either.
         b.offer(frame(4, 4, 20), Some(0.5), |_| {});
         b.unpark(empty);
-        assert!(b.is_empty() && b.stats.count == 0);
+        assert!(b.is_empty() && b.contents.stats.count == 0);
     }
 
     #[test]
