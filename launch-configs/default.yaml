@@ -75,6 +75,8 @@
       novelty_gate: true
       # Restore the last good weights when the loss exceeds this multiple of its running mean.
       rollback_factor: 3.0  # [1.0, 100.0]
+      # Seed of the online learner's random draws (which replay frames a step takes, where it crops them, which block a modular step trains); a new value restarts the draws from it. Replays with the same seed repeat each other; other seeds measure the run-to-run spread.
+      seed: 0  # [0, 9223372036854775807]
       # Admitted frames held back from training (one in four) to validate the weights before they are published: weights that do worse on them than the published or the initial weights are discarded (the drift guard); 0 = publish without validation.
       validation_frames: 3  # [0, 64]
       # The drift guard discards weights whose mean error on the held-back frames exceeds (1 + this) x that of the published weights or of the initial ones.

@@ -61,6 +61,9 @@ pub struct OnlineConfig {
     pub replay_capacity: usize,
     pub replay_capacity_bytes: usize,
     pub novelty_gate: bool,
+    /// Seed of the learner's random draws: which replay frames a step takes, where it crops them,
+    /// which block a modular step trains. A new seed in [`OnlineLearner::reconfigure`] restarts
+    /// the draws from it.
     pub seed: u64,
     /// The loss of the online steps: the paper's equation (6) plus the hypothesis-level term
     /// (`w_volume` 1), which keeps weakly textured scenes from collapsing during adaptation
@@ -386,6 +389,9 @@ impl OnlineLearner {
         self.buffer.set_capacity(config.replay_capacity, config.replay_capacity_bytes);
         self.buffer.set_novelty_gate(config.novelty_gate);
         self.memory.set_limits(config.scene_memory, config.scene_threshold);
+        if config.seed != self.config.seed {
+            self.rng = Rng::new(config.seed);
+        }
         self.config = config;
         self.trim_parked_replay();
         Ok(())
@@ -783,6 +789,38 @@ mod tests {
             let outcome = learner.step().unwrap();
             assert!(matches!(outcome, StepOutcome::Trained { .. }), "{h}x{w}: {outcome:?}");
         }
+    }
+
+    #[test]
+    fn a_new_seed_restarts_the_draws_of_replay_frames_and_crops() {
+        let model = Model::new(&NetConfig::fast(), Device::Cpu, 0).unwrap();
+        let cfg = OnlineConfig {
+            novelty_gate: false,
+            max_crop: (32, 48),
+            validation_frames: 0,
+            seed: 7,
+            ..OnlineConfig::default()
+        };
+        let frames: Vec<Tensor> = (0..4).map(|_| Tensor::rand([1, 3, 40, 80], (Kind::Float, Device::Cpu))).collect();
+        let filled = |cfg: OnlineConfig| {
+            let mut learner = OnlineLearner::new(&model, cfg).unwrap();
+            for (i, f) in frames.iter().enumerate() {
+                assert_eq!(learner.observe(f, &f.roll([-2], [3]), i as i64).unwrap(), Admission::Admitted);
+            }
+            learner
+        };
+        let draws = |learner: &mut OnlineLearner| (0..6).map(|_| learner.batch().unwrap().0).collect::<Vec<_>>();
+        let same = |a: &[Tensor], b: &[Tensor]| a.iter().zip(b).all(|(x, y)| x.equal(y));
+        let mut seeded = filled(cfg.clone());
+        let mut reseeded = filled(OnlineConfig { seed: 0, ..cfg.clone() });
+        draws(&mut reseeded);
+        reseeded.reconfigure(cfg.clone()).unwrap();
+        let expected = draws(&mut seeded);
+        assert!(same(&expected, &draws(&mut reseeded)), "seed 7 set while running draws as seed 7 from the start");
+        // The same seed again changes nothing: the draws go on.
+        seeded.reconfigure(cfg.clone()).unwrap();
+        assert!(!same(&expected, &draws(&mut seeded)));
+        assert!(!same(&expected, &draws(&mut filled(OnlineConfig { seed: 8, ..cfg }))), "seed 8 draws as seed 7");
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub enum Slot {
     /// A non-negative integer parameter held as a count (its declared range sets the minimum,
     /// which the store checks before writing).
     Count(fn(&mut PipelineSettings) -> &mut usize),
+    /// [`Slot::Count`] held as a u64.
     Count64(fn(&mut PipelineSettings) -> &mut u64),
     /// An integer parameter in MiB held in bytes (its declared range sets the minimum, which the
     /// store checks before writing).
@@ -56,7 +57,7 @@ impl Slot {
             (Slot::Text(f), ParamValue::String(v)) => *f(settings) = v.clone(),
             (Slot::Int(f), ParamValue::Integer(v)) => *f(settings) = *v,
             (Slot::Count(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(0) as usize,
-            (Slot::Count64(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(1) as u64,
+            (Slot::Count64(f), ParamValue::Integer(v)) => *f(settings) = (*v).max(0) as u64,
             (Slot::MiB(f), ParamValue::Integer(v)) => *f(settings) = ((*v).max(0) as usize) << 20,
             (Slot::Mode(f), ParamValue::String(v)) => match AdaptMode::parse(v) {
                 Some(m) => *f(settings) = m,
@@ -228,6 +229,8 @@ fn table() -> Vec<Decl> {
             "Store a frame in the replay buffer only if its loss is unusual versus the running statistics."),
         d("online_learning.rollback_factor", Real(|s| &mut s.online.rollback_factor),
             "Restore the last good weights when the loss exceeds this multiple of its running mean.").float_range(1.0, 100.0),
+        d("online_learning.seed", Count64(|s| &mut s.online.seed),
+            "Seed of the online learner's random draws (which replay frames a step takes, where it crops them, which block a modular step trains); a new value restarts the draws from it. Replays with the same seed repeat each other; other seeds measure the run-to-run spread.").int_range(0, i64::MAX),
         d("online_learning.validation_frames", Count(|s| &mut s.online.validation_frames),
             "Admitted frames held back from training (one in four) to validate the weights before they are published: weights that do worse on them than the published or the initial weights are discarded (the drift guard); 0 = publish without validation.").int_range(0, 64),
         d("online_learning.validation_tolerance", Real(|s| &mut s.online.validation_tolerance),

@@ -296,6 +296,11 @@ mod tests {
         // So does a budget in MiB (the scenes' parked frames off).
         assert!(s.apply("online_learning.scene_replay_mb", &ParamValue::Integer(0)));
         assert_eq!(s.online.scene_replay_bytes, 0);
+        // And a u64 count: the learner's seed 0, its default.
+        assert!(s.apply("online_learning.seed", &ParamValue::Integer(5)));
+        assert_eq!(s.online.seed, 5);
+        assert!(s.apply("online_learning.seed", &ParamValue::Integer(0)));
+        assert_eq!(s.online.seed, 0);
         assert!(!s.apply("qos.publisher.depth", &ParamValue::Integer(2)));
         assert!(!s.apply("nope", &ParamValue::Integer(2)));
         assert_eq!(PipelineSettings::from_params(&ParamStore::new()).unwrap(), PipelineSettings::default());
