@@ -23,31 +23,28 @@ def main():
     ap.add_argument('--rate', type=float, default=5.0, help='the rate the stream was recorded at')
     a = ap.parse_args()
     tag = f'{a.rate:g}hz'
+    # Per scene, the misses of each kind over the runs: how much worse, points of bad-1.
     misses = defaultdict(lambda: {'first': [], 'second': []})
-    totals = [0, 0, 0, 0.0]
+    visits, means = 0, []
     for run in a.runs:
         r = json.loads((run / 'results.json').read_text())['rates'][tag]
         scenes = r['scenes']
         first = {s: v['last'] - v['first'] for s, v in scenes.items() if not v['last_below_first']}
         second = {s: v['second_pass'] - v['end_of_first_pass'] for s, v in scenes.items() if not v['second_pass_not_worse']}
-        for s, d in first.items():
-            misses[s]['first'].append(d)
-        for s, d in second.items():
-            misses[s]['second'].append(d)
-        mean = r['mean_bad1']['on']
+        for kind, missed in (('first', first), ('second', second)):
+            for s, d in missed.items():
+                misses[s][kind].append(d)
+        visits += len(scenes)
+        means.append(r['mean_bad1']['on'])
         cells = [f'{s} {d:+.2f}' for s, d in first.items()] + [f'{s} {d:+.2f} (2nd)' for s, d in second.items()]
-        print(f'{run.name}: {len(scenes) - len(first)} / {len(scenes) - len(second)} / {mean:.2f} '
+        print(f'{run.name}: {len(scenes) - len(first)} / {len(scenes) - len(second)} / {means[-1]:.2f} '
               f"(off {r['mean_bad1']['off']:.2f}); misses: {', '.join(cells) or 'none'}")
-        totals = [totals[0] + len(scenes) - len(first), totals[1] + len(scenes) - len(second),
-                  totals[2] + len(scenes), totals[3] + mean]
-    n = len(a.runs)
-    print(f'{n} runs: {totals[0]} of {totals[2]} first visits better, {totals[1]} second passes no worse, '
-          f'mean bad-1 {totals[3] / n:.2f}')
-    mean = lambda v: sum(v) / len(v)
+    missed = {kind: sum(len(m[kind]) for m in misses.values()) for kind in ('first', 'second')}
+    print(f'{len(a.runs)} runs: {visits - missed["first"]} of {visits} first visits better, '
+          f'{visits - missed["second"]} second passes no worse, mean bad-1 {sum(means) / len(means):.2f}')
+    said = {'first': 'first visit not better', 'second': 'second pass worse'}
     for s in sorted(misses, key=lambda s: -len(misses[s]['first']) - len(misses[s]['second'])):
-        m = misses[s]
-        parts = [f"first visit not better in {len(m[k])} ({mean(m[k]):+.2f})" if k == 'first'
-                 else f"second pass worse in {len(m[k])} ({mean(m[k]):+.2f})" for k in ('first', 'second') if m[k]]
+        parts = [f'{said[kind]} in {len(d)} ({sum(d) / len(d):+.2f})' for kind, d in misses[s].items() if d]
         print(f'  {s:11s} ' + '; '.join(parts))
     return 0
 
