@@ -28,6 +28,7 @@ fn reflect(i: isize, n: usize) -> usize {
 }
 
 /// 3x3 window sums of a plane [h, w], reflection padded.
+#[inline(always)]
 fn box_sum(src: &[f32], h: usize, w: usize, tmp: &mut [f32], out: &mut [f32]) {
     for (row, t) in src.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
         if w == 1 {
@@ -51,6 +52,7 @@ fn box_sum(src: &[f32], h: usize, w: usize, tmp: &mut [f32], out: &mut [f32]) {
 
 /// The adjoint of `box_sum`: every window sends its gradient back to the pixels it read,
 /// reflected ones included.
+#[inline(always)]
 fn box_sum_adjoint(g: &[f32], h: usize, w: usize, tmp: &mut [f32], out: &mut [f32]) {
     tmp.fill(0.0);
     for y in 0..h {
@@ -76,7 +78,7 @@ fn box_sum_adjoint(g: &[f32], h: usize, w: usize, tmp: &mut [f32], out: &mut [f3
     }
 }
 
-#[inline]
+#[inline(always)]
 fn sign(v: f32) -> f32 {
     if v > 0.0 {
         1.0
@@ -104,16 +106,35 @@ pub fn applies(image: &Tensor, reconstructed: &Tensor, mask: &Tensor) -> bool {
 /// cost a page fault per 4 KiB on first touch, about as much as the arithmetic.
 #[derive(Default)]
 struct Scratch {
+    plane: PlaneScratch,
+    image: Vec<f32>,
+    reconstructed: Vec<f32>,
+    mask: Vec<f32>,
+    grad: Vec<f32>,
+}
+
+/// A plane's working buffers ([`plane`]).
+#[derive(Default)]
+struct PlaneScratch {
     /// Window sums of x, y, x^2, y^2, xy; then the adjoint's outputs.
     sums: [Vec<f32>; 5],
     /// The three window gradients (d mu_y, d E[y^2], d E[xy]).
     window_grad: [Vec<f32>; 3],
     tmp: Vec<f32>,
     prod: Vec<f32>,
-    image: Vec<f32>,
-    reconstructed: Vec<f32>,
-    mask: Vec<f32>,
-    grad: Vec<f32>,
+    /// One row's gradient terms.
+    term: Vec<f32>,
+}
+
+impl PlaneScratch {
+    /// Sized for planes of `n` pixels and rows of `w`.
+    fn sized(&mut self, n: usize, w: usize) -> &mut Self {
+        for v in self.sums.iter_mut().chain(self.window_grad.iter_mut()).chain([&mut self.tmp, &mut self.prod]) {
+            sized(v, n);
+        }
+        sized(&mut self.term, w);
+        self
+    }
 }
 
 thread_local! {
@@ -136,7 +157,7 @@ fn read_into<'a>(t: &Tensor, buf: &'a mut Vec<f32>) -> &'a [f32] {
 }
 
 /// Sum of a row's per-pixel values in f32 (short rows), added up in f64 by the caller.
-#[inline]
+#[inline(always)]
 fn row_sum(it: impl Iterator<Item = f32>) -> f64 {
     it.fold(0.0f32, |a, v| a + v) as f64
 }
@@ -145,6 +166,186 @@ fn row_sum(it: impl Iterator<Item = f32>) -> f64 {
 /// `losses::unary_term` defines it (see `applies` for what it takes).
 pub fn unary_term(image: &Tensor, reconstructed: &Tensor, mask: &Tensor, cfg: &LossConfig) -> Tensor {
     SCRATCH.with(|sc| unary_term_with(image, reconstructed, mask, cfg, &mut sc.borrow_mut()))
+}
+
+/// The term's weights and normalisation.
+#[derive(Clone, Copy)]
+struct Weights {
+    ssim: f32,
+    l1: f32,
+    grad: f32,
+    /// 1 / (channels x (masked pixels + 1)), the mean's factor: in f32 for the gradient, in f64
+    /// for the value.
+    norm: f32,
+    norm_f64: f64,
+}
+
+/// One image plane [h, w]: the sum of its per-pixel terms (before the mean's normalisation), and
+/// with `GRAD` its gradient with respect to `y` in `g`. Written as loops over whole rows without a
+/// dependence from one pixel to the next, so that they vectorise; each pixel's arithmetic is done
+/// in the order of the pixel-by-pixel form before it, so the values are the same to the bit.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn plane<const GRAD: bool>(
+    x: &[f32],
+    y: &[f32],
+    m: &[f32],
+    (h, w): (usize, usize),
+    k: Weights,
+    sc: &mut PlaneScratch,
+    g: &mut [f32],
+) -> f64 {
+    let PlaneScratch { sums, window_grad, tmp, prod, term } = sc;
+    let n = h * w;
+    let (x, y, m) = (&x[..n], &y[..n], &m[..n]);
+    let [s_x, s_y, s_xx, s_yy, s_xy] = sums;
+    box_sum(x, h, w, tmp, s_x);
+    box_sum(y, h, w, tmp, s_y);
+    for (p, a) in prod.iter_mut().zip(x) {
+        *p = a * a;
+    }
+    box_sum(prod, h, w, tmp, s_xx);
+    for (p, b) in prod.iter_mut().zip(y) {
+        *p = b * b;
+    }
+    box_sum(prod, h, w, tmp, s_yy);
+    for (p, (a, b)) in prod.iter_mut().zip(x.iter().zip(y)) {
+        *p = a * b;
+    }
+    box_sum(prod, h, w, tmp, s_xy);
+    let [g_mu, g_yy, g_xy] = window_grad;
+    // SSIM and L1, pixel by pixel (written to `prod`, then summed row by row).
+    for p in 0..n {
+        let (mx, my) = (s_x[p] * (1.0 / 9.0), s_y[p] * (1.0 / 9.0));
+        let (exx, eyy, exy) = (s_xx[p] * (1.0 / 9.0), s_yy[p] * (1.0 / 9.0), s_xy[p] * (1.0 / 9.0));
+        let a1 = 2.0 * mx * my + C1;
+        let a2 = 2.0 * (exy - mx * my) + C2;
+        let b1 = mx * mx + my * my + C1;
+        let b2 = exx + eyy - mx * mx - my * my + C2;
+        let (inv_b1, inv_b2) = (1.0 / b1, 1.0 / b2);
+        let s = a1 * a2 * inv_b1 * inv_b2;
+        let d = (1.0 - s) * 0.5;
+        let diff = x[p] - y[p];
+        prod[p] = m[p] * (k.ssim * d.clamp(0.0, 1.0) + k.l1 * diff.abs());
+        if GRAD {
+            let km = k.norm * m[p];
+            // The clamp passes the gradient on [0, 1], ends included (as LibTorch's does).
+            let g_s = if (0.0..=1.0).contains(&d) { -0.5 * k.ssim * km } else { 0.0 };
+            g_mu[p] = g_s * (2.0 * mx * (a2 - a1) * inv_b1 * inv_b2 - 2.0 * my * s * (inv_b1 - inv_b2));
+            g_yy[p] = g_s * (-s * inv_b2);
+            g_xy[p] = g_s * (2.0 * a1 * inv_b1 * inv_b2);
+            g[p] = -k.l1 * km * sign(diff);
+        }
+    }
+    let mut value = prod.chunks_exact(w).map(|r| row_sum(r.iter().copied())).sum::<f64>();
+    // |grad I - grad I'| along u, with grad I' = I'(u + 1) - I'(u) (0 in the last column). Pixel
+    // p's gradient term t_p reaches g[p + 1] (+) and g[p] (-): the row's terms first, then g[q] =
+    // (g[q] + t_(q-1)) - t_q, the order in which the pixel-by-pixel form added them.
+    for r in (0..h).map(|row| row * w) {
+        let last = w - 1;
+        let (xr, yr, mr) = (&x[r..r + w], &y[r..r + w], &m[r..r + w]);
+        for p in 0..last {
+            let e = (xr[p + 1] - xr[p]) - (yr[p + 1] - yr[p]);
+            prod[r + p] = mr[p] * k.grad * e.abs();
+            if GRAD {
+                term[p] = -k.grad * k.norm * mr[p] * sign(e);
+            }
+        }
+        value += row_sum(prod[r..r + last].iter().copied());
+        if GRAD && last > 0 {
+            let gr = &mut g[r..r + w];
+            gr[0] -= term[0];
+            for q in 1..last {
+                gr[q] = (gr[q] + term[q - 1]) - term[q];
+            }
+            gr[last] += term[last - 1];
+        }
+    }
+    // ... and along v (0 in the last row): row `row`'s terms reach that row (-) and the next (+),
+    // which is added before the next row's own terms are taken off it.
+    for row in 0..h.saturating_sub(1) {
+        let r = row * w;
+        for p in r..r + w {
+            let e = (x[p + w] - x[p]) - (y[p + w] - y[p]);
+            prod[p] = m[p] * k.grad * e.abs();
+            if GRAD {
+                term[p - r] = -k.grad * k.norm * m[p] * sign(e);
+            }
+        }
+        value += row_sum(prod[r..r + w].iter().copied());
+        if GRAD {
+            let (above, below) = g[r..r + 2 * w].split_at_mut(w);
+            for (a, t) in above.iter_mut().zip(&term[..w]) {
+                *a -= t;
+            }
+            for (b, t) in below.iter_mut().zip(&term[..w]) {
+                *b += t;
+            }
+        }
+    }
+    if GRAD {
+        // d mu_y, d E[y^2], d E[xy] back through the windows (a mean is a sum / 9).
+        box_sum_adjoint(g_mu, h, w, tmp, s_x);
+        box_sum_adjoint(g_yy, h, w, tmp, s_y);
+        box_sum_adjoint(g_xy, h, w, tmp, s_xx);
+        for p in 0..n {
+            g[p] += (s_x[p] + 2.0 * y[p] * s_y[p] + x[p] * s_xx[p]) * (1.0 / 9.0);
+        }
+    }
+    value
+}
+
+/// [`plane`] for every plane of the batch, in AVX2 code where the CPU has it (the same
+/// arithmetic, so the same values: it only widens the loops).
+fn planes<const GRAD: bool>(
+    xs: &[f32],
+    ys: &[f32],
+    ms: &[f32],
+    dims: (usize, usize, usize),
+    k: Weights,
+    sc: &mut PlaneScratch,
+    grad: &mut [f32],
+) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above); the body is safe Rust.
+        return unsafe { planes_avx2::<GRAD>(xs, ys, ms, dims, k, sc, grad) };
+    }
+    planes_portable::<GRAD>(xs, ys, ms, dims, k, sc, grad)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn planes_avx2<const GRAD: bool>(
+    xs: &[f32],
+    ys: &[f32],
+    ms: &[f32],
+    dims: (usize, usize, usize),
+    k: Weights,
+    sc: &mut PlaneScratch,
+    grad: &mut [f32],
+) -> f64 {
+    planes_portable::<GRAD>(xs, ys, ms, dims, k, sc, grad)
+}
+
+#[inline(always)]
+fn planes_portable<const GRAD: bool>(
+    xs: &[f32],
+    ys: &[f32],
+    ms: &[f32],
+    (c, h, w): (usize, usize, usize),
+    k: Weights,
+    sc: &mut PlaneScratch,
+    grad: &mut [f32],
+) -> f64 {
+    let n = h * w;
+    let mut value = 0.0f64;
+    for (index, (x, y)) in xs.chunks_exact(n).zip(ys.chunks_exact(n)).enumerate() {
+        let m = &ms[(index / c) * n..][..n];
+        let g = if GRAD { &mut grad[index * n..][..n] } else { &mut [][..] };
+        value += plane::<GRAD>(x, y, m, (h, w), k, sc, g) * k.norm_f64;
+    }
+    value
 }
 
 fn unary_term_with(
@@ -156,107 +357,29 @@ fn unary_term_with(
 ) -> Tensor {
     let (b, c, h, w) = image.size4().expect("checked by applies");
     let (b, c, h, w) = (b as usize, c as usize, h as usize, w as usize);
-    let n = h * w;
-    let Scratch { sums, window_grad, tmp, prod, image: xs, reconstructed: ys, mask: ms, grad } = sc;
+    let Scratch { plane: plane_scratch, image: xs, reconstructed: ys, mask: ms, grad } = sc;
     let (xs, ys, ms) = (read_into(image, xs), read_into(reconstructed, ys), read_into(mask, ms));
     let want_grad = reconstructed.requires_grad();
     let norm = 1.0 / (c as f64 * (ms.iter().map(|&m| m as f64).sum::<f64>() + 1.0));
-    let km = norm as f32;
-    let (ls, l1, lg) = (cfg.lambda_ssim as f32, cfg.lambda_l1 as f32, cfg.lambda_grad as f32);
-    let grad = if want_grad { sized(grad, xs.len()) } else { &mut [][..] };
-    let tmp = sized(tmp, n);
-    let prod = sized(prod, n);
-    for v in sums.iter_mut().chain(window_grad.iter_mut()) {
-        sized(v, n);
-    }
-
-    let mut value = 0.0f64;
-    for plane in 0..b * c {
-        let (x, y) = (&xs[plane * n..(plane + 1) * n], &ys[plane * n..(plane + 1) * n]);
-        let m = &ms[(plane / c) * n..(plane / c + 1) * n];
-        let [s_x, s_y, s_xx, s_yy, s_xy] = sums;
-        box_sum(x, h, w, tmp, s_x);
-        box_sum(y, h, w, tmp, s_y);
-        for (f, out) in [(|a: f32, _: f32| a * a) as fn(f32, f32) -> f32, |_, b| b * b, |a, b| a * b]
-            .into_iter()
-            .zip([&mut *s_xx, &mut *s_yy, &mut *s_xy])
-        {
-            for (p, (a, b)) in prod.iter_mut().zip(x.iter().zip(y)) {
-                *p = f(*a, *b);
-            }
-            box_sum(prod, h, w, tmp, out);
-        }
-        let [g_mu, g_yy, g_xy] = window_grad;
-        let g = if want_grad { &mut grad[plane * n..(plane + 1) * n] } else { &mut [][..] };
-        let mut plane_value = 0.0f64;
-        // SSIM and L1, pixel by pixel (written to `prod`, then summed row by row).
-        for p in 0..n {
-            let (mx, my) = (s_x[p] * (1.0 / 9.0), s_y[p] * (1.0 / 9.0));
-            let (exx, eyy, exy) = (s_xx[p] * (1.0 / 9.0), s_yy[p] * (1.0 / 9.0), s_xy[p] * (1.0 / 9.0));
-            let a1 = 2.0 * mx * my + C1;
-            let a2 = 2.0 * (exy - mx * my) + C2;
-            let b1 = mx * mx + my * my + C1;
-            let b2 = exx + eyy - mx * mx - my * my + C2;
-            let (inv_b1, inv_b2) = (1.0 / b1, 1.0 / b2);
-            let s = a1 * a2 * inv_b1 * inv_b2;
-            let d = (1.0 - s) * 0.5;
-            let diff = x[p] - y[p];
-            prod[p] = m[p] * (ls * d.clamp(0.0, 1.0) + l1 * diff.abs());
-            if want_grad {
-                let k = km * m[p];
-                // The clamp passes the gradient on [0, 1], ends included (as LibTorch's does).
-                let g_s = if (0.0..=1.0).contains(&d) { -0.5 * ls * k } else { 0.0 };
-                g_mu[p] = g_s * (2.0 * mx * (a2 - a1) * inv_b1 * inv_b2 - 2.0 * my * s * (inv_b1 - inv_b2));
-                g_yy[p] = g_s * (-s * inv_b2);
-                g_xy[p] = g_s * (2.0 * a1 * inv_b1 * inv_b2);
-                g[p] = -l1 * k * sign(diff);
-            }
-        }
-        plane_value += prod.chunks_exact(w).map(|r| row_sum(r.iter().copied())).sum::<f64>();
-        // |grad I - grad I'| along u, with grad I' = I'(u + 1) - I'(u) (0 in the last column).
-        for row in 0..h {
-            let r = row * w;
-            for p in r..r + w - 1 {
-                let e = (x[p + 1] - x[p]) - (y[p + 1] - y[p]);
-                prod[p] = m[p] * lg * e.abs();
-                if want_grad {
-                    let t = -lg * km * m[p] * sign(e);
-                    g[p + 1] += t;
-                    g[p] -= t;
-                }
-            }
-            plane_value += row_sum(prod[r..r + w - 1].iter().copied());
-        }
-        // ... and along v (0 in the last row).
-        for row in 0..h.saturating_sub(1) {
-            let r = row * w;
-            for p in r..r + w {
-                let e = (x[p + w] - x[p]) - (y[p + w] - y[p]);
-                prod[p] = m[p] * lg * e.abs();
-                if want_grad {
-                    let t = -lg * km * m[p] * sign(e);
-                    g[p + w] += t;
-                    g[p] -= t;
-                }
-            }
-            plane_value += row_sum(prod[r..r + w].iter().copied());
-        }
-        value += plane_value * norm;
-        if want_grad {
-            // d mu_y, d E[y^2], d E[xy] back through the windows (a mean is a sum / 9).
-            box_sum_adjoint(g_mu, h, w, tmp, s_x);
-            box_sum_adjoint(g_yy, h, w, tmp, s_y);
-            box_sum_adjoint(g_xy, h, w, tmp, s_xx);
-            for p in 0..n {
-                g[p] += (s_x[p] + 2.0 * y[p] * s_y[p] + x[p] * s_xx[p]) * (1.0 / 9.0);
-            }
-        }
-    }
+    let k = Weights {
+        ssim: cfg.lambda_ssim as f32,
+        l1: cfg.lambda_l1 as f32,
+        grad: cfg.lambda_grad as f32,
+        norm: norm as f32,
+        norm_f64: norm,
+    };
+    let plane_scratch = plane_scratch.sized(h * w, w);
+    let dims = (c, h, w);
+    let value = if want_grad {
+        planes::<true>(xs, ys, ms, dims, k, plane_scratch, sized(grad, xs.len()))
+    } else {
+        planes::<false>(xs, ys, ms, dims, k, plane_scratch, &mut [])
+    };
     let value = Tensor::from(value as f32);
     if !want_grad {
         return value;
     }
-    let gradient = Tensor::from_slice(grad).view([b as i64, c as i64, h as i64, w as i64]);
+    let gradient = Tensor::from_slice(&grad[..xs.len()]).view([b as i64, c as i64, h as i64, w as i64]);
     let surrogate = (reconstructed * gradient).sum(Kind::Float);
     &surrogate - surrogate.detach() + value
 }
