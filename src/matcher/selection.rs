@@ -26,9 +26,15 @@ pub(super) fn unique_minimum<T: Copy + Ord + Into<u32>>(costs: &[T], uniqueness:
 
 /// The winner of one pixel's costs: sub-pixel disparity, or NaN where `unique_minimum` fails.
 fn winner(costs: &[u16], uniqueness: f32) -> f32 {
-    let Some((best_d, best)) = unique_minimum(costs, uniqueness) else {
-        return f32::NAN;
-    };
+    match unique_minimum(costs, uniqueness) {
+        Some((best_d, best)) => sub_pixel(costs, best_d, best),
+        None => f32::NAN,
+    }
+}
+
+/// The winner `best_d` moved by the vertex of the parabola through it and its neighbours.
+#[inline(always)]
+fn sub_pixel(costs: &[u16], best_d: usize, best: u16) -> f32 {
     let mut d = best_d as f32;
     if best_d > 0 && best_d + 1 < costs.len() {
         let (a, b, c) = (costs[best_d - 1] as f32, best as f32, costs[best_d + 1] as f32);
@@ -38,6 +44,109 @@ fn winner(costs: &[u16], uniqueness: f32) -> f32 {
         }
     }
     d
+}
+
+/// `winner` in AVX2 code: the minimum, its first position and the rival of `unique_minimum`, 16
+/// levels at a time. The portable form over unsigned 16-bit costs does not vectorise on the
+/// baseline x86-64 (SSE2 has no unsigned 16-bit minimum) and took as long as the aggregation.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// Levels per vector.
+    pub(super) const LANES: usize = 16;
+
+    /// Whether this CPU can run [`winner`].
+    pub(super) fn available() -> bool {
+        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("sse4.1")
+    }
+
+    /// The starts of the vectors covering `n` >= 16 costs; the last one overlaps the one before
+    /// where 16 does not divide `n` (each pass below gives the same answer over a level twice).
+    #[inline(always)]
+    fn starts(n: usize) -> impl Iterator<Item = usize> {
+        (0..n / LANES).map(|i| i * LANES).chain((!n.is_multiple_of(LANES)).then_some(n - LANES))
+    }
+
+    #[inline(always)]
+    unsafe fn load(costs: &[u16], start: usize) -> __m256i {
+        debug_assert!(start + LANES <= costs.len());
+        _mm256_loadu_si256(costs.as_ptr().add(start) as *const __m256i)
+    }
+
+    #[inline(always)]
+    unsafe fn horizontal_min(v: __m256i) -> u16 {
+        let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+        _mm_cvtsi128_si32(_mm_minpos_epu16(m)) as u16
+    }
+
+    /// `super::winner` of at least 16 costs (at most 32767: `SgmConfig::validate` allows 1024).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and SSE4.1 ([`available`]).
+    #[target_feature(enable = "avx2,sse4.1")]
+    pub(super) unsafe fn winner(costs: &[u16], uniqueness: f32) -> f32 {
+        let n = costs.len();
+        assert!((LANES..=i16::MAX as usize - 2).contains(&n), "avx2::winner takes 16 to 32765 costs, got {n}");
+        let mut m = _mm256_set1_epi16(-1);
+        for s in starts(n) {
+            m = _mm256_min_epu16(m, load(costs, s));
+        }
+        let best = horizontal_min(m);
+        // The first level at the minimum.
+        let wanted = _mm256_set1_epi16(best as i16);
+        let mut best_d = 0;
+        for s in starts(n) {
+            let hits = _mm256_movemask_epi8(_mm256_cmpeq_epi16(load(costs, s), wanted)) as u32;
+            if hits != 0 {
+                best_d = s + hits.trailing_zeros() as usize / 2;
+                break;
+            }
+        }
+        // The rival: the least cost two or more levels from the winner (those within one are
+        // raised to the largest cost).
+        let lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        let (below, above) = (_mm256_set1_epi16(best_d as i16 - 2), _mm256_set1_epi16(best_d as i16 + 2));
+        let mut r = _mm256_set1_epi16(-1);
+        for s in starts(n) {
+            let level = _mm256_add_epi16(lane, _mm256_set1_epi16(s as i16));
+            let near = _mm256_and_si256(_mm256_cmpgt_epi16(level, below), _mm256_cmpgt_epi16(above, level));
+            r = _mm256_min_epu16(r, _mm256_or_si256(load(costs, s), near));
+        }
+        let rival = horizontal_min(r);
+        // 16 or more levels always leave a rival, as `unique_minimum` then always finds one.
+        if (rival as f32) * (1.0 - uniqueness) < best as f32 {
+            return f32::NAN;
+        }
+        super::sub_pixel(costs, best_d, best)
+    }
+}
+
+/// The winner of each pixel's costs, in AVX2 code where the CPU has it and a pixel has 16 levels
+/// or more: the same disparities (integer comparisons, then the same float arithmetic).
+#[derive(Clone, Copy)]
+struct Winners {
+    #[cfg(target_arch = "x86_64")]
+    avx2: bool,
+}
+
+impl Winners {
+    fn new() -> Self {
+        Self {
+            #[cfg(target_arch = "x86_64")]
+            avx2: avx2::available(),
+        }
+    }
+
+    #[inline(always)]
+    fn of(self, costs: &[u16], uniqueness: f32) -> f32 {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 && costs.len() >= avx2::LANES {
+            // SAFETY: the CPU has AVX2 and SSE4.1 (`avx2::available`).
+            return unsafe { avx2::winner(costs, uniqueness) };
+        }
+        winner(costs, uniqueness)
+    }
 }
 
 /// Runs `per_row(v, out_row)` over the rows of a `width` x `height` map on `threads` threads.
@@ -54,9 +163,10 @@ fn by_rows(width: usize, height: usize, threads: usize, per_row: impl Fn(usize, 
 
 /// Left-view disparities d_L(u, v): the winner over S(u, v, .).
 pub fn left_winners(s: &Aggregated, width: usize, height: usize, uniqueness: f32, threads: usize) -> Vec<f32> {
+    let winners = Winners::new();
     by_rows(width, height, threads, |v, row| {
         for (u, out) in row.iter_mut().enumerate() {
-            *out = winner(s.pixel(v * width + u), uniqueness);
+            *out = winners.of(s.pixel(v * width + u), uniqueness);
         }
     })
 }
@@ -64,6 +174,7 @@ pub fn left_winners(s: &Aggregated, width: usize, height: usize, uniqueness: f32
 /// Right-view disparities d_R(u, v) from the same S: the right pixel u matches the left pixel u + d,
 /// whose cost at d is S(u + d, v, d). Levels whose left pixel falls off the image are not candidates.
 pub fn right_winners(s: &Aggregated, width: usize, height: usize, uniqueness: f32, threads: usize) -> Vec<f32> {
+    let winners = Winners::new();
     by_rows(width, height, threads, |v, row| {
         let levels = s.levels;
         let sums = &s.sum[v * width * levels..(v + 1) * width * levels];
@@ -74,7 +185,7 @@ pub fn right_winners(s: &Aggregated, width: usize, height: usize, uniqueness: f3
             for (d, c) in costs.iter_mut().enumerate() {
                 *c = sums[(u + d) * levels + d];
             }
-            *out = winner(costs, uniqueness);
+            *out = winners.of(costs, uniqueness);
         }
     })
 }
@@ -134,6 +245,36 @@ mod tests {
         let costs = [50, 10, 50, 50, 11, 50];
         assert!(left_winners(&one_pixel(&costs), 1, 1, 0.1, 1)[0].is_nan());
         assert_eq!(left_winners(&one_pixel(&costs), 1, 1, 0.0, 1)[0].round(), 1.0);
+    }
+
+    #[test]
+    fn the_avx2_winners_are_the_portable_ones_to_the_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if avx2::available() {
+            let mut rng = crate::trainer::Rng::new(12345);
+            for n in [16, 17, 31, 32, 33, 47, 64, 100, 128, 129, 300] {
+                for trial in 0..300 {
+                    // Few distinct costs (ties, plateaus), many, and the full range.
+                    let range = [3, 50, 4000, 65536][trial % 4];
+                    let mut costs: Vec<u16> = (0..n).map(|_| (rng.next_u64() % range) as u16).collect();
+                    match trial % 5 {
+                        // Two levels at 0: the first is the winner, the other a rival or a neighbour.
+                        0 => (0..2).for_each(|_| costs[rng.next_u64() as usize % n] = 0),
+                        // Every cost the largest.
+                        1 if trial % 3 == 0 => costs.fill(u16::MAX),
+                        // The minimum at either end, where the neighbours and the overlap are.
+                        2 => costs[if trial % 2 == 0 { 0 } else { n - 1 }] = 0,
+                        _ => {}
+                    }
+                    for uniqueness in [0.0, 0.1, 0.5] {
+                        let portable = winner(&costs, uniqueness);
+                        // SAFETY: the CPU has AVX2 and SSE4.1 (checked above).
+                        let fast = unsafe { avx2::winner(&costs, uniqueness) };
+                        assert_eq!(fast.to_bits(), portable.to_bits(), "{costs:?} at uniqueness {uniqueness}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
