@@ -1,6 +1,7 @@
 //! The unary term of equation (7) fused for the CPU: its value and its gradient with respect to
-//! the reconstructed view in one pass over each image plane, instead of the forty-odd tensor
-//! operations (and their autograd records) of `losses::unary_term`'s tensor form. The gradient
+//! the reconstructed view plane by plane, in loops over its rows (AVX2 code where the CPU has
+//! it), instead of the forty-odd tensor operations (and their autograd records) of
+//! `losses::unary_term`'s tensor form. The gradient
 //! reaches the graph through a surrogate, `sum(reconstructed * gradient)`, whose value is
 //! replaced by the term's. The image and the mask are constants (the loss's inputs); the tensor
 //! form remains for other devices and is what the tests hold this one to.
@@ -185,7 +186,6 @@ struct Weights {
 /// dependence from one pixel to the next, so that they vectorise; each pixel's arithmetic is done
 /// in the order of the pixel-by-pixel form before it, so the values are the same to the bit.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn plane<const GRAD: bool>(
     x: &[f32],
     y: &[f32],
