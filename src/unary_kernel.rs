@@ -1,10 +1,10 @@
 //! The unary term of equation (7) fused for the CPU: its value and its gradient with respect to
 //! the reconstructed view plane by plane, in loops over its rows (AVX2 code where the CPU has
 //! it), instead of the forty-odd tensor operations (and their autograd records) of
-//! `losses::unary_term`'s tensor form. The gradient
-//! reaches the graph through a surrogate, `sum(reconstructed * gradient)`, whose value is
-//! replaced by the term's. The image and the mask are constants (the loss's inputs); the tensor
-//! form remains for other devices and is what the tests hold this one to.
+//! `losses::unary_term`'s tensor form. The gradient reaches the graph through a surrogate,
+//! `sum(reconstructed * gradient)`, whose value is replaced by the term's. The image and the mask
+//! are constants (the loss's inputs); the tensor form remains for other devices and is what the
+//! tests hold this one to.
 
 use tch::{Kind, Tensor};
 
