@@ -489,6 +489,12 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model, mut scenes:
     }
 }
 
+/// Bytes in MiB, as `/diagnostics` reports memory (and the virtual trainer's summary, which
+/// repeats its names).
+pub(crate) fn mib(bytes: usize) -> f64 {
+    bytes as f64 / (1 << 20) as f64
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -567,9 +573,9 @@ impl StereoBackend for LiveBackend {
             kv("train_frames_dropped", st.train_frames_dropped.to_string()),
             kv("train_frames_non_finite", st.train_frames_non_finite.to_string()),
             kv("replay_buffer_frames", st.buffer_frames.to_string()),
-            kv("replay_buffer_mib", format!("{:.1}", st.buffer_bytes as f64 / (1 << 20) as f64)),
+            kv("replay_buffer_mib", format!("{:.1}", mib(st.buffer_bytes))),
             kv("scene_replay_frames", st.parked_frames.to_string()),
-            kv("scene_replay_mib", format!("{:.1}", st.parked_bytes as f64 / (1 << 20) as f64)),
+            kv("scene_replay_mib", format!("{:.1}", mib(st.parked_bytes))),
             kv("scene_replay_forgotten", st.parked_forgotten.to_string()),
             kv("train_frames_too_small", st.train_frames_too_small.to_string()),
             kv("online_learning_mode", settings.online.mode.as_str().to_string()),

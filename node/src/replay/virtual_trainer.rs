@@ -18,6 +18,7 @@ use sssmnet::Model;
 use tch::Tensor;
 
 use crate::pipeline::frame::PreparedFrame;
+use crate::pipeline::live::mib;
 use crate::pipeline::scene_weights::SceneWeights;
 use crate::pipeline::settings::PipelineSettings;
 use crate::pipeline::trainer_thread::{offer_frame, takes_a_frame, OfferTrouble, Offered};
@@ -248,7 +249,7 @@ impl VirtualTrainer {
             "scene_changes": c.scenes.switches,
             "scene_recalls": c.scenes.recalls,
             "scene_replay_frames": parked_frames,
-            "scene_replay_mib": parked_bytes as f64 / (1 << 20) as f64,
+            "scene_replay_mib": mib(parked_bytes),
             "scene_replay_forgotten": c.scene_replay_forgotten,
             "train_frames_dropped": self.frames_passed_over,
             "frames_taken": self.taken.iter().map(|(stamp, a)| serde_json::json!([stamp, a])).collect::<Vec<_>>(),
