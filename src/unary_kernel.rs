@@ -175,10 +175,8 @@ struct Weights {
     ssim: f32,
     l1: f32,
     grad: f32,
-    /// 1 / (channels x (masked pixels + 1)), the mean's factor: in f32 for the gradient, in f64
-    /// for the value.
-    norm: f32,
-    norm_f64: f64,
+    /// 1 / (channels x (masked pixels + 1)), the mean's factor (in f32 for the gradient).
+    norm: f64,
 }
 
 /// One image plane [h, w]: the sum of its per-pixel terms (before the mean's normalisation), and
@@ -196,6 +194,7 @@ fn plane<const GRAD: bool>(
     g: &mut [f32],
 ) -> f64 {
     let PlaneScratch { sums, window_grad, tmp, prod, term } = sc;
+    let norm = k.norm as f32;
     let n = h * w;
     let (x, y, m) = (&x[..n], &y[..n], &m[..n]);
     let [s_x, s_y, s_xx, s_yy, s_xy] = sums;
@@ -228,7 +227,7 @@ fn plane<const GRAD: bool>(
         let diff = x[p] - y[p];
         prod[p] = m[p] * (k.ssim * d.clamp(0.0, 1.0) + k.l1 * diff.abs());
         if GRAD {
-            let km = k.norm * m[p];
+            let km = norm * m[p];
             // The clamp passes the gradient on [0, 1], ends included (as LibTorch's does).
             let g_s = if (0.0..=1.0).contains(&d) { -0.5 * k.ssim * km } else { 0.0 };
             g_mu[p] = g_s * (2.0 * mx * (a2 - a1) * inv_b1 * inv_b2 - 2.0 * my * s * (inv_b1 - inv_b2));
@@ -248,7 +247,7 @@ fn plane<const GRAD: bool>(
             let e = (xr[p + 1] - xr[p]) - (yr[p + 1] - yr[p]);
             prod[r + p] = mr[p] * k.grad * e.abs();
             if GRAD {
-                term[p] = -k.grad * k.norm * mr[p] * sign(e);
+                term[p] = -k.grad * norm * mr[p] * sign(e);
             }
         }
         value += row_sum(prod[r..r + last].iter().copied());
@@ -269,7 +268,7 @@ fn plane<const GRAD: bool>(
             let e = (x[p + w] - x[p]) - (y[p + w] - y[p]);
             prod[p] = m[p] * k.grad * e.abs();
             if GRAD {
-                term[p - r] = -k.grad * k.norm * m[p] * sign(e);
+                term[p - r] = -k.grad * norm * m[p] * sign(e);
             }
         }
         value += row_sum(prod[r..r + w].iter().copied());
@@ -295,55 +294,43 @@ fn plane<const GRAD: bool>(
     value
 }
 
-/// [`plane`] for every plane of the batch, in AVX2 code where the CPU has it (the same
-/// arithmetic, so the same values: it only widens the loops).
-fn planes<const GRAD: bool>(
-    xs: &[f32],
-    ys: &[f32],
-    ms: &[f32],
+/// The batch as the kernel reads it: the image `x` and its reconstruction `y` ([B, C, H, W]) and
+/// the mask `m` ([B, 1, H, W]), flattened, their `dims` (C, H, W), and the term's weights.
+#[derive(Clone, Copy)]
+struct Batch<'a> {
+    x: &'a [f32],
+    y: &'a [f32],
+    m: &'a [f32],
     dims: (usize, usize, usize),
     k: Weights,
-    sc: &mut PlaneScratch,
-    grad: &mut [f32],
-) -> f64 {
+}
+
+/// [`plane`] for every plane of the batch, in AVX2 code where the CPU has it (the same
+/// arithmetic, so the same values: it only widens the loops).
+fn planes<const GRAD: bool>(batch: Batch, sc: &mut PlaneScratch, grad: &mut [f32]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     if is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above); the body is safe Rust.
-        return unsafe { planes_avx2::<GRAD>(xs, ys, ms, dims, k, sc, grad) };
+        return unsafe { planes_avx2::<GRAD>(batch, sc, grad) };
     }
-    planes_portable::<GRAD>(xs, ys, ms, dims, k, sc, grad)
+    planes_portable::<GRAD>(batch, sc, grad)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn planes_avx2<const GRAD: bool>(
-    xs: &[f32],
-    ys: &[f32],
-    ms: &[f32],
-    dims: (usize, usize, usize),
-    k: Weights,
-    sc: &mut PlaneScratch,
-    grad: &mut [f32],
-) -> f64 {
-    planes_portable::<GRAD>(xs, ys, ms, dims, k, sc, grad)
+unsafe fn planes_avx2<const GRAD: bool>(batch: Batch, sc: &mut PlaneScratch, grad: &mut [f32]) -> f64 {
+    planes_portable::<GRAD>(batch, sc, grad)
 }
 
 #[inline(always)]
-fn planes_portable<const GRAD: bool>(
-    xs: &[f32],
-    ys: &[f32],
-    ms: &[f32],
-    (c, h, w): (usize, usize, usize),
-    k: Weights,
-    sc: &mut PlaneScratch,
-    grad: &mut [f32],
-) -> f64 {
+fn planes_portable<const GRAD: bool>(batch: Batch, sc: &mut PlaneScratch, grad: &mut [f32]) -> f64 {
+    let Batch { x: xs, y: ys, m: ms, dims: (c, h, w), k } = batch;
     let n = h * w;
     let mut value = 0.0f64;
     for (index, (x, y)) in xs.chunks_exact(n).zip(ys.chunks_exact(n)).enumerate() {
         let m = &ms[(index / c) * n..][..n];
         let g = if GRAD { &mut grad[index * n..][..n] } else { &mut [][..] };
-        value += plane::<GRAD>(x, y, m, (h, w), k, sc, g) * k.norm_f64;
+        value += plane::<GRAD>(x, y, m, (h, w), k, sc, g) * k.norm;
     }
     value
 }
@@ -361,19 +348,13 @@ fn unary_term_with(
     let (xs, ys, ms) = (read_into(image, xs), read_into(reconstructed, ys), read_into(mask, ms));
     let want_grad = reconstructed.requires_grad();
     let norm = 1.0 / (c as f64 * (ms.iter().map(|&m| m as f64).sum::<f64>() + 1.0));
-    let k = Weights {
-        ssim: cfg.lambda_ssim as f32,
-        l1: cfg.lambda_l1 as f32,
-        grad: cfg.lambda_grad as f32,
-        norm: norm as f32,
-        norm_f64: norm,
-    };
+    let k = Weights { ssim: cfg.lambda_ssim as f32, l1: cfg.lambda_l1 as f32, grad: cfg.lambda_grad as f32, norm };
     let plane_scratch = plane_scratch.sized(h * w, w);
-    let dims = (c, h, w);
+    let batch = Batch { x: xs, y: ys, m: ms, dims: (c, h, w), k };
     let value = if want_grad {
-        planes::<true>(xs, ys, ms, dims, k, plane_scratch, sized(grad, xs.len()))
+        planes::<true>(batch, plane_scratch, sized(grad, xs.len()))
     } else {
-        planes::<false>(xs, ys, ms, dims, k, plane_scratch, &mut [])
+        planes::<false>(batch, plane_scratch, &mut [])
     };
     let value = Tensor::from(value as f32);
     if !want_grad {
