@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Where learning on changes a scored pair's error: for one scene and pair of a stream benchmark
 run kept with its output bags (`stream_benchmark.py --keep-bags`), bad-1 with learning on against
-off at the pair's last showing in each pass, split by the ground truth's disparity (below the
-range the network's first stage resolves well, near its largest output, beyond it) and by texture
+off at the pair's last showing in each pass, split by the ground truth's image shift (the raw
+disparity x_l - x_r, in which the network's range is: below the range its first stage resolves
+well, near its largest output, beyond it) and by texture
 (the mean |horizontal grey-level gradient| over a 9x9 window below --flat grey levels: no signal for
 any matcher there), and by occlusion (the pixels the ground truth says the right view does not see:
 no label, no photometric match). "Share of change": each region's part of the pair's change in
@@ -66,8 +67,8 @@ def main():
     ap.add_argument('--pair', default='1-5', help='a scored pair, i-j')
     ap.add_argument('--rate', type=float, default=5.0, help='the rate the stream was recorded at')
     ap.add_argument('--flat', type=float, default=2.0, help='texture below this many grey levels is flat')
-    ap.add_argument('--near', type=float, default=100.0, help='disparities from here to the largest output are near it')
-    ap.add_argument('--largest', type=float, default=112.0, help="the network's largest output disparity (`sssmnet summary`)")
+    ap.add_argument('--near', type=float, default=100.0, help='shifts from here to the largest output are near it')
+    ap.add_argument('--largest', type=float, default=112.0, help="the network's largest output shift (`sssmnet summary`, output_max_disparity)")
     a = ap.parse_args()
     run = json.loads((a.run / 'results.json').read_text())
     pair = tuple(int(v) for v in a.pair.split('-'))
@@ -85,12 +86,17 @@ def main():
     gt = messages(on_bag, '/stereo/disparity_gt', stamps)
     left = messages(on_bag, '/stereo/left/image_rect', stamps)
     frame = sb.pair_frame(mb.DATA, a.scene, *pair, run['scale'])
-    occ = occluded(frame.gt_left - (frame.cam_right.cx - frame.cam_left.cx))
+    # The network's range is in image shifts (raw disparity); the bags' ground truth is corrected
+    # (d' = d + cx_r - cx_l, 67 px more than the shift on the Middlebury 2006 pairs 1-5 at third
+    # size), so the regions by disparity are taken on the shift.
+    cx_offset = frame.cam_right.cx - frame.cam_left.cx
+    occ = occluded(frame.gt_left - cx_offset)
     by_pass = {}
     for p in (1, 2):
         t = shown[p][-1]
         g = gt[t]
         scored = np.isfinite(g) & (g > 0)
+        shift = g - cx_offset
         bad = {k: (np.abs(d[t] - g) > 1) | ~np.isfinite(d[t]) for k, d in (('on', on), ('off', off))}
         grey = left[t].astype(np.float64).mean(-1)
         flat = box_mean(np.abs(np.diff(grey, axis=1, append=grey[:, -1:])), 9) < a.flat
@@ -99,9 +105,9 @@ def main():
         print(f'{a.scene} {a.pair}, pass {p}, last showing: bad-1 on {100 * bad["on"][scored].mean():.2f} '
               f'off {100 * bad["off"][scored].mean():.2f} ({change:+.2f}), {n} pixels with ground truth')
         print(f'  {"region":28s} {"share":>6s} {"on":>6s} {"off":>6s} {"share of change":>16s} {"mean d on - off":>16s}')
-        regions = [(f'ground truth < {a.near:g}', g < a.near), (f'{a.near:g} to {a.largest:g}', (g >= a.near) & (g < a.largest)),
-                   (f'>= {a.largest:g}', g >= a.largest), ('flat', flat), ('textured', ~flat),
-                   (f'flat, ground truth < {a.near:g}', flat & (g < a.near)), ('occluded', occ), ('visible', ~occ)]
+        regions = [(f'shift < {a.near:g}', shift < a.near), (f'shift {a.near:g} to {a.largest:g}', (shift >= a.near) & (shift < a.largest)),
+                   (f'shift >= {a.largest:g}', shift >= a.largest), ('flat', flat), ('textured', ~flat),
+                   (f'flat, shift < {a.near:g}', flat & (shift < a.near)), ('occluded', occ), ('visible', ~occ)]
         for name, sel in regions:
             s = scored & sel
             if not s.any():
