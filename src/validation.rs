@@ -75,40 +75,7 @@ pub fn probe_error(
     match labels {
         Some(p) => {
             let (pl, _) = model.predict_stages(&l, &r, Views::Left, stages)?;
-            let target = p.left.to_device(device);
-            if std::env::var("SSSMNET_GUARD_PUBLISHED").is_ok() {
-                // What inference publishes: the network's estimate, local matching, the visibility fill.
-                let (li, ri) = (
-                    crate::image_io::RgbImage::from_tensor(&left.to_device(tch::Device::Cpu))?,
-                    crate::image_io::RgbImage::from_tensor(&right.to_device(tch::Device::Cpu))?,
-                );
-                let mut d = DisparityMap::from_tensor(&pl.disparity.to_device(tch::Device::Cpu))?;
-                let census = crate::matcher::census::Pair::of(&li, &ri, 1)?;
-                crate::matcher::local::refine_with(
-                    &census,
-                    &mut d,
-                    &crate::matcher::local::LocalMatchConfig { threads: 1, ..Default::default() },
-                )?;
-                let cost = census.cost_at(&d.data, crate::visibility::COST_WINDOW_HALF)?;
-                crate::visibility::fill_conflicts(&mut d, &cost)?;
-                let labels = Vec::<f32>::try_from(p.left.to_device(tch::Device::Cpu).contiguous().flatten(0, -1))?;
-                let (mut n, mut bad, mut abs) = (0usize, 0usize, 0f64);
-                for (e, l) in d.data.iter().zip(&labels).filter(|(_, l)| l.is_finite()) {
-                    n += 1;
-                    let err = if e.is_finite() { (e - l).abs() } else { f32::INFINITY };
-                    bad += usize::from(err > 1.0);
-                    abs += f64::from(err.min(1e6));
-                }
-                let n = n.max(1) as f64;
-                return Ok(if std::env::var("SSSMNET_GUARD_BAD1").is_ok() { bad as f64 / n } else { abs / n });
-            }
-            if std::env::var("SSSMNET_GUARD_BAD1").is_ok() {
-                let mask = target.isfinite();
-                let n = mask.sum(Kind::Float).double_value(&[]);
-                let bad = (&pl.disparity - target.nan_to_num(0.0, 0.0, 0.0)).abs().gt(1.0).logical_and(&mask);
-                return Ok(if n > 0.0 { bad.sum(Kind::Float).double_value(&[]) / n } else { 0.0 });
-            }
-            Ok(proxy_term(&pl.disparity, &target).double_value(&[]))
+            Ok(proxy_term(&pl.disparity, &p.left.to_device(device)).double_value(&[]))
         }
         None => {
             let (pl, pr) = model.predict_stages(&l, &r, Views::Both, stages)?;
