@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Where learning on changes a scored pair's error: for one scene and pair of a stream benchmark
 run kept with its output bags (`stream_benchmark.py --keep-bags`), bad-1 with learning on against
-off at the pair's last showing in each pass, split by the ground truth's image shift (the raw
-disparity x_l - x_r, in which the network's range is: below the range its first stage resolves
-well, near its largest output, beyond it) and by texture
-(the mean |horizontal grey-level gradient| over a 9x9 window below --flat grey levels: no signal for
-any matcher there), and by occlusion (the pixels the ground truth says the right view does not see:
-no label, no photometric match). "Share of change": each region's part of the pair's change in
-points. Then the same regions for learning on's second pass against its first.
+off at the pair's last showing in each pass, split by the ground truth's image shift x_l - x_r,
+the unit of the network's range (below the range its first stage resolves well, near its largest
+output, beyond it), by texture (the mean |horizontal grey-level gradient| over a 9x9 window below
+--flat grey levels: no signal for any matcher there), and by occlusion (the pixels the ground truth
+says the right view does not see: no label, no photometric match). "Share of change": each
+region's part of the pair's change in points. Then the same regions for learning on's second
+pass against its first.
 
     .venv/bin/python scripts/stream_benchmark.py --rates 5 --trainer-ms 240 198 --scenes Midd1 Midd2 \
         --keep-bags --out runs/midd
@@ -87,8 +87,8 @@ def main():
     left = messages(on_bag, '/stereo/left/image_rect', stamps)
     frame = sb.pair_frame(mb.DATA, a.scene, *pair, run['scale'])
     # The network's range is in image shifts (raw disparity); the bags' ground truth is corrected
-    # (d' = d + cx_r - cx_l, 67 px more than the shift on the Middlebury 2006 pairs 1-5 at third
-    # size), so the regions by disparity are taken on the shift.
+    # (d' = d + cx_r - cx_l, 65 to 97 px more than the shift on the Middlebury 2006 pairs 1-5 at
+    # third size), so the regions by disparity are taken on the shift.
     cx_offset = frame.cam_right.cx - frame.cam_left.cx
     occ = occluded(frame.gt_left - cx_offset)
     by_pass = {}
