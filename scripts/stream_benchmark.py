@@ -20,9 +20,9 @@ spread of which steps land when; the compute targets are then not measured (null
 The bag is recorded at the lowest rate of --rates; each rate is replayed with `sssmnet replay
 --realtime --rate X` (the live node's threads, newest-wins hand-off and training budget), with
 learning off and on. OpenCV SGBM-3way (hole filling) runs on every scored pair offline. Outputs in
---out: stream.mcap, one replay report per run, curves_<rate>hz.png (per-frame bad-1: learning
-off grey, on red, SGBM blue; scene boundaries as ticks) and results.json with the targets of the
-issue evaluated at each rate:
+--out: stream.mcap (kept with --keep-bags), one replay report per run, curves_<rate>hz.png
+(per-frame bad-1: learning off grey, on red, SGBM blue; scene boundaries as ticks) and
+results.json with the targets of the issue evaluated at each rate:
   - inference rate with learning on >= 80 % of learning off; trainer >= 1 step/s;
   - every scene: its last scored frames better than its first (learning on, first pass), and the
     mean relative gain;
@@ -270,7 +270,7 @@ def main():
     ap.add_argument('--rates', type=float, nargs='+', default=[5.0, 15.0], help='frames per second')
     ap.add_argument('--out', type=Path, default=ROOT / 'runs' / 'stream')
     ap.add_argument('--set', action='append', default=[], help='a node parameter for both runs, NAME=VALUE')
-    ap.add_argument('--keep-bags', action='store_true', help="write each replay's output bag and keep it (about 1 GB; compressing it takes CPU time from the replay's trainer)")
+    ap.add_argument('--keep-bags', action='store_true', help="write each replay's output bag and keep it with the stream's (about 1 GB; compressing it takes CPU time from the replay's trainer)")
     ap.add_argument('--trainer-ms', type=float, nargs=2, metavar=('STEP', 'ADMISSION'),
                     help='replay in virtual time instead (`replay --trainer-ms`, deterministic): a trainer whose step and '
                          'admission take these milliseconds at the lowest rate; for comparing learning settings, the '
@@ -330,6 +330,9 @@ def main():
               f"{ {k: round(v, 2) for k, v in r['cpu_cores']['on'].items()} }; targets {r['targets']}", flush=True)
     (a.out / 'results.json').write_text(json.dumps(results, indent=2))
     print(f'wrote {a.out / "results.json"}')
+    if not KEEP_BAGS and bag.is_file():
+        # About 400 MB, rebuilt from the data by every run: kept, a few hundred runs filled the disk.
+        bag.unlink()
     return 0
 
 
