@@ -85,6 +85,12 @@ def pair_frame(data, scene, i, j, scale):
                     cam_left=cam_l, cam_right=cam_r, gt_left=gt, gt_right=None, delta_d=0.5 * sx * k)
 
 
+def ground_truth_shift(frame):
+    """A frame's left ground truth as image shifts x_l - x_r, the unit the network and SGBM search in
+    (the frames carry corrected disparities, d' = d + cx_r - cx_l)."""
+    return frame.gt_left - (frame.cam_right.cx - frame.cam_left.cx)
+
+
 def messages(frame, stamp):
     """make_bags' messages of a frame, without ground truth where it has none."""
     if frame.gt_left is None:
@@ -128,8 +134,7 @@ def sgbm_errors(frames):
             continue
         gl = sg.cv2.cvtColor(f.left, sg.cv2.COLOR_RGB2GRAY)
         gr = sg.cv2.cvtColor(f.right, sg.cv2.COLOR_RGB2GRAY)
-        off = f.cam_right.cx - f.cam_left.cx
-        gt = f.gt_left - off  # raw disparity
+        gt = ground_truth_shift(f)
         num = max(16, float(np.nanmax(gt)) * 1.1)
         d = sg.fill_holes(sg.sgbm(gl, gr, num))
         out[key] = sg.metrics(d, gt, np.ones_like(gt, bool))['bad_1']

@@ -86,17 +86,16 @@ def main():
     gt = messages(on_bag, '/stereo/disparity_gt', stamps)
     left = messages(on_bag, '/stereo/left/image_rect', stamps)
     frame = sb.pair_frame(mb.DATA, a.scene, *pair, run['scale'])
-    # The network's range is in image shifts (raw disparity); the bags' ground truth is corrected
-    # (d' = d + cx_r - cx_l, 65 to 97 px more than the shift on the Middlebury 2006 pairs 1-5 at
-    # third size), so the regions by disparity are taken on the shift.
-    cx_offset = frame.cam_right.cx - frame.cam_left.cx
-    occ = occluded(frame.gt_left - cx_offset)
+    # The network's range is in image shifts; the bags' ground truth is corrected (65 to 97 px
+    # more on the Middlebury 2006 pairs 1-5 at third size), so the regions by disparity are taken
+    # on the shift.
+    shift = sb.ground_truth_shift(frame)
+    occ = occluded(shift)
     by_pass = {}
     for p in (1, 2):
         t = shown[p][-1]
         g = gt[t]
         scored = np.isfinite(g) & (g > 0)
-        shift = g - cx_offset
         bad = {k: (np.abs(d[t] - g) > 1) | ~np.isfinite(d[t]) for k, d in (('on', on), ('off', off))}
         grey = left[t].astype(np.float64).mean(-1)
         flat = box_mean(np.abs(np.diff(grey, axis=1, append=grey[:, -1:])), 9) < a.flat
