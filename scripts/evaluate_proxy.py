@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Proxy labels on the 13 developer Middlebury scenes (third size, non-occluded pixels), side by
-side in one run: the project's semi-global matcher (`sssmnet label`, what the trainer labels
-frames with) and OpenCV SGBM-3way's own confident pixels (its left-right check with
-disp12MaxDiff 1, uniqueness 10 and 25, speckle filter; no hole filling). Ground truth only scores.
+side in one run on the same pairs at 8 bits a channel: the project's semi-global matcher
+(`sssmnet label`, what the trainer labels frames with, unfilled) and OpenCV SGBM-3way's own
+confident pixels (its left-right check with disp12MaxDiff 1, uniqueness 10 and 25, speckle
+filter; no hole filling). Ground truth only scores.
 
   .venv/bin/python scripts/evaluate_proxy.py [--out runs/proxy_eval] [--matcher '{p2: 150}']
 """
@@ -21,7 +22,9 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     scenes = sorted(d for d in os.listdir(DATA) if os.path.isdir(os.path.join(DATA, d)))
     ours_json = os.path.join(a.out, 'matcher.json')
-    subprocess.run([BIN, 'label', '--data', DATA, '--scale', SCALE, '--matcher', a.matcher, '--json', ours_json],
+    # The matcher's own labels, unfilled, at 8 bits a channel as SGBM gets them (and the node).
+    subprocess.run([BIN, 'label', '--data', DATA, '--scale', SCALE, '--matcher', a.matcher, '--fill', '0',
+                    '--segments', '0', '--edge-margin', '0', '--json', ours_json],
                    check=True, stdout=subprocess.DEVNULL)
     ours = {p['name'].split('/')[0]: p for p in json.load(open(ours_json))['pairs']}
     sgbm = {}

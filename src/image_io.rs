@@ -63,6 +63,15 @@ impl RgbImage {
         let t = self.to_tensor().adaptive_avg_pool2d([height as i64, width as i64]);
         Self::from_tensor(&t)
     }
+
+    /// The image as an 8-bit camera or bag delivers it: every channel clamped to [0, 1] and rounded
+    /// to the nearest of 256 levels, the values [`load_rgb`] and the node's image messages give. A
+    /// resize leaves shading finer than one level, which the matcher labels a textureless wall by
+    /// and no camera frame has (BENCHMARKS.md, "2026-12-25, Stop 40"). Non-finite values stay.
+    pub fn quantised(&self) -> Self {
+        let level = |v: f32| if v.is_finite() { (v.clamp(0.0, 1.0) * 255.0).round() / 255.0 } else { v };
+        Self { width: self.width, height: self.height, data: self.data.iter().map(|&v| level(v)).collect() }
+    }
 }
 
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
@@ -169,5 +178,28 @@ mod tests {
         assert_eq!(RgbImage::from_tensor(&t).unwrap().data, image.data);
         let empty = RgbImage { width: 0, height: 0, data: vec![] };
         assert_eq!(empty.to_tensor().size(), [1, 3, 0, 0]);
+    }
+
+    #[test]
+    fn quantised_is_what_an_8_bit_file_of_the_image_loads_as() {
+        // A real view at the stream's third size: the area resize leaves values between levels.
+        let view = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/middlebury/Midd1/view1.png");
+        let resized = load_rgb(&view).unwrap().resize_area(465, 370).unwrap();
+        let q = resized.quantised();
+        let between = resized.data.iter().zip(&q.data).filter(|(a, b)| a != b).count();
+        assert!(between > resized.data.len() / 2, "{between} of {} values moved", resized.data.len());
+        assert!(resized.data.iter().zip(&q.data).all(|(a, b)| (a - b).abs() <= 0.5 / 255.0 + 1e-6));
+        let dir = std::env::temp_dir().join(format!("sssmnet_quantised_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("view1.png");
+        let bytes: Vec<u8> = q.data.iter().map(|v| (v * 255.0).round() as u8).collect();
+        image::RgbImage::from_raw(465, 370, bytes).unwrap().save(&path).unwrap();
+        let loaded = load_rgb(&path).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        assert_eq!(loaded.data, q.data, "not the values an 8-bit file gives");
+        assert_eq!(q.quantised().data, q.data);
+        let odd = RgbImage { width: 1, height: 1, data: vec![-0.2, 1.7, f32::NAN] }.quantised();
+        assert_eq!(odd.data[..2], [0.0, 1.0]);
+        assert!(odd.data[2].is_nan());
     }
 }

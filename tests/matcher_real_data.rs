@@ -111,8 +111,10 @@ fn filled_rows_label_the_walls_the_matcher_leaves_and_beat_the_network_there() {
 
 #[test]
 fn filled_segments_label_the_wall_the_rows_leave_and_beat_the_network_there() {
-    // Midd1's wall again: after the row fill most of it is still unlabelled (60 % of the
-    // non-occluded pixels labelled), but the few labels on it agree on one disparity. Measured:
+    // Midd1's wall again, on the float pair: after the row fill most of it is still unlabelled
+    // (60 % of the non-occluded pixels labelled), but the few labels on it agree on one disparity.
+    // Rounded to 8 bits, as the node's frames are, they no longer agree and the wall stays
+    // unlabelled (BENCHMARKS.md, "2026-12-25, Stop 40"). Measured on the float pair:
     // 60.2 -> 98.1 %, the filled pixels 2.0 % bad-1, the network's 92.5 %; the right view 39.7 % of
     // its pixels filled, 0.9 % bad-1.
     let s = middlebury("Midd1");

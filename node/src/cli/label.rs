@@ -1,6 +1,7 @@
 //! `sssmnet label`: the semi-global matcher's proxy labels on pairs with ground truth: their density
 //! over non-occluded pixels, their accuracy where they exist, and the matcher's time. Ground truth
-//! only scores the labels here; training never sees it.
+//! only scores the labels here; training never sees it. The pairs are matched at 8 bits a channel,
+//! as the node receives them, unless `--float`.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -36,6 +37,11 @@ pub struct Args {
     /// `online_learning.label_edge_margin`; 0: none).
     #[arg(long)]
     edge_margin: Option<f64>,
+    /// Match the resized pair as it is, in floating point, instead of at 8 bits a channel. The
+    /// default scores what the node labels: the frames of a camera or a bag have 8 bits, and the
+    /// shading a resize leaves between two levels labels walls no camera frame lets it label.
+    #[arg(long)]
+    float: bool,
     /// Write per-pair and mean figures as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -59,7 +65,10 @@ pub fn run(args: Args) -> Result<()> {
     println!("{:<28} {:>8} {:>7} {:>7} {:>7} {:>8}", "pair (non-occluded)", "density", "bad.5", "bad1", "EPE", "ms");
     let mut rows = Vec::new();
     for spec in &pairs {
-        let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
+        let mut sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
+        if !args.float {
+            (sample.left, sample.right) = (sample.left.quantised(), sample.right.quantised());
+        }
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
         let proxy = sssmnet::proxy::label_pair(&sample.left, &sample.right, &cfg, shaping)?;
@@ -80,6 +89,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(path) = &args.json {
         let out = json!({
             "matcher": cfg, "fill": shaping.rows, "segments": shaping.segments, "edge_margin": shaping.edge_margin, "scale": args.scale,
+            "bits": if args.float { "float" } else { "8" },
             "pairs": rows.iter().map(|(name, q, ms)| json!({"name": name, "labels": q, "ms": ms})).collect::<Vec<_>>(),
             "mean": {"density": density, "bad_0_5": bad_0_5, "bad_1": bad_1, "ms": ms},
         });
