@@ -2,7 +2,9 @@
 """The paper's Table 3 protocol on the 13 developer Middlebury scenes (third size, non-occluded):
 
   (a) the shipped weights as they are, (b) after N online self-supervised iterations on each scene
-  alone (default 100, section 4), (c) OpenCV SGBM-3way with hole filling, all in the same run.
+  alone (default 100, section 4), (c) OpenCV SGBM-3way with hole filling, all in the same run, all
+  on the resized pairs at 8 bits a channel, as a camera delivers frames (`sssmnet eval` rounds
+  them unless `--float`; SGBM resizes the 8-bit files with cv2.INTER_AREA).
 
 Prints bad-0.5 / bad-1 per scene and the mean row, writes results.json and per-scene disparity and
 error PNGs under --out. Usage (after scripts/setup.sh):

@@ -56,6 +56,16 @@ pub struct StereoSample {
     pub gt_right: Option<DisparityMap>,
 }
 
+impl StereoSample {
+    /// Both views rounded to 8 bits a channel ([`RgbImage::quantised`]), as a camera or a bag
+    /// delivers them to the node: what `sssmnet eval` and `sssmnet label` score, unless `--float`.
+    /// A resized pair is otherwise between the levels, and the matcher and the network do better
+    /// on it than on any frame the node receives (BENCHMARKS.md, "2026-12-25, Stop 40").
+    pub fn quantised(self) -> Self {
+        Self { left: self.left.quantised(), right: self.right.quantised(), ..self }
+    }
+}
+
 #[derive(Deserialize)]
 struct Manifest {
     pairs: Vec<ManifestPair>,

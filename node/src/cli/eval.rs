@@ -49,6 +49,10 @@ pub struct Args {
     device: String,
     #[arg(long)]
     threads: Option<usize>,
+    /// Score the resized pair as it is, between the 8-bit levels, instead of rounded to them as the
+    /// node's frames are (`StereoSample::quantised`; the protocol's figures before 2026-12-25).
+    #[arg(long)]
+    float: bool,
     /// Write per-pair and mean metrics as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -162,6 +166,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut results = Vec::new();
     for spec in &pairs {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
+        let sample = if args.float { sample } else { sample.quantised() };
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
         let before = base.predict_images(&sample.left, &sample.right)?.0;
@@ -255,7 +260,8 @@ pub fn run(args: Args) -> Result<()> {
     println!("{}", row("MEAN", &mean));
     if let Some(path) = &args.json {
         let out = json!({
-            "weights": args.weights, "scale": args.scale, "adapt_steps": args.adapt_steps,
+            "weights": args.weights, "scale": args.scale, "bits": if args.float { "float" } else { "8" },
+            "adapt_steps": args.adapt_steps,
             "adapt_crop": args.adapt_crop,
             "guided": args.guided, "local_match": inference.local_match, "visibility_fill": inference.visibility_fill, "inference_stages": args.inference_stages,
             "pairs": results.iter().map(|(n, e, s, w, h, g)| json!({"name": n, "size": [w, h], "adapt_seconds": s, "metrics": e, "guard": g})).collect::<Vec<_>>(),

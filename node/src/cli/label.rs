@@ -37,9 +37,8 @@ pub struct Args {
     /// `online_learning.label_edge_margin`; 0: none).
     #[arg(long)]
     edge_margin: Option<f64>,
-    /// Match the resized pair as it is, in floating point, instead of at 8 bits a channel. The
-    /// default scores what the node labels: the frames of a camera or a bag have 8 bits, and the
-    /// shading a resize leaves between two levels labels walls no camera frame lets it label.
+    /// Match the resized pair as it is, between the 8-bit levels, instead of rounded to them as the
+    /// node's frames are (`StereoSample::quantised`).
     #[arg(long)]
     float: bool,
     /// Write per-pair and mean figures as JSON here.
@@ -65,10 +64,8 @@ pub fn run(args: Args) -> Result<()> {
     println!("{:<28} {:>8} {:>7} {:>7} {:>7} {:>8}", "pair (non-occluded)", "density", "bad.5", "bad1", "EPE", "ms");
     let mut rows = Vec::new();
     for spec in &pairs {
-        let mut sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
-        if !args.float {
-            (sample.left, sample.right) = (sample.left.quantised(), sample.right.quantised());
-        }
+        let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
+        let sample = if args.float { sample } else { sample.quantised() };
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
         let proxy = sssmnet::proxy::label_pair(&sample.left, &sample.right, &cfg, shaping)?;
