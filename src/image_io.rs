@@ -64,14 +64,26 @@ impl RgbImage {
         Self::from_tensor(&t)
     }
 
-    /// The image as an 8-bit camera or bag delivers it: every channel clamped to [0, 1] and rounded
-    /// to the nearest of 256 levels, the values [`load_rgb`] and the node's image messages give. A
-    /// resize leaves shading finer than one level, which the matcher labels a textureless wall by
-    /// and no camera frame has (BENCHMARKS.md, "2026-12-25, Stop 40"). Non-finite values stay.
+    /// Interleaved RGB8 ([`to_byte`] of every channel): what an 8-bit file or image message of the
+    /// image holds.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.data.iter().map(|&v| to_byte(v)).collect()
+    }
+
+    /// The image as an 8-bit camera or bag delivers it: every channel at its nearest 8-bit level
+    /// ([`to_byte`]), the values [`load_rgb`] and the node's image messages give. A resize leaves
+    /// shading finer than one level, which the matcher labels a textureless wall by and no camera
+    /// frame has (BENCHMARKS.md, "2026-12-25, Stop 40"). Non-finite values stay.
     pub fn quantised(&self) -> Self {
-        let level = |v: f32| if v.is_finite() { (v.clamp(0.0, 1.0) * 255.0).round() / 255.0 } else { v };
+        let level = |v: f32| if v.is_finite() { f32::from(to_byte(v)) / 255.0 } else { v };
         Self { width: self.width, height: self.height, data: self.data.iter().map(|&v| level(v)).collect() }
     }
+}
+
+/// A channel value in [0, 1] as its nearest 8-bit level, clamped (NaN gives 0).
+#[inline]
+pub fn to_byte(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
@@ -192,8 +204,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("sssmnet_quantised_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("view1.png");
-        let bytes: Vec<u8> = q.data.iter().map(|v| (v * 255.0).round() as u8).collect();
-        image::RgbImage::from_raw(465, 370, bytes).unwrap().save(&path).unwrap();
+        image::RgbImage::from_raw(465, 370, q.to_bytes()).unwrap().save(&path).unwrap();
         let loaded = load_rgb(&path).unwrap();
         std::fs::remove_dir_all(&dir).ok();
         assert_eq!(loaded.data, q.data, "not the values an 8-bit file gives");

@@ -45,7 +45,7 @@ fn motorcycle(w: usize, h: usize) -> (Vec<u8>, Vec<u8>) {
     let load = |name: &str| {
         let img = load_rgb(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         let img: RgbImage = img.resize_area(w, h).unwrap();
-        img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect()
+        img.to_bytes()
     };
     (load("left.png"), load("right.png"))
 }

@@ -71,7 +71,7 @@ fn scene(dir: &Path, w: usize, h: usize) -> Scene {
     let scale = w as f64 / FULL_W;
     let load = |name: &str, file: &str| {
         let img = load_rgb(&data.join(name)).unwrap_or_else(|e| panic!("{name}: {e}")).resize_area(w, h).unwrap();
-        let bytes: Vec<u8> = img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect();
+        let bytes = img.to_bytes();
         std::fs::write(dir.join(file), &bytes).unwrap();
         // Exactly what the node gets: the rgb8 bytes / 255.
         let data = bytes.iter().map(|&b| b as f32 / 255.0).collect();

@@ -316,7 +316,7 @@ fn decode_times(image: &RgbImage, runs: usize) -> Result<serde_json::Value> {
     use sssmnet_msgs::compressed::{compress, decompress, Codec};
     use sssmnet_msgs::sensor_msgs::Image;
     use sssmnet_msgs::std_msgs::Header;
-    let bytes: Vec<u8> = image.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+    let bytes = image.to_bytes();
     let raw = Image::from_rgb8(Header::default(), image.width as u32, image.height as u32, &bytes)?;
     let mut out = serde_json::Map::new();
     for (name, codec) in [("jpeg", Codec::Jpeg), ("png", Codec::Png)] {

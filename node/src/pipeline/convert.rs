@@ -20,7 +20,7 @@
 //! depth (invalid disparity, or farther than `point_cloud.max_range` when that is > 0) is a point
 //! with NaN x, y, z (its colour kept); `is_dense` is false then.
 
-use sssmnet::image_io::{DisparityMap, RgbImage};
+use sssmnet::image_io::{to_byte, DisparityMap, RgbImage};
 use sssmnet_msgs::geometry::StereoGeometry;
 use sssmnet_msgs::image::{to_rgb_f32, ImageError};
 use sssmnet_msgs::sensor_msgs::{Image, PointCloud2, PointField, RegionOfInterest};
@@ -127,7 +127,6 @@ pub fn point_cloud(
 ) -> PointCloud2 {
     let field =
         |name: &str, offset: u32| PointField { name: name.to_owned(), offset, datatype: PointField::FLOAT32, count: 1 };
-    let byte = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
     let same_size = left.width == w as usize && left.height == h as usize;
     let mut data = Vec::with_capacity(corrected.len() * POINT_STEP as usize);
     let mut dense = true;
@@ -143,7 +142,7 @@ pub fn point_cloud(
             data.extend_from_slice(&c.to_le_bytes());
         }
         let rgb = if same_size { &left.data[i * 3..i * 3 + 3] } else { &[0.0; 3][..] };
-        data.extend_from_slice(&[byte(rgb[2]), byte(rgb[1]), byte(rgb[0]), 0]);
+        data.extend_from_slice(&[to_byte(rgb[2]), to_byte(rgb[1]), to_byte(rgb[0]), 0]);
     }
     PointCloud2 {
         header: header.clone(),

@@ -119,7 +119,7 @@ pub fn data_dir() -> PathBuf {
 }
 
 pub fn to_rgb8(img: &RgbImage) -> Vec<u8> {
-    img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect()
+    img.to_bytes()
 }
 
 /// The Motorcycle pair at W x H as rgb8 bytes (loaded once per test binary).
