@@ -48,7 +48,7 @@
       # Flat, uniformly coloured image segments (a textureless wall) whose labels lie, for at least this share of them, within 1 px of one constant disparity or plane get that surface at their unlabelled pixels near a label that agrees with it, in both views; the held-back frames the drift guard judges on keep the matcher's and the row fill's labels alone (0 = no segment fill).
       label_segments: 0.7  # [0.0, 1.0]
       # Weight of the anchor term: L1 distance to the initial weights' own disparities at the pixels the matcher leaves unlabelled (occlusions, no texture), where adaptation has nothing to go by and otherwise drifts (0 = those pixels free).
-      anchor_weight: 0.0  # [0.0, 10.0]
+      anchor_weight: 0.003  # [0.0, 10.0]
       # Weight of the paper's maximum-depth heuristic (mean disparity in pixels) during online learning; 0 by default: it drags regions that are ambiguous along the epipolar line to zero disparity.
       max_depth_weight: 0.0  # [0.0, 0.01]
       # Frames per training step, drawn from the replay buffer.

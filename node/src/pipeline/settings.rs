@@ -2,6 +2,7 @@
 //! parameters live (the declaration table reads them from here), and [`PipelineSettings::apply`]
 //! is the one setter, used at start-up ([`PipelineSettings::from_params`]) and on every change.
 
+use sssmnet::config::LossConfig;
 use sssmnet::guidance::Guidance;
 use sssmnet::matcher::local::LocalMatchConfig;
 use sssmnet::online::OnlineConfig;
@@ -118,6 +119,15 @@ pub const STREAM_WARMUP_STEPS: u64 = 3;
 pub const STREAM_LABEL_SEGMENTS: f64 = 0.7;
 pub const STREAM_LABEL_EDGE_MARGIN: f64 = 25.0;
 
+/// The stream's anchor term (`online_learning.anchor_weight`): a light hold, at the pixels without
+/// a label, on the initial weights' own output. At 8 bits Midd1's textureless wall has no usable
+/// label and no photometric gradient, and the steps that fit the rest of the frame drag it. In four
+/// real 5 Hz runs 51 of 52 first visits ended better (seven runs without it: 83 of 91, Midd1
+/// missing in four), for a mean error 0.15 points higher; 0.03 cost first visits (BENCHMARKS.md,
+/// "Live adaptation", "2026-12-25, Stop 40"). The learning core keeps it off, for the paper's
+/// protocol.
+pub const STREAM_ANCHOR_WEIGHT: f64 = 0.003;
+
 /// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
 /// with local matching is as accurate as `fast` on the Middlebury protocol at a quarter of its
 /// inference time (BENCHMARKS.md, "Local matching").
@@ -208,6 +218,7 @@ impl Default for PipelineSettings {
                 warmup_steps: STREAM_WARMUP_STEPS,
                 label_segments: STREAM_LABEL_SEGMENTS,
                 label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
+                loss: LossConfig { w_anchor: STREAM_ANCHOR_WEIGHT, ..OnlineConfig::default().loss },
                 // Full steps, the learning core's default: on the stream benchmark modular steps
                 // drifted (BENCHMARKS.md, live adaptation).
                 ..OnlineConfig::default()
@@ -322,6 +333,7 @@ mod tests {
             warmup_steps: STREAM_WARMUP_STEPS,
             label_segments: STREAM_LABEL_SEGMENTS,
             label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
+            loss: LossConfig { w_anchor: STREAM_ANCHOR_WEIGHT, ..core.loss.clone() },
             ..core
         };
         assert_eq!(s.online, stream);
