@@ -121,11 +121,10 @@ pub const STREAM_LABEL_EDGE_MARGIN: f64 = 25.0;
 
 /// The stream's anchor term (`online_learning.anchor_weight`): a light hold, at the pixels without
 /// a label, on the initial weights' own output. At 8 bits Midd1's textureless wall has no usable
-/// label and no photometric gradient, and the steps that fit the rest of the frame drag it. In four
-/// real 5 Hz runs 51 of 52 first visits ended better (seven runs without it: 83 of 91, Midd1
-/// missing in four), for a mean error 0.15 points higher; 0.03 cost first visits (BENCHMARKS.md,
-/// "Live adaptation", "2026-12-25, Stop 40"). The learning core keeps it off, for the paper's
-/// protocol.
+/// label and no photometric gradient, and the steps that fit the rest of the frame drag it; with
+/// this weight the real 5 Hz stream's first visits ended better almost every time, for a slightly
+/// higher mean error, and ten times it cost first visits (BENCHMARKS.md, "Live adaptation",
+/// "2026-12-25, Stop 40"). The learning core keeps it off, for the paper's protocol.
 pub const STREAM_ANCHOR_WEIGHT: f64 = 0.003;
 
 /// The network of `node` and `replay` (and the other commands' default): the coarse-to-fine preset
