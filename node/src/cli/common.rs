@@ -1,8 +1,9 @@
-//! Helpers shared by the subcommands: devices, weights, threads.
+//! Helpers shared by the subcommands: devices, weights, threads, the bits of scored pairs.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use sssmnet::dataset::StereoSample;
 use sssmnet::{checkpoint, Model, NetConfig};
 
 use sssmnet_node::pipeline::settings::{PipelineSettings, DEFAULT_PRESET};
@@ -44,6 +45,36 @@ pub fn load_pipeline_model(settings: &PipelineSettings) -> Result<Model> {
     let mut model = load_model(weights.as_deref(), Some(&settings.preset), device)?;
     settings.configure_inference(&mut model);
     Ok(model)
+}
+
+/// How `eval` and `label` take a resized pair: rounded to 8 bits a channel, as the node's frames
+/// are ([`StereoSample::quantised`]), unless `--float`.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct Bits {
+    /// Score the resized pair as it is, between the 8-bit levels, instead of rounded to them as the
+    /// node's frames are (`StereoSample::quantised`; the figures before 2026-12-25).
+    #[arg(long)]
+    pub float: bool,
+}
+
+impl Bits {
+    /// The pair as it is scored.
+    pub fn apply(self, sample: StereoSample) -> StereoSample {
+        if self.float {
+            sample
+        } else {
+            sample.quantised()
+        }
+    }
+
+    /// The JSON reports' `bits`.
+    pub fn name(self) -> &'static str {
+        if self.float {
+            "float"
+        } else {
+            "8"
+        }
+    }
 }
 
 /// Uses every core for intra-op parallelism unless told otherwise.

@@ -49,10 +49,8 @@ pub struct Args {
     device: String,
     #[arg(long)]
     threads: Option<usize>,
-    /// Score the resized pair as it is, between the 8-bit levels, instead of rounded to them as the
-    /// node's frames are (`StereoSample::quantised`; the protocol's figures before 2026-12-25).
-    #[arg(long)]
-    float: bool,
+    #[command(flatten)]
+    bits: common::Bits,
     /// Write per-pair and mean metrics as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -166,7 +164,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut results = Vec::new();
     for spec in &pairs {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
-        let sample = if args.float { sample } else { sample.quantised() };
+        let sample = args.bits.apply(sample);
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
         let before = base.predict_images(&sample.left, &sample.right)?.0;
@@ -260,7 +258,7 @@ pub fn run(args: Args) -> Result<()> {
     println!("{}", row("MEAN", &mean));
     if let Some(path) = &args.json {
         let out = json!({
-            "weights": args.weights, "scale": args.scale, "bits": if args.float { "float" } else { "8" },
+            "weights": args.weights, "scale": args.scale, "bits": args.bits.name(),
             "adapt_steps": args.adapt_steps,
             "adapt_crop": args.adapt_crop,
             "guided": args.guided, "local_match": inference.local_match, "visibility_fill": inference.visibility_fill, "inference_stages": args.inference_stages,

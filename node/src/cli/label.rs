@@ -37,10 +37,8 @@ pub struct Args {
     /// `online_learning.label_edge_margin`; 0: none).
     #[arg(long)]
     edge_margin: Option<f64>,
-    /// Match the resized pair as it is, between the 8-bit levels, instead of rounded to them as the
-    /// node's frames are (`StereoSample::quantised`).
-    #[arg(long)]
-    float: bool,
+    #[command(flatten)]
+    bits: super::common::Bits,
     /// Write per-pair and mean figures as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -65,7 +63,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut rows = Vec::new();
     for spec in &pairs {
         let sample = spec.load(args.scale).with_context(|| format!("loading {}", spec.name))?;
-        let sample = if args.float { sample } else { sample.quantised() };
+        let sample = args.bits.apply(sample);
         let gt = sample.gt_left.as_ref().context("ground truth vanished")?;
         let t = Instant::now();
         let proxy = sssmnet::proxy::label_pair(&sample.left, &sample.right, &cfg, shaping)?;
@@ -86,7 +84,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(path) = &args.json {
         let out = json!({
             "matcher": cfg, "fill": shaping.rows, "segments": shaping.segments, "edge_margin": shaping.edge_margin, "scale": args.scale,
-            "bits": if args.float { "float" } else { "8" },
+            "bits": args.bits.name(),
             "pairs": rows.iter().map(|(name, q, ms)| json!({"name": name, "labels": q, "ms": ms})).collect::<Vec<_>>(),
             "mean": {"density": density, "bad_0_5": bad_0_5, "bad_1": bad_1, "ms": ms},
         });
