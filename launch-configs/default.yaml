@@ -87,6 +87,8 @@
       weight_average: 0.8  # [0.0, 0.99]
       # Ceiling of the average's decay as a scene's steps accumulate: at a scene's n-th step (over all its visits) the decay is n / (n + 1), the running mean of its weights since its start, kept between online_learning.weight_average and this, so that a scene trained long moves its published weights less per step; at or below online_learning.weight_average, that decay throughout.
       weight_average_max: 0.9  # [0.0, 0.99]
+      # Ceiling of the average's decay on a scene brought back from the scene memory (a revisit, or a scene of a restored checkpoint): its published weights hold what it learnt before, and each step of a revisit moves them by (1 - this) toward the weights just trained, so that the steps' noise does not undo it; at or below online_learning.weight_average_max, that ceiling.
+      weight_average_revisit_max: 0.97  # [0.0, 0.99]
       # Steps over which the learning rate ramps up to online_learning.learning_rate after the optimiser starts (a new scene, a rollback): Adam's first updates move every weight by about the learning rate, whatever its gradient.
       warmup_steps: 3  # [1, 1000]
       # Share of the training crops drawn from the newest frame in the replay buffer, the rest uniformly from all of it: more follows the current scene faster, less remembers more.

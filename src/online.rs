@@ -123,6 +123,10 @@ pub struct OnlineConfig {
     /// is n / (n + 1), the running mean since the start, between `weight_average` and this; at
     /// or below `weight_average`, `weight_average` throughout.
     pub weight_average_max: f64,
+    /// The ceiling on a scene brought back from the scene memory (a revisit, or a scene of a
+    /// restored checkpoint): its published weights hold what it learnt before, and a revisit
+    /// moves them by 1 - this of each step; at or below `weight_average_max`, that ceiling.
+    pub weight_average_revisit_max: f64,
     /// Steps over which the learning rate ramps up after the optimiser (re)starts ([`WARMUP_STEPS`]).
     pub warmup_steps: u64,
 }
@@ -172,6 +176,7 @@ impl Default for OnlineConfig {
             freeze_features: false,
             weight_average: 0.0,
             weight_average_max: 0.0,
+            weight_average_revisit_max: 0.0,
             warmup_steps: WARMUP_STEPS,
         }
     }
@@ -285,6 +290,8 @@ struct SceneState {
     average: Option<WeightAverage>,
     /// The scene's replay frames while it is not in view (`scene_replay_bytes` > 0).
     replay: Option<ReplayFrames>,
+    /// The scene came back from the scene memory: its average's ceiling is the revisits'.
+    recalled: bool,
 }
 
 impl SceneState {
@@ -299,6 +306,7 @@ impl SceneState {
             optimiser_steps: 0,
             average: None,
             replay: None,
+            recalled: false,
         };
         state.configure_average(config.weight_average, config.weight_average_max)?;
         Ok(state)
@@ -306,6 +314,15 @@ impl SceneState {
 
     fn adapted(&self) -> &Model {
         adapted(&self.trainer, &self.average)
+    }
+
+    /// The ceiling of the average's decay: the revisits' once the scene has come back.
+    fn average_ceiling(&self, config: &OnlineConfig) -> f64 {
+        if self.recalled {
+            config.weight_average_max.max(config.weight_average_revisit_max)
+        } else {
+            config.weight_average_max
+        }
     }
 
     /// Averaging as `decay` says (0 = off), under the running mean's ceiling `max_decay`: started
@@ -423,7 +440,7 @@ impl OnlineLearner {
     /// A scene's knobs from `config` (a parked scene gets them when it comes back); the average
     /// first, the one knob that can be refused, so that a refused configuration changes nothing.
     fn configure_scene(scene: &mut SceneState, config: &OnlineConfig) -> Result<()> {
-        scene.configure_average(config.weight_average, config.weight_average_max)?;
+        scene.configure_average(config.weight_average, scene.average_ceiling(config))?;
         Self::configure_trainer(&mut scene.trainer, config);
         scene.held_out.reconfigure(config.validation_frames, config.validation_crop(), config.stages);
         Ok(())
@@ -537,6 +554,7 @@ impl OnlineLearner {
             }
             let leaving = std::mem::replace(&mut self.scene, fresh);
             if let Entered::Recalled(mut state) = self.memory.enter(recognition, descriptor, Some(leaving)) {
+                state.recalled = true;
                 Self::configure_scene(&mut state, &self.config)?;
                 if let Some(frames) = state.replay.take() {
                     self.buffer.unpark(frames);

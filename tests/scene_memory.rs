@@ -146,6 +146,55 @@ fn a_revisited_scene_gets_its_weights_back_and_a_new_one_starts_afresh() {
     assert_eq!((learner.counters.scene, learner.counters.scenes_remembered), (3, 1));
 }
 
+/// The share of the way from `before` to `trained` that `after` moved, over all variables (least
+/// squares): what one step of the weight average published.
+fn moved(before: &[Tensor], trained: &[Tensor], after: &[Tensor]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for ((b, t), a) in before.iter().zip(trained).zip(after) {
+        let (step, pull) = (a - b, t - b);
+        num += (&step * &pull).sum(tch::Kind::Double).double_value(&[]);
+        den += (&pull * &pull).sum(tch::Kind::Double).double_value(&[]);
+    }
+    num / den
+}
+
+/// With `weight_average_revisit_max` above the scene's ceiling, a scene back in view moves its
+/// published weights by less of each step than on its first visit, and a new scene by as much.
+#[test]
+fn a_revisit_moves_its_published_weights_by_its_own_ceiling() {
+    let (shipped, config) = shipped_and_config(0);
+    let config =
+        OnlineConfig { weight_average: 0.5, weight_average_max: 0.5, weight_average_revisit_max: 0.75, ..config };
+    let mut learner = OnlineLearner::new(&shipped, config.clone()).unwrap();
+    let (art, books) = (pair("Art", 1, 5), pair("Books", 1, 5));
+    let step = |learner: &mut OnlineLearner| {
+        let before = weights(learner.published());
+        assert!(matches!(learner.step().unwrap(), StepOutcome::Trained { swap_due: true, .. }));
+        moved(&before, &weights(learner.model()), &weights(learner.published()))
+    };
+
+    learner.observe(&art.0, &art.1, 0).unwrap();
+    for _ in 0..3 {
+        let m = step(&mut learner);
+        assert!((m - 0.5).abs() < 1e-4, "a first visit's step moved the published weights by {m}");
+    }
+    learner.observe(&books.0, &books.1, 1).unwrap();
+    let m = step(&mut learner);
+    assert!((m - 0.5).abs() < 1e-4, "a new scene's step moved them by {m}");
+
+    learner.observe(&art.0, &art.1, 2).unwrap();
+    assert!(learner.take_scene_change());
+    for _ in 0..2 {
+        // Art's fourth and fifth steps: the running mean's 4/5 and 5/6, under the ceiling 0.75.
+        let m = step(&mut learner);
+        assert!((m - 0.25).abs() < 1e-4, "a revisit's step moved them by {m}, not 1 - 0.75");
+    }
+    // A change of the revisits' ceiling applies to the revisit in view (its sixth step, 6/7).
+    learner.reconfigure(OnlineConfig { weight_average_revisit_max: 0.6, ..config }).unwrap();
+    let m = step(&mut learner);
+    assert!((m - 0.4).abs() < 1e-4, "after the change a revisit's step moved them by {m}, not 1 - 0.6");
+}
+
 #[test]
 fn a_revisited_scene_is_validated_on_its_own_held_back_frames_from_its_first_step() {
     let (shipped, config) = shipped_and_config(2);

@@ -582,6 +582,7 @@ impl StereoBackend for LiveBackend {
             kv("online_learning_freeze_features", settings.online.freeze_features.to_string()),
             kv("online_learning_weight_average", settings.online.weight_average.to_string()),
             kv("online_learning_weight_average_max", settings.online.weight_average_max.to_string()),
+            kv("online_learning_weight_average_revisit_max", settings.online.weight_average_revisit_max.to_string()),
             kv("trainer_block", st.last_block.to_string()),
             kv("scene", st.scene.to_string()),
             kv("scenes_remembered", st.scenes_remembered.to_string()),

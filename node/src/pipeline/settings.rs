@@ -102,6 +102,12 @@ pub const STREAM_WEIGHT_AVERAGE: f64 = 0.8;
 /// error and the main job's (BENCHMARKS.md, "Live adaptation", "2026-12-24, last").
 pub const STREAM_WEIGHT_AVERAGE_MAX: f64 = 0.9;
 
+/// The ceiling on a revisit (`online_learning.weight_average_revisit_max`): a scene back in view
+/// moves its published weights by three hundredths of each step, so that what its first visit
+/// learnt is not traded for the noise of the steps that follow (BENCHMARKS.md, "Live
+/// adaptation", "2026-12-25, Stop 41").
+pub const STREAM_WEIGHT_AVERAGE_REVISIT_MAX: f64 = 0.97;
+
 /// The stream's learning-rate ramp after an optimiser starts (`online_learning.warmup_steps`): a
 /// scene's visit at 5 Hz gets few steps on two cores, and the core's ramp of
 /// [`WARMUP_STEPS`](sssmnet::online::WARMUP_STEPS) spends most of them below the full rate. At 3 the virtual 5
@@ -214,6 +220,7 @@ impl Default for PipelineSettings {
                 learning_rate: STREAM_LEARNING_RATE,
                 weight_average: STREAM_WEIGHT_AVERAGE,
                 weight_average_max: STREAM_WEIGHT_AVERAGE_MAX,
+                weight_average_revisit_max: STREAM_WEIGHT_AVERAGE_REVISIT_MAX,
                 warmup_steps: STREAM_WARMUP_STEPS,
                 label_segments: STREAM_LABEL_SEGMENTS,
                 label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
@@ -329,6 +336,7 @@ mod tests {
             learning_rate: STREAM_LEARNING_RATE,
             weight_average: STREAM_WEIGHT_AVERAGE,
             weight_average_max: STREAM_WEIGHT_AVERAGE_MAX,
+            weight_average_revisit_max: STREAM_WEIGHT_AVERAGE_REVISIT_MAX,
             warmup_steps: STREAM_WARMUP_STEPS,
             label_segments: STREAM_LABEL_SEGMENTS,
             label_edge_margin: STREAM_LABEL_EDGE_MARGIN,
