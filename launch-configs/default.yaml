@@ -101,6 +101,8 @@
       scene_replay_mb: 512  # [0, 1048576]
     # Intra-op threads of inference; 0 = one per core.
     inference_threads: 1  # [0, 256]
+    # Smallest disparity searched, in pixels (stereo_image_proc's min_disparity): the network searches min_disparity to min_disparity plus the cost volume's range, by moving the right view that many columns before inference and training; negative for rigs whose far points have negative disparity (converging cameras, a principal-point offset), positive to spend the range on near points. DisparityImage's min_disparity and max_disparity give the range searched.
+    min_disparity: 0  # RO; [-2048, 2048]
     # Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.
     approximate_sync: false  # RO
     # With approximate_sync: maximum stamp difference; 0 = pair nearest stamps (like ApproximateTime).

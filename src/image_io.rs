@@ -64,6 +64,21 @@ impl RgbImage {
         Self::from_tensor(&t)
     }
 
+    /// The image moved `dx` columns to the right (to the left when negative): column x shows
+    /// column x - dx, and the columns with nothing to show repeat the nearest edge column. On a
+    /// right view this takes `dx` off every disparity (d = u_l - u_r).
+    pub fn shifted(&self, dx: i64) -> Self {
+        let (w, h) = (self.width, self.height);
+        let mut data = Vec::with_capacity(self.data.len());
+        for y in 0..h {
+            for x in 0..w as i64 {
+                let src = (x - dx).clamp(0, w as i64 - 1) as usize;
+                data.extend_from_slice(&self.data[3 * (y * w + src)..3 * (y * w + src) + 3]);
+            }
+        }
+        Self { width: w, height: h, data }
+    }
+
     /// Interleaved RGB8 ([`to_byte`] of every channel): what an 8-bit file or image message of the
     /// image holds.
     pub fn to_bytes(&self) -> Vec<u8> {
@@ -190,6 +205,18 @@ mod tests {
         assert_eq!(RgbImage::from_tensor(&t).unwrap().data, image.data);
         let empty = RgbImage { width: 0, height: 0, data: vec![] };
         assert_eq!(empty.to_tensor().size(), [1, 3, 0, 0]);
+    }
+
+    #[test]
+    fn shifted_moves_the_columns_and_repeats_the_edge() {
+        let img = RgbImage { width: 3, height: 1, data: (0..9).map(|v| v as f32).collect() };
+        let cols = |i: &RgbImage| i.data.chunks(3).map(|p| p[0]).collect::<Vec<_>>();
+        assert_eq!(cols(&img.shifted(0)), [0.0, 3.0, 6.0]);
+        assert_eq!(cols(&img.shifted(1)), [0.0, 0.0, 3.0]);
+        assert_eq!(cols(&img.shifted(-1)), [3.0, 6.0, 6.0]);
+        assert_eq!(cols(&img.shifted(100)), [0.0, 0.0, 0.0]);
+        assert_eq!(cols(&img.shifted(-100)), [6.0, 6.0, 6.0]);
+        assert_eq!(img.shifted(2).data[6..9], [0.0, 1.0, 2.0], "all three channels move");
     }
 
     #[test]

@@ -255,6 +255,8 @@ fn table() -> Vec<Decl> {
             "MiB of replay frames kept for the remembered scenes not in view: a scene left keeps its replay buffer with its weights, and a revisit trains on those frames from its first step instead of on its first few new ones alone; beyond this, the scene keeping the most frames forgets its oldest first (0 = a scene's frames are forgotten when it is left); scene_replay_frames, scene_replay_mib and scene_replay_forgotten in /diagnostics say what is kept and what was forgotten.").int_range(0, 1_048_576),
         d("inference_threads", Int(|s| &mut s.inference_threads),
             "Intra-op threads of inference; 0 = one per core.").int_range(0, 256),
+        d("min_disparity", Int(|s| &mut s.min_disparity),
+            "Smallest disparity searched, in pixels (stereo_image_proc's min_disparity): the network searches min_disparity to min_disparity plus the cost volume's range, by moving the right view that many columns before inference and training; negative for rigs whose far points have negative disparity (converging cameras, a principal-point offset), positive to spend the range on near points. DisparityImage's min_disparity and max_disparity give the range searched.").read_only().int_range(-2048, 2048),
         d("approximate_sync", Flag(|s| &mut s.approximate_sync),
             "Pair left/right images whose stamps differ (see approximate_sync_tolerance_seconds); false = equal stamps only.").read_only(),
         d("approximate_sync_tolerance_seconds", Real(|s| &mut s.approximate_sync_tolerance_seconds),

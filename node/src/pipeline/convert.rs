@@ -58,8 +58,9 @@ pub struct FrameMessages {
 }
 
 /// Builds the output messages from the network's raw left-view disparity (pixels, d = u_l - u_r)
-/// and its confidence. `max_search` is the largest disparity the network can output; `left` (the
-/// left image, RGB in [0, 1]) colours the point cloud.
+/// and its confidence. `search` is the range of disparities the network searches (`min_disparity`
+/// to it plus the largest it can output); `left` (the left image, RGB in [0, 1]) colours the point
+/// cloud.
 #[allow(clippy::too_many_arguments)]
 pub fn frame_messages(
     header: &Header,
@@ -67,7 +68,7 @@ pub fn frame_messages(
     geometry: &StereoGeometry,
     raw: &DisparityMap,
     confidence: &DisparityMap,
-    max_search: f64,
+    search: (f64, f64),
     options: &OutputOptions,
 ) -> Result<FrameMessages, ImageError> {
     let (w, h) = (raw.width as u32, raw.height as u32);
@@ -89,8 +90,8 @@ pub fn frame_messages(
         f: geometry.focal_length() as f32,
         t: geometry.baseline() as f32,
         valid_window,
-        min_disparity: geometry.correct_disparity(0.0),
-        max_disparity: geometry.correct_disparity(max_search as f32),
+        min_disparity: geometry.correct_disparity(search.0 as f32),
+        max_disparity: geometry.correct_disparity(search.1 as f32),
         delta_d: DELTA_D,
     };
     let depth = if options.publish_depth {

@@ -57,6 +57,10 @@ pub struct PreparedFrame {
     /// The left view's appearance for the scene memory, computed once by the live pipeline's
     /// inference where the memory needs it (None otherwise, and from `prepare`).
     pub scene: Option<SceneDescriptor>,
+    /// The smallest disparity searched (`min_disparity`): `right` is the received right view
+    /// moved this many columns to the right, so that the network's range [0, max] covers
+    /// [min, min + max]; inference adds it back.
+    pub min_disparity: i64,
 }
 
 /// Replaces the non-finite samples of `img` by 0; returns per pixel whether it had any, and the
@@ -128,7 +132,9 @@ pub fn geometry(pair: &SyncedPair<Image, CameraInfo>) -> Result<StereoGeometry, 
     Ok(StereoGeometry::from_camera_infos(&left_info, &right_info)?)
 }
 
-pub fn prepare(pair: &SyncedPair<Image, CameraInfo>) -> Result<PreparedFrame, FrameError> {
+/// The pair decoded for the network, the right view moved by `min_disparity` columns (see
+/// [`PreparedFrame::min_disparity`]): inference and the trainer both see the moved pair.
+pub fn prepare(pair: &SyncedPair<Image, CameraInfo>, min_disparity: i64) -> Result<PreparedFrame, FrameError> {
     let (l, r) = (&pair.left, &pair.right);
     let left_info = published_camera(&pair.left_info, "left")?;
     let right_info = published_camera(&pair.right_info, "right")?;
@@ -148,6 +154,9 @@ pub fn prepare(pair: &SyncedPair<Image, CameraInfo>) -> Result<PreparedFrame, Fr
     let mut right = to_rgb(r).map_err(|source| FrameError::Image { side: "right", source })?;
     let (invalid_left, n_left) = sanitize(&mut left);
     let (_, n_right) = sanitize(&mut right);
+    if min_disparity != 0 {
+        right = right.shifted(min_disparity);
+    }
     Ok(PreparedFrame {
         header: l.header.clone(),
         stamp_ns: pair.stamp_ns,
@@ -157,13 +166,15 @@ pub fn prepare(pair: &SyncedPair<Image, CameraInfo>) -> Result<PreparedFrame, Fr
         non_finite_pixels: n_left + n_right,
         invalid_left,
         scene: None,
+        min_disparity,
     })
 }
 
 /// The network's outputs for one frame: raw left-view maps and the messages built from them.
 #[derive(Debug, Clone)]
 pub struct Inference {
-    /// Disparity in pixels, d = u_l - u_r (not corrected for the principal-point offset).
+    /// Disparity in pixels, d = u_l - u_r of the received views (`min_disparity` added back; not
+    /// corrected for the principal-point offset).
     pub raw: DisparityMap,
     pub confidence: DisparityMap,
     pub messages: FrameMessages,
@@ -176,8 +187,12 @@ pub fn infer(model: &Model, frame: &PreparedFrame, options: &OutputOptions) -> R
             (*d, *c) = (f32::NAN, 0.0);
         }
     }
-    let max_search = model.config().output_max_disparity();
-    let messages = frame_messages(&frame.header, &frame.left, &frame.geometry, &raw, &confidence, max_search, options)
+    let min = frame.min_disparity as f64;
+    if min != 0.0 {
+        raw.data.iter_mut().for_each(|d| *d += min as f32);
+    }
+    let search = (min, min + model.config().output_max_disparity());
+    let messages = frame_messages(&frame.header, &frame.left, &frame.geometry, &raw, &confidence, search, options)
         .map_err(|source| FrameError::Image { side: "output", source })?;
     Ok(Inference { raw, confidence, messages })
 }

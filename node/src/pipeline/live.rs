@@ -396,9 +396,9 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model, mut scenes:
             }
         };
         // Before the first kernel of the iteration (the weight copy is one).
-        let (options, threads, scene_threshold, scene_memory) = {
+        let (options, threads, scene_threshold, scene_memory, min_disparity) = {
             let s = lock(&shared.settings);
-            (s.output, s.inference_threads, s.online.scene_threshold, s.online.scene_memory)
+            (s.output, s.inference_threads, s.online.scene_threshold, s.online.scene_memory, s.min_disparity)
         };
         use_intra_op_threads(threads);
         if let Some(h) = lock(&shared.new_weights).take() {
@@ -413,7 +413,7 @@ fn inference_loop(shared: &Shared, mut model: Model, initial: Model, mut scenes:
             }
         }
         let t = Instant::now();
-        let mut frame = match prepare(&pair) {
+        let mut frame = match prepare(&pair, min_disparity) {
             Ok(f) => f,
             Err(e) => {
                 log::warn!("frame at {} ns dropped: {e}", pair.stamp_ns);

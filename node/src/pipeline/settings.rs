@@ -166,6 +166,8 @@ pub struct PipelineSettings {
     pub inference_stages: i64,
     /// 0: the preset's; otherwise it must match the weights'.
     pub max_disparity: i64,
+    /// The smallest disparity searched, in pixels of the received views (`min_disparity`).
+    pub min_disparity: i64,
     pub device: String,
     pub approximate_sync: bool,
     pub approximate_sync_tolerance_seconds: f64,
@@ -244,6 +246,7 @@ impl Default for PipelineSettings {
             visibility_fill: true,
             inference_stages: DEFAULT_INFERENCE_STAGES,
             max_disparity: 0,
+            min_disparity: 0,
             device: "auto".into(),
             approximate_sync: false,
             approximate_sync_tolerance_seconds: 0.0,

@@ -63,7 +63,7 @@ impl<'a> FrameRunner<'a> {
     /// One pair: its outputs written to `out` and its record kept. A pair that cannot be converted
     /// is logged and its drop reason returned (both of its images are lost).
     pub fn process(&mut self, fp: FramePair, out: &mut OutputBag) -> Result<Option<DropReason>> {
-        let mut frame = match prepare(&fp.pair) {
+        let mut frame = match prepare(&fp.pair, self.opts.settings.min_disparity) {
             Ok(f) => f,
             Err(e) => {
                 eprintln!("replay: frame at {} ns dropped: {e}", fp.pair.stamp_ns);
