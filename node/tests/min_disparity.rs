@@ -4,13 +4,15 @@
 //! its nearer part of the scene goes negative; with `min_disparity` -s the node finds what it finds
 //! on the pair as recorded, less `s`, and says so in the DisparityImage's range.
 
+mod common;
 mod live_common;
 
 use sssmnet::checkpoint;
-use sssmnet::image_io::{DisparityMap, RgbImage};
+use sssmnet::image_io::DisparityMap;
 use sssmnet_msgs::sensor_msgs::Image;
 use sssmnet_msgs::std_msgs::Header;
-use sssmnet_node::pipeline::frame::{infer, prepare};
+use sssmnet_node::pipeline::convert::to_rgb;
+use sssmnet_node::pipeline::frame::{geometry, infer, prepare};
 use sssmnet_node::pipeline::settings::PipelineSettings;
 
 use live_common::{make_pair, motorcycle, H, W};
@@ -25,8 +27,7 @@ fn agreement(a: &DisparityMap, b: &DisparityMap, columns: std::ops::Range<usize>
 #[test]
 fn a_negative_min_disparity_finds_the_disparities_below_zero() {
     tch::set_num_threads(1);
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let model = checkpoint::load(&root.join("weights/realtime.safetensors"), tch::Device::Cpu).unwrap();
+    let model = checkpoint::load(&common::repo_root().join("weights/realtime.safetensors"), tch::Device::Cpu).unwrap();
     let options = PipelineSettings::default().output;
     let (l, r) = motorcycle();
     let img = |px: &[u8]| Image::from_rgb8(Header::default(), W as u32, H as u32, px).unwrap();
@@ -40,8 +41,7 @@ fn a_negative_min_disparity_finds_the_disparities_below_zero() {
     sorted.sort_by(f32::total_cmp);
     let s = sorted[sorted.len() * 7 / 10].round() as i64;
     assert!(s >= 4, "Motorcycle's disparities at {W}x{H} reach only {s} px");
-    let right = RgbImage { width: W, height: H, data: r.iter().map(|&v| f32::from(v) / 255.0).collect() };
-    let moved = right.shifted(s).to_bytes();
+    let moved = to_rgb(&img(r)).unwrap().shifted(s).to_bytes();
     let expected = DisparityMap { width: W, height: H, data: recorded.raw.data.iter().map(|d| d - s as f32).collect() };
     let negative = |i: usize| expected.data[i] < -1.5;
     // The columns whose match lies inside both views, away from the moved view's repeated edge.
@@ -57,7 +57,7 @@ fn a_negative_min_disparity_finds_the_disparities_below_zero() {
     );
     assert!(all > 0.85 && below_zero > 0.8, "min_disparity -{s}: {all:.3} agree, {below_zero:.3} of those below 0");
     let d = &searched.messages.disparity;
-    let g = prepare(&make_pair(0, img(l), img(&moved)), -s).unwrap().geometry;
+    let g = geometry(&make_pair(0, img(l), img(&moved))).unwrap();
     assert_eq!(d.min_disparity, g.correct_disparity(-s as f32));
     assert_eq!(d.max_disparity, g.correct_disparity((model.config().output_max_disparity() - s as f64) as f32));
 
